@@ -439,24 +439,29 @@ class SPPTD3:
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
         return self.to_action(s, self.actor(s)).cpu().numpy()
 
-    def update_critics(self, b: Batch) -> torch.Tensor:
+    @torch.no_grad()
+    def td_target(self, b: Batch) -> torch.Tensor:
         args = self.args
-        with torch.no_grad():
-            # Alg. 3: z~_{t+1} = clip(pi_targ(s_{t+1}) + clip(eps, -c, c), z_low, z_high), eps ~ N(0, sigma)
-            u_next = self.actor_target(b.next_obs)
-            noise = (torch.randn_like(u_next) * args.policy_noise).clamp_(-args.noise_clip, args.noise_clip)
-            u_next = (u_next + noise).clamp_(-1.0, 1.0)
-            # Alg. 3: a~_{t+1} = CM(s_{t+1}, z~_{t+1})
-            a_next = self.to_action(b.next_obs, u_next)
-            # Alg. 3: y = r + gamma * min_i Q_targ,i(s_{t+1}, a~_{t+1}); a terminal s_{t+1} has no future, a truncated one does
-            q_next = torch.minimum(self.qf1_target(b.next_obs, a_next), self.qf2_target(b.next_obs, a_next))
-            y = b.rewards + args.gamma * (1.0 - b.terminations) * q_next
+        # Alg. 3: z~_{t+1} = clip(pi_targ(s_{t+1}) + clip(eps, -c, c), z_low, z_high), eps ~ N(0, sigma)
+        u_next = self.actor_target(b.next_obs)
+        noise = (torch.randn_like(u_next) * args.policy_noise).clamp_(-args.noise_clip, args.noise_clip)
+        u_next = (u_next + noise).clamp_(-1.0, 1.0)
+        # Alg. 3: a~_{t+1} = CM(s_{t+1}, z~_{t+1})
+        a_next = self.to_action(b.next_obs, u_next)
+        # Alg. 3: y = r + gamma * min_i Q_targ,i(s_{t+1}, a~_{t+1}); a terminal s_{t+1} has no future, a truncated one has
+        q_next = torch.minimum(self.qf1_target(b.next_obs, a_next), self.qf2_target(b.next_obs, a_next))
+        return b.rewards + args.gamma * (1.0 - b.terminations) * q_next
+
+    def update_critics(self, b: Batch) -> dict[str, torch.Tensor]:
+        y = self.td_target(b)
         # Alg. 3: phi_i -= l_phi * grad (1/|B|) sum (y - Q_phi_i(s_t, a_t))^2, on the executed actions (eq. 3)
-        qf_loss = F.mse_loss(self.qf1(b.obs, b.actions), y) + F.mse_loss(self.qf2(b.obs, b.actions), y)
+        q1, q2 = self.qf1(b.obs, b.actions), self.qf2(b.obs, b.actions)
+        qf1_loss, qf2_loss = F.mse_loss(q1, y), F.mse_loss(q2, y)
         self.q_optimizer.zero_grad()
-        qf_loss.backward()
+        (qf1_loss + qf2_loss).backward()
         self.q_optimizer.step()
-        return qf_loss.detach()
+        return {"losses/qf1_loss": qf1_loss.detach(), "losses/qf2_loss": qf2_loss.detach(),
+                "losses/qf1_values": q1.detach().mean()}
 
     def update_actor_and_lambda(self, b: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         args = self.args
@@ -509,7 +514,7 @@ def update_block(agent: SPPTD3, buffer: ReplayBuffer, args: Args) -> dict[str, t
     """Alg. 3, "for update steps do": gradient_steps critic steps, the actor, lambda and targets every policy_delay."""
     stats = {}
     for j, batch in enumerate(buffer.sample(args.gradient_steps * args.batch_size).split(args.batch_size)):
-        stats["losses/qf_loss"] = agent.update_critics(batch)
+        stats.update(agent.update_critics(batch))
         if j % args.policy_delay == 0:
             stats["losses/actor_loss"], stats["spp/consistency_distance"] = agent.update_actor_and_lambda(batch)
             agent.update_targets()
@@ -611,6 +616,24 @@ class RunLog:
 
 
 # ----------------------------------------------------------------------------- main loop (Alg. 3)
+def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, target: Optional[np.ndarray],
+             stored_dims: np.ndarray, step: int) -> tuple[np.ndarray, float, bool]:
+    """Act once and store (s_t, z_t, a_t, s_{t+1}, r_{t+1}) in D (Alg. 3); target None means z_t = s_{t+1}.
+
+    gymnasium 1.x: the stored s_{t+1} is the real last state even when the episode was truncated, and
+    only termination (not truncation) marks it terminal, so the critic still bootstraps at a time limit.
+    """
+    next_obs, reward, terminated, truncated, _ = env.step(action)
+    if not (np.isfinite(next_obs).all() and np.isfinite(reward)):
+        raise FloatingPointError(f"non-finite observation or reward from the env at env step {step}")
+    if target is None:
+        target = next_obs[stored_dims]  # Alg. 3: "use next-state as the initial actor actions"
+    buffer.add(obs, target, action, float(reward), next_obs, terminated)
+    if terminated or truncated:
+        next_obs, _ = env.reset()
+    return next_obs, float(reward), terminated or truncated
+
+
 def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -650,19 +673,11 @@ def train(args: Args) -> str:
                     action, target = env.action_space.sample(), None
                 else:
                     action, target = agent.explore(obs)
-                next_obs, reward, terminated, truncated, info = env.step(action)
-                if not (np.isfinite(next_obs).all() and np.isfinite(reward)):
-                    raise FloatingPointError(f"non-finite observation or reward from the env at env step {step}")
-                if target is None:
-                    target = next_obs[stored_dims]  # "use next-state as the initial actor actions"
-                # Alg. 3: store (s_t, z_t, a_t, s_{t+1}, r_{t+1}); next_obs is the real last state even at truncation
-                buffer.add(obs, target, action, float(reward), next_obs, terminated)
-                episode_return += float(reward)
+                obs, reward, done = env_step(env, buffer, obs, action, target, stored_dims, step)
+                episode_return += reward
                 episode_length += 1
-                obs = next_obs
-                if terminated or truncated:
+                if done:
                     run.scalars({"charts/episodic_return": episode_return, "charts/episodic_length": episode_length}, step)
-                    obs, _ = env.reset()
                     episode_return, episode_length = 0.0, 0
 
             if step == args.random_samples and not args.vanilla:

@@ -1,0 +1,50 @@
+"""Test fixtures: tiny registered envs whose behaviour the tests know exactly."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+
+class ToyPointEnv(gym.Env):
+    """A 1-D point mass: obs (x, v, goal), action a force in [-2, 2], reward -|x - goal|.
+
+    It declares spp_target_dims = (0, 1): the goal is constant and not planned. With
+    terminate_at set, the episode terminates once |x| exceeds it; nan_at_step makes the
+    observation NaN from that step of the episode on (for the non-finite checks).
+    """
+
+    metadata = {"render_modes": []}
+    spp_target_dims = (0, 1)
+
+    def __init__(self, terminate_at=None, nan_at_step=None):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)
+        self.action_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
+        self.terminate_at, self.nan_at_step = terminate_at, nan_at_step
+
+    def _obs(self):
+        obs = np.array([self.x, self.v, 0.5])
+        return obs * np.nan if self.nan_at_step is not None and self.t >= self.nan_at_step else obs
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x, self.v, self.t = float(self.np_random.uniform(-0.1, 0.1)), 0.0, 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.v = 0.9 * self.v + 0.1 * float(np.clip(action[0], -2, 2))
+        self.x += self.v
+        self.t += 1
+        terminated = self.terminate_at is not None and abs(self.x) > self.terminate_at
+        return self._obs(), -abs(self.x - 0.5), bool(terminated), False, {}
+
+
+gym.register("ToyPoint-v0", entry_point=ToyPointEnv, max_episode_steps=25)
+gym.register("ToyPointTerminating-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"terminate_at": 0.05})
+gym.register("ToyPointNaN-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"nan_at_step": 10})
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    import torch
+
+    torch.set_num_threads(1)
