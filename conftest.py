@@ -9,21 +9,21 @@ class ToyPointEnv(gym.Env):
     """A 1-D point mass: obs (x, v, goal), action a force in [-2, 2], reward -|x - goal|.
 
     It declares spp_target_dims = (0, 1): the goal is constant and not planned. With
-    terminate_at set, the episode terminates once |x| exceeds it; nan_at_step makes the
-    observation NaN from that step of the episode on (for the non-finite checks).
+    terminate_at set, the episode terminates once |x| exceeds it; nan_after makes the
+    observation NaN once this instance has taken that many steps in all (non-finite checks).
     """
 
     metadata = {"render_modes": []}
     spp_target_dims = (0, 1)
 
-    def __init__(self, terminate_at=None, nan_at_step=None):
+    def __init__(self, terminate_at=None, nan_after=None):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)
         self.action_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
-        self.terminate_at, self.nan_at_step = terminate_at, nan_at_step
+        self.terminate_at, self.nan_after, self.total_steps = terminate_at, nan_after, 0
 
     def _obs(self):
         obs = np.array([self.x, self.v, 0.5])
-        return obs * np.nan if self.nan_at_step is not None and self.t >= self.nan_at_step else obs
+        return obs * np.nan if self.nan_after is not None and self.total_steps >= self.nan_after else obs
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -34,13 +34,14 @@ class ToyPointEnv(gym.Env):
         self.v = 0.9 * self.v + 0.1 * float(np.clip(action[0], -2, 2))
         self.x += self.v
         self.t += 1
+        self.total_steps += 1
         terminated = self.terminate_at is not None and abs(self.x) > self.terminate_at
         return self._obs(), -abs(self.x - 0.5), bool(terminated), False, {}
 
 
 gym.register("ToyPoint-v0", entry_point=ToyPointEnv, max_episode_steps=25)
 gym.register("ToyPointTerminating-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"terminate_at": 0.05})
-gym.register("ToyPointNaN-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"nan_at_step": 10})
+gym.register("ToyPointNaN-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"nan_after": 300})
 
 
 @pytest.fixture(autouse=True)

@@ -1,0 +1,165 @@
+"""spp_td3.py end to end with tiny sizes: what a run writes, seeding, and the answers to bad input."""
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+import spp_td3 as spp
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+TINY = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2",
+        "--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100",
+        "--cm-update-batches", "5", "--quiet"]
+
+
+def run_script(*flags, cwd=HERE):
+    return subprocess.run([sys.executable, os.path.join(HERE, "spp_td3.py"), *flags], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+
+
+def read_eval(run_dir):
+    with open(os.path.join(run_dir, "eval.csv")) as f:
+        return list(csv.reader(f))
+
+
+def scalar_tags(run_dir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(run_dir)
+    acc.Reload()
+    return set(acc.Tags()["scalars"])
+
+
+@pytest.mark.parametrize("mode", ["spp", "vanilla"])
+def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, mode):
+    run_dir = tmp_path / "run"
+    flags = ["--env", "InvertedPendulum-v5", "--run-dir", str(run_dir), *TINY] + (["--vanilla"] if mode == "vanilla" else [])
+    result = run_script(*flags)
+    assert result.returncode == 0, result.stderr
+
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["args"]["env"] == "InvertedPendulum-v5" and config["args"]["vanilla"] == (mode == "vanilla")
+    assert config["args"]["learning_rate"] == 1e-4  # Table 3, filled by the mujoco preset
+    assert set(config["versions"]) >= {"python", "torch", "gymnasium", "mujoco", "numpy", "git_commit"}
+
+    rows = read_eval(run_dir)
+    assert rows[0] == ["env_step", "return_mean", "return_std", "success_rate", "wall_seconds"]
+    assert [int(r[0]) for r in rows[1:]] == [200, 400, 600]
+    for r in rows[1:]:
+        assert math.isfinite(float(r[1])) and float(r[1]) > 0 and math.isfinite(float(r[2]))
+        assert r[3] == ""  # InvertedPendulum reports no success
+        assert float(r[4]) >= 0
+
+    tags = scalar_tags(str(run_dir))
+    assert {"charts/episodic_return", "charts/SPS", "charts/eval_return", "losses/qf1_loss", "losses/qf2_loss",
+            "losses/actor_loss"} <= tags
+    spp_tags = {"spp/lambda", "spp/consistency_distance", "losses/cm_loss"}
+    assert spp_tags <= tags if mode == "spp" else not (spp_tags & tags)
+
+    model = torch.load(run_dir / "model.pt", weights_only=True)
+    import gymnasium as gym
+
+    env = gym.make("InvertedPendulum-v5")
+    plan_dim = 1 if mode == "vanilla" else 4
+    actor = spp.Actor(4, plan_dim)
+    actor.load_state_dict(model["actor"])
+    for name in ["qf1", "qf2", "qf1_target", "qf2_target"]:
+        spp.QNetwork(4, 1).load_state_dict(model[name])
+    if mode == "spp":
+        cm = spp.ControlModel(4, 4, env.action_space.low, env.action_space.high)
+        cm.load_state_dict(model["cm"])
+        assert torch.isfinite(model["normalizer"]["lo"]).all() and (model["normalizer"]["hi"] >= model["normalizer"]["lo"]).all()
+        assert torch.isfinite(model["lambda_param"])
+        action = cm(torch.zeros(1, 4), actor(torch.zeros(1, 4)))
+        assert action.shape == (1, 1) and torch.isfinite(action).all()
+
+
+@pytest.mark.parametrize("mode", [[], ["--vanilla"]])
+def test_same_seed_gives_identical_eval_csv_and_model(tmp_path, mode):
+    dirs = [tmp_path / "a", tmp_path / "b"]
+    for d in dirs:
+        result = run_script("--env", "InvertedPendulum-v5", "--seed", "3", "--run-dir", str(d), *TINY, *mode)
+        assert result.returncode == 0, result.stderr
+    a, b = ([row[:4] for row in read_eval(d)] for d in dirs)  # wall_seconds differ, the numbers may not
+    assert a == b and len(a) == 4
+    ma, mb = (torch.load(d / "model.pt", weights_only=True) for d in dirs)
+    for key in ["actor", "qf1", "qf2"]:
+        for name, tensor in ma[key].items():
+            assert torch.equal(tensor, mb[key][name]), (key, name)
+
+
+def test_another_seed_gives_other_numbers(tmp_path):
+    evals = []
+    for seed in ["1", "2"]:
+        d = tmp_path / seed
+        assert run_script("--env", "InvertedPendulum-v5", "--seed", seed, "--run-dir", str(d), *TINY).returncode == 0
+        evals.append(torch.load(d / "model.pt", weights_only=True)["actor"]["net.0.weight"])
+    assert not torch.equal(*evals)
+
+
+BAD_INPUTS = [
+    (["--env", "Antt-v4"], "close ids: Ant-v4"),
+    (["--env", "CartPole-v1"], "needs a flat Box"),
+    (["--total-timesteps", "-5"], "--total-timesteps must be positive"),
+    (["--buffer-size", "100", "--random-samples", "200"], "smaller than the random phase"),
+    (["--batch-size", "500", "--random-samples", "200", "--total-timesteps", "1000"], "cannot exceed"),
+    (["--random-samples", "5000", "--total-timesteps", "1000"], "would never train"),
+    (["--learning-rate", "0"], "--learning-rate must be > 0"),
+    (["--gamma", "1.5"], "--gamma and --tau must lie in [0, 1]"),
+]
+
+
+@pytest.mark.parametrize("flags, message", BAD_INPUTS, ids=[" ".join(f) for f, _ in BAD_INPUTS])
+def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, flags, message):
+    result = run_script(*flags, "--run-dir", str(tmp_path / "run"), "--quiet")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode != 0
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "run" / "eval.csv").exists()  # refused before any training
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA device exists here")
+def test_cuda_without_a_gpu_is_refused(tmp_path):
+    result = run_script("--device", "cuda", "--quiet")
+    assert result.returncode == 2 and result.stderr.startswith("error: --device cuda")
+
+
+def test_an_occupied_run_directory_is_never_overwritten(tmp_path):
+    (tmp_path / "eval.csv").write_text("precious\n")
+    result = run_script("--env", "InvertedPendulum-v5", "--run-dir", str(tmp_path), *TINY)
+    assert result.returncode == 2 and "already holds files" in result.stderr
+    assert (tmp_path / "eval.csv").read_text() == "precious\n"
+
+
+def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data(tmp_path, capsys):
+    args = spp.resolve_args(spp.Args(env="ToyPointNaN-v0", total_timesteps=1000, random_samples=100, eval_every=100,
+                                     eval_episodes=1, batch_size=32, cm_batch_size=32, gradient_steps=5,
+                                     run_dir=str(tmp_path / "run"), quiet=True))
+    with pytest.raises(SystemExit) as exit_info:
+        spp.train(args)
+    assert exit_info.value.code == 1
+    err = capsys.readouterr().err
+    assert "non-finite observation" in err and "env step 300" in err and str(tmp_path / "run") in err
+    rows = read_eval(tmp_path / "run")
+    assert [int(r[0]) for r in rows[1:]] == [100, 200]  # the evaluations before the fault stay readable
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["args"]["env"] == "ToyPointNaN-v0"
+
+
+def test_declared_target_dims_reach_the_run_config(tmp_path):
+    args = spp.resolve_args(spp.Args(env="ToyPoint-v0", total_timesteps=400, random_samples=100, eval_every=200,
+                                     eval_episodes=1, batch_size=32, cm_batch_size=32, gradient_steps=5,
+                                     run_dir=str(tmp_path / "run"), quiet=True))
+    spp.train(args)
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["target_dims"] == [0, 1] and config["obs_dim"] == 3
+    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    assert model["actor"]["net.4.weight"].shape[0] == 2
+    # the goal is not planned: the normaliser covers the two planned dims only
+    assert model["normalizer"]["lo"].shape == (2,)
