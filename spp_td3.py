@@ -654,8 +654,7 @@ def train(args: Args) -> str:
     agent = SPPTD3(args, obs_dim, env.action_space, target_dims, device)
     buffer = ReplayBuffer(args.buffer_size, obs_dim, 0 if args.vanilla else len(target_dims), action_dim,
                           args.buffer_mode, device)
-    target_np = np.array(target_dims)
-    stored_dims = np.array([], dtype=int) if args.vanilla else target_np  # vanilla TD3 plans no targets
+    stored_dims = np.array([] if args.vanilla else target_dims, dtype=int)  # vanilla TD3 plans no targets
     progress = None
     if not args.quiet:
         from tqdm import tqdm
@@ -682,7 +681,7 @@ def train(args: Args) -> str:
 
             if step == args.random_samples and not args.vanilla:
                 cm_loss = pretrain_cm(agent, buffer, args)
-                agent.normalizer.update(buffer.next_obs[: buffer.size, target_np])
+                agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
                 run.scalars({"losses/cm_loss": cm_loss.item()}, step)
             if step > args.random_samples:
                 if not args.vanilla and step % args.cm_update_every == 0:
@@ -697,7 +696,7 @@ def train(args: Args) -> str:
                     run.scalars(stats, step)
                 if not args.vanilla and step % args.normalize_every == 0:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                    agent.normalizer.update(buffer.next_obs[: buffer.size, target_np])
+                    agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)
                 run.eval_row(step, returns, success_rate)
