@@ -1,4 +1,4 @@
-"""spp_td3.py end to end with tiny sizes: what a run writes, seeding, and the answers to bad input."""
+"""The three scripts end to end with tiny sizes: what a run writes, seeding, and the answers to bad input."""
 
 import csv
 import json
@@ -10,16 +10,19 @@ import sys
 import pytest
 import torch
 
-import spp_td3 as spp
+import spp_ddpg
+import spp_sac
+import spp_td3
 
+SCRIPTS = {"spp_td3.py": spp_td3, "spp_ddpg.py": spp_ddpg, "spp_sac.py": spp_sac}
 HERE = os.path.dirname(os.path.abspath(__file__))
 TINY = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2",
         "--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100",
         "--cm-update-batches", "5", "--quiet"]
 
 
-def run_script(*flags, cwd=HERE):
-    return subprocess.run([sys.executable, os.path.join(HERE, "spp_td3.py"), *flags], cwd=cwd, capture_output=True,
+def run_script(script, *flags, cwd=HERE):
+    return subprocess.run([sys.executable, os.path.join(HERE, script), *flags], cwd=cwd, capture_output=True,
                           text=True, timeout=600)
 
 
@@ -37,15 +40,18 @@ def scalar_tags(run_dir):
 
 
 @pytest.mark.parametrize("mode", ["spp", "vanilla"])
-def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, mode):
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, mode):
+    spp = SCRIPTS[script]
     run_dir = tmp_path / "run"
     flags = ["--env", "InvertedPendulum-v5", "--run-dir", str(run_dir), *TINY] + (["--vanilla"] if mode == "vanilla" else [])
-    result = run_script(*flags)
+    result = run_script(script, *flags)
     assert result.returncode == 0, result.stderr
 
     config = json.loads((run_dir / "config.json").read_text())
     assert config["args"]["env"] == "InvertedPendulum-v5" and config["args"]["vanilla"] == (mode == "vanilla")
-    assert config["args"]["learning_rate"] == 1e-4  # Table 3, filled by the mujoco preset
+    table_lr = {"spp_td3.py": 1e-4, "spp_ddpg.py": 5e-4, "spp_sac.py": 1e-3}[script]  # Tables 3, 2, 6
+    assert config["args"]["learning_rate"] == table_lr
     assert set(config["versions"]) >= {"python", "torch", "gymnasium", "mujoco", "numpy", "git_commit"}
 
     rows = read_eval(run_dir)
@@ -57,8 +63,10 @@ def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, mode):
         assert float(r[4]) >= 0
 
     tags = scalar_tags(str(run_dir))
-    assert {"charts/episodic_return", "charts/SPS", "charts/eval_return", "losses/qf1_loss", "losses/qf2_loss",
-            "losses/actor_loss"} <= tags
+    critic_tags = {"losses/qf_loss"} if script == "spp_ddpg.py" else {"losses/qf1_loss", "losses/qf2_loss"}
+    assert {"charts/episodic_return", "charts/SPS", "charts/eval_return", "losses/actor_loss"} | critic_tags <= tags
+    if script == "spp_sac.py":
+        assert {"losses/alpha", "losses/alpha_loss"} <= tags
     spp_tags = {"spp/lambda", "spp/consistency_distance", "losses/cm_loss"}
     assert spp_tags <= tags if mode == "spp" else not (spp_tags & tags)
 
@@ -69,36 +77,45 @@ def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, mode):
     plan_dim = 1 if mode == "vanilla" else 4
     actor = spp.Actor(4, plan_dim)
     actor.load_state_dict(model["actor"])
-    for name in ["qf1", "qf2", "qf1_target", "qf2_target"]:
+    critics = [k for k in model if k.startswith("qf")]
+    assert len(critics) == (2 if script == "spp_ddpg.py" else 4)
+    for name in critics:
         spp.QNetwork(4, 1).load_state_dict(model[name])
     if mode == "spp":
         cm = spp.ControlModel(4, 4, env.action_space.low, env.action_space.high)
         cm.load_state_dict(model["cm"])
         assert torch.isfinite(model["normalizer"]["lo"]).all() and (model["normalizer"]["hi"] >= model["normalizer"]["lo"]).all()
         assert torch.isfinite(model["lambda_param"])
-        action = cm(torch.zeros(1, 4), actor(torch.zeros(1, 4)))
+        u = actor(torch.zeros(1, 4))
+        u = u[0] if isinstance(u, tuple) else u  # SAC's actor also gives log pi
+        action = cm(torch.zeros(1, 4), u)
         assert action.shape == (1, 1) and torch.isfinite(action).all()
 
 
 @pytest.mark.parametrize("mode", [[], ["--vanilla"]])
-def test_same_seed_gives_identical_eval_csv_and_model(tmp_path, mode):
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_same_seed_gives_identical_eval_csv_and_model(tmp_path, script, mode):
     dirs = [tmp_path / "a", tmp_path / "b"]
     for d in dirs:
-        result = run_script("--env", "InvertedPendulum-v5", "--seed", "3", "--run-dir", str(d), *TINY, *mode)
+        result = run_script(script, "--env", "InvertedPendulum-v5", "--seed", "3", "--run-dir", str(d), *TINY, *mode)
         assert result.returncode == 0, result.stderr
     a, b = ([row[:4] for row in read_eval(d)] for d in dirs)  # wall_seconds differ, the numbers may not
     assert a == b and len(a) == 4
     ma, mb = (torch.load(d / "model.pt", weights_only=True) for d in dirs)
-    for key in ["actor", "qf1", "qf2"]:
+    for key in ma:
+        if not isinstance(ma[key], dict):
+            assert torch.equal(ma[key], mb[key]) if torch.is_tensor(ma[key]) else ma[key] == mb[key], key
+            continue
         for name, tensor in ma[key].items():
             assert torch.equal(tensor, mb[key][name]), (key, name)
 
 
-def test_another_seed_gives_other_numbers(tmp_path):
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_another_seed_gives_other_numbers(tmp_path, script):
     evals = []
     for seed in ["1", "2"]:
         d = tmp_path / seed
-        assert run_script("--env", "InvertedPendulum-v5", "--seed", seed, "--run-dir", str(d), *TINY).returncode == 0
+        assert run_script(script, "--env", "InvertedPendulum-v5", "--seed", seed, "--run-dir", str(d), *TINY).returncode == 0
         evals.append(torch.load(d / "model.pt", weights_only=True)["actor"]["net.0.weight"])
     assert not torch.equal(*evals)
 
@@ -116,8 +133,9 @@ BAD_INPUTS = [
 
 
 @pytest.mark.parametrize("flags, message", BAD_INPUTS, ids=[" ".join(f) for f, _ in BAD_INPUTS])
-def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, flags, message):
-    result = run_script(*flags, "--run-dir", str(tmp_path / "run"), "--quiet")
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, script, flags, message):
+    result = run_script(script, *flags, "--run-dir", str(tmp_path / "run"), "--quiet")
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode != 0
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], result.stderr
@@ -126,19 +144,23 @@ def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, flags, message):
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA device exists here")
-def test_cuda_without_a_gpu_is_refused(tmp_path):
-    result = run_script("--device", "cuda", "--quiet")
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_cuda_without_a_gpu_is_refused(tmp_path, script):
+    result = run_script(script, "--device", "cuda", "--quiet")
     assert result.returncode == 2 and result.stderr.startswith("error: --device cuda")
 
 
-def test_an_occupied_run_directory_is_never_overwritten(tmp_path):
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_an_occupied_run_directory_is_never_overwritten(tmp_path, script):
     (tmp_path / "eval.csv").write_text("precious\n")
-    result = run_script("--env", "InvertedPendulum-v5", "--run-dir", str(tmp_path), *TINY)
+    result = run_script(script, "--env", "InvertedPendulum-v5", "--run-dir", str(tmp_path), *TINY)
     assert result.returncode == 2 and "already holds files" in result.stderr
     assert (tmp_path / "eval.csv").read_text() == "precious\n"
 
 
-def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data(tmp_path, capsys):
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data(tmp_path, capsys, script):
+    spp = SCRIPTS[script]
     args = spp.resolve_args(spp.Args(env="ToyPointNaN-v0", total_timesteps=1000, random_samples=100, eval_every=100,
                                      eval_episodes=1, batch_size=32, cm_batch_size=32, gradient_steps=5,
                                      run_dir=str(tmp_path / "run"), quiet=True))
@@ -152,7 +174,9 @@ def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data
     assert json.loads((tmp_path / "run" / "config.json").read_text())["args"]["env"] == "ToyPointNaN-v0"
 
 
-def test_declared_target_dims_reach_the_run_config(tmp_path):
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_declared_target_dims_reach_the_run_config(tmp_path, script):
+    spp = SCRIPTS[script]
     args = spp.resolve_args(spp.Args(env="ToyPoint-v0", total_timesteps=400, random_samples=100, eval_every=200,
                                      eval_episodes=1, batch_size=32, cm_batch_size=32, gradient_steps=5,
                                      run_dir=str(tmp_path / "run"), quiet=True))
@@ -160,6 +184,6 @@ def test_declared_target_dims_reach_the_run_config(tmp_path):
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["target_dims"] == [0, 1] and config["obs_dim"] == 3
     model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
-    assert model["actor"]["net.4.weight"].shape[0] == 2
+    assert model["actor"]["net.4.weight"].shape[0] == (4 if script == "spp_sac.py" else 2)  # SAC: mean and log std
     # the goal is not planned: the normaliser covers the two planned dims only
     assert model["normalizer"]["lo"].shape == (2,)

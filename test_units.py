@@ -1,27 +1,47 @@
-"""Unit tests of the pieces of spp_td3.py that are easy to get wrong, each set up by hand."""
+"""Unit tests of the pieces of the three scripts that are easy to get wrong, each set up by hand.
+
+The scripts share nothing, so every common piece is tested in each of them (the `spp` fixture);
+algorithm-specific tests follow at the end.
+"""
 
 import dataclasses
+import importlib
+import math
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
-import spp_td3 as spp
+import spp_ddpg
+import spp_sac
+import spp_td3
+
+SCRIPTS = {"spp_td3": (spp_td3, "SPPTD3"), "spp_ddpg": (spp_ddpg, "SPPDDPG"), "spp_sac": (spp_sac, "SPPSAC")}
 
 
-def make_args(**overrides) -> spp.Args:
+@pytest.fixture(params=list(SCRIPTS))
+def spp(request):
+    return SCRIPTS[request.param][0]
+
+
+def make_args(spp, **overrides):
     base = dict(env="ToyPoint-v0", total_timesteps=1000, random_samples=200, quiet=True)
     return spp.resolve_args(spp.Args(**{**base, **overrides}))
 
 
-def make_agent(args: spp.Args, env_id: str = "ToyPoint-v0"):
+def make_agent(spp, args, env_id: str = "ToyPoint-v0"):
     env = gym.make(env_id)
     dims = spp.planning_target_dims(env)
-    return spp.SPPTD3(args, env.observation_space.shape[0], env.action_space, dims, torch.device("cpu")), env
+    agent_class = getattr(spp, SCRIPTS[spp.__name__][1])
+    return agent_class(args, env.observation_space.shape[0], env.action_space, dims, torch.device("cpu")), env
 
 
-def batch_of(n: int, obs_dim: int, target_dim: int, action_dim: int, seed: int = 0) -> spp.Batch:
+def critics(agent):
+    return [getattr(agent, name) for name in ["qf", "qf1", "qf2"] if hasattr(agent, name)]
+
+
+def batch_of(spp, n: int, obs_dim: int, target_dim: int, action_dim: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     return spp.Batch(torch.randn(n, obs_dim, generator=g), torch.randn(n, target_dim, generator=g),
                      torch.rand(n, action_dim, generator=g) * 4 - 2, torch.randn(n, generator=g),
@@ -29,7 +49,7 @@ def batch_of(n: int, obs_dim: int, target_dim: int, action_dim: int, seed: int =
 
 
 # ----------------------------------------------------------------------------- normaliser
-def test_normalizer_maps_unit_cube_onto_bounds_and_back():
+def test_normalizer_maps_unit_cube_onto_bounds_and_back(spp):
     norm = spp.TargetNormalizer(2, torch.device("cpu"))
     norm.lo, norm.hi = torch.tensor([-1.0, 2.0]), torch.tensor([3.0, 10.0])
     norm.update_map()
@@ -39,7 +59,7 @@ def test_normalizer_maps_unit_cube_onto_bounds_and_back():
     assert torch.allclose(norm.to_unit(z), u)
 
 
-def test_normalizer_bounds_are_buffer_percentiles_and_only_widen():
+def test_normalizer_bounds_are_buffer_percentiles_and_only_widen(spp):
     norm = spp.TargetNormalizer(1, torch.device("cpu"))
     norm.update(torch.arange(101, dtype=torch.float32).unsqueeze(1))  # 0..100: 1st pct 1, 99th pct 99
     assert norm.lo.item() == 1.0 and norm.hi.item() == 99.0
@@ -49,7 +69,7 @@ def test_normalizer_bounds_are_buffer_percentiles_and_only_widen():
     assert norm.lo.item() == -198.0 and norm.hi.item() == 99.0
 
 
-def test_consistency_distance_masks_constant_dims():
+def test_consistency_distance_masks_constant_dims(spp):
     norm = spp.TargetNormalizer(3, torch.device("cpu"))
     norm.update(torch.tensor([[0.0, 0.0, 7.0], [2.0, 4.0, 7.0]]).repeat(50, 1))  # dim 2 constant: hi == lo
     assert norm.mask.tolist() == [1.0, 1.0, 0.0]
@@ -61,40 +81,40 @@ def test_consistency_distance_masks_constant_dims():
 
 # ----------------------------------------------------------------------------- Lagrange multiplier
 @pytest.mark.parametrize("threshold, grows", [(1e-6, True), (100.0, False)])
-def test_lambda_grows_while_constraint_violated_and_shrinks_while_met(threshold, grows):
-    agent, _ = make_agent(make_args(consistency_threshold=threshold, lambda_learning_rate=1e-2))
+def test_lambda_grows_while_constraint_violated_and_shrinks_while_met(spp, threshold, grows):
+    agent, _ = make_agent(spp, make_args(spp, consistency_threshold=threshold, lambda_learning_rate=1e-2))
     agent.normalizer.update(torch.randn(500, 2))
-    b = batch_of(100, 3, 2, 1)
+    b = batch_of(spp, 100, 3, 2, 1)
     before = agent.lam.item()
     for _ in range(5):
-        _, dist = agent.update_actor_and_lambda(b)
+        dist = agent.update_actor_and_lambda(b)["spp/consistency_distance"]
     assert 0 < dist.item() < 100
     after = agent.lam.item()
     assert (after > before) if grows else (after < before), (before, after)
     assert after > 0  # softplus keeps lambda positive
 
 
-def test_lambda_starts_at_lambda_init():
-    agent, _ = make_agent(make_args(lambda_init=0.01))
+def test_lambda_starts_at_lambda_init(spp):
+    agent, _ = make_agent(spp, make_args(spp, lambda_init=0.01))
     assert agent.lam.item() == pytest.approx(0.01, rel=1e-5)
 
 
-def test_actor_step_moves_only_the_actor():
-    agent, _ = make_agent(make_args())
+def test_actor_step_moves_only_the_actor(spp):
+    agent, _ = make_agent(spp, make_args(spp, ))
     agent.normalizer.update(torch.randn(500, 2))
-    frozen = {name: [p.clone() for p in getattr(agent, name).parameters()] for name in ["qf1", "qf2", "cm"]}
+    frozen = {i: [p.clone() for p in m.parameters()] for i, m in enumerate([*critics(agent), agent.cm])}
     actor_before = [p.clone() for p in agent.actor.parameters()]
-    agent.update_actor_and_lambda(batch_of(100, 3, 2, 1))
-    for name, params in frozen.items():
-        assert all(torch.equal(a, b) for a, b in zip(params, getattr(agent, name).parameters())), name
-        assert all(p.grad is None for p in getattr(agent, name).parameters()), f"{name} got gradients"
+    agent.update_actor_and_lambda(batch_of(spp, 100, 3, 2, 1))
+    for i, module in enumerate([*critics(agent), agent.cm]):
+        assert all(torch.equal(a, b) for a, b in zip(frozen[i], module.parameters())), module
+        assert all(p.grad is None for p in module.parameters()), f"{module} got gradients"
     assert not all(torch.equal(a, b) for a, b in zip(actor_before, agent.actor.parameters()))
 
 
 # ----------------------------------------------------------------------------- control model
-def test_control_model_learns_a_known_inverse_model():
+def test_control_model_learns_a_known_inverse_model(spp):
     torch.manual_seed(0)
-    agent, _ = make_agent(make_args(cm_learning_rate=3e-3))
+    agent, _ = make_agent(spp, make_args(spp, cm_learning_rate=3e-3))
     # s' = s + 0.3 * a on the two planned dims: CM(s, s') must recover a = (s'_0 - s_0) / 0.3
     def sample(n):
         s = torch.randn(n, 3)
@@ -111,17 +131,17 @@ def test_control_model_learns_a_known_inverse_model():
     assert after < 0.02 < before, (before, after)  # the actions' own variance is 4/3
 
 
-def test_control_model_output_stays_within_action_bounds():
-    agent, _ = make_agent(make_args())
+def test_control_model_output_stays_within_action_bounds(spp):
+    agent, _ = make_agent(spp, make_args(spp, ))
     a = agent.cm(torch.randn(1000, 3) * 100, torch.randn(1000, 2) * 100)
     assert a.min().item() >= -2.0 and a.max().item() <= 2.0
 
 
 # ----------------------------------------------------------------------------- truncation versus termination
-def test_td_target_bootstraps_on_truncation_but_not_on_termination():
-    agent, _ = make_agent(make_args())
+def test_td_target_bootstraps_on_truncation_but_not_on_termination(spp):
+    agent, _ = make_agent(spp, make_args(spp, ))
     agent.normalizer.update(torch.randn(500, 2))
-    b = batch_of(8, 3, 2, 1)
+    b = batch_of(spp, 8, 3, 2, 1)
     terminal = b._replace(terminations=torch.ones(8))
     assert torch.equal(agent.td_target(terminal), terminal.rewards)
     torch.manual_seed(0)
@@ -139,7 +159,7 @@ class LastStepObs(gym.Wrapper):
 
 
 @pytest.mark.parametrize("env_id, terminal", [("ToyPoint-v0", False), ("ToyPointTerminating-v0", True)])
-def test_env_step_stores_the_real_last_state_and_marks_only_termination(env_id, terminal):
+def test_env_step_stores_the_real_last_state_and_marks_only_termination(spp, env_id, terminal):
     env = LastStepObs(gym.make(env_id))
     buffer = spp.ReplayBuffer(100, 3, 2, 1, "stop", torch.device("cpu"))
     obs, _ = env.reset(seed=0)
@@ -159,7 +179,7 @@ def test_env_step_stores_the_real_last_state_and_marks_only_termination(env_id, 
 
 
 # ----------------------------------------------------------------------------- replay buffer
-def test_buffer_stop_mode_fills_then_reports_full_and_fifo_overwrites_oldest():
+def test_buffer_stop_mode_fills_then_reports_full_and_fifo_overwrites_oldest(spp):
     for mode in ["stop", "fifo"]:
         buffer = spp.ReplayBuffer(3, 1, 0, 1, mode, torch.device("cpu"))
         for i in range(5 if mode == "fifo" else 3):
@@ -169,7 +189,7 @@ def test_buffer_stop_mode_fills_then_reports_full_and_fifo_overwrites_oldest():
     assert sorted(buffer.rewards.tolist()) == [2.0, 3.0, 4.0]
 
 
-def test_update_block_samples_only_stored_transitions():
+def test_update_block_samples_only_stored_transitions(spp):
     buffer = spp.ReplayBuffer(1000, 1, 0, 1, "stop", torch.device("cpu"))
     for i in range(10):
         buffer.add([i], [], [0.0], float(i), [i], False)
@@ -177,20 +197,26 @@ def test_update_block_samples_only_stored_transitions():
 
 
 # ----------------------------------------------------------------------------- targets and presets
-def test_declared_target_dims_are_what_the_actor_plans():
-    agent, env = make_agent(make_args())
+def plan_width(agent) -> int:
+    width = agent.actor.net[-1].out_features
+    return width // 2 if isinstance(agent, spp_sac.SPPSAC) else width  # SAC's actor gives a mean and a log std
+
+
+def test_declared_target_dims_are_what_the_actor_plans(spp):
+    agent, env = make_agent(spp, make_args(spp))
     assert spp.planning_target_dims(env) == [0, 1]
-    assert agent.actor.net[-1].out_features == 2
+    assert plan_width(agent) == 2
     assert agent.cm.net[0].in_features == 3 + 2
-    vanilla, _ = make_agent(make_args(vanilla=True))
-    assert vanilla.actor.net[-1].out_features == 1 and vanilla.cm is None
+    vanilla, _ = make_agent(spp, make_args(spp, vanilla=True))
+    assert plan_width(vanilla) == 1 and vanilla.cm is None
 
 
-def test_full_observation_is_the_target_by_default():
-    assert spp.planning_target_dims(gym.make("InvertedPendulum-v4")) == [0, 1, 2, 3]
+def test_full_observation_is_the_target_by_default(spp):
+    assert spp.planning_target_dims(gym.make("InvertedPendulum-v5")) == [0, 1, 2, 3]
 
 
-def test_presets_fill_unset_fields_and_flags_win():
+def test_td3_presets_fill_unset_fields_and_flags_win():
+    spp = spp_td3
     ant = spp.resolve_args(spp.Args(env="Ant-v4"))
     assert (ant.preset, ant.learning_rate, ant.exploration_noise, ant.random_samples) == ("mujoco", 1e-4, 0.2, 25_000)
     assert ant.buffer_size == ant.total_timesteps and ant.buffer_mode == "stop"
@@ -203,15 +229,122 @@ def test_presets_fill_unset_fields_and_flags_win():
     assert spp.resolve_args(spp.Args(vanilla=True)).exp_name == "td3"
 
 
-def test_every_table3_hyperparameter_has_a_flag_naming_its_table():
-    fields = {f.name: f for f in dataclasses.fields(spp.Args)}
-    for name in ["gamma", "tau", "learning_rate", "lambda_learning_rate", "eval_every", "batch_size", "eval_episodes",
-                 "update_every", "gradient_steps", "exploration_noise", "policy_noise", "noise_clip", "buffer_size",
-                 "consistency_threshold", "random_samples", "cm_learning_rate", "cm_batch_size", "cm_update_every",
-                 "cm_update_epochs", "cm_update_batches"]:
-        assert name in fields, name
+def test_ddpg_table2_and_its_vanilla_exploration_noise():
+    spp = spp_ddpg.resolve_args(spp_ddpg.Args(env="Ant-v4"))
+    assert (spp.learning_rate, spp.exploration_noise, spp.random_samples, spp.cm_learning_rate, spp.cm_update_batches,
+            spp.consistency_threshold) == (5e-4, 0.05, 20_000, 5e-3, 100, 0.2)
+    assert spp.buffer_size == spp.total_timesteps and spp.exp_name == "spp_ddpg"
+    vanilla = spp_ddpg.resolve_args(spp_ddpg.Args(env="Ant-v4", vanilla=True))
+    assert vanilla.exploration_noise == 0.1 and vanilla.exp_name == "ddpg"
+    assert spp_ddpg.resolve_args(spp_ddpg.Args(vanilla=True, exploration_noise=0.3)).exploration_noise == 0.3
+
+
+def test_sac_table6():
+    args = spp_sac.resolve_args(spp_sac.Args(env="Ant-v4"))
+    assert (args.learning_rate, args.critic_learning_rate, args.alpha, args.alpha_learning_rate, args.buffer_size,
+            args.random_samples, args.cm_batch_size, args.cm_update_every, args.cm_update_batches, args.eval_every,
+            args.normalize_every) == (1e-3, 1e-3, 0.2, 1e-3, 1_000_000, 10_000, 100, 1000, 100, 1000, 1000)
+    assert spp_sac.resolve_args(spp_sac.Args(critic_learning_rate=5e-4)).critic_learning_rate == 5e-4
+
+
+TABLE_FIELDS = ["gamma", "tau", "learning_rate", "lambda_learning_rate", "eval_every", "batch_size", "eval_episodes",
+                "update_every", "gradient_steps", "buffer_size", "consistency_threshold", "random_samples",
+                "cm_learning_rate", "cm_batch_size", "cm_update_every", "cm_update_epochs", "cm_update_batches"]
+TABLE_ONLY = {"spp_td3": ["exploration_noise", "policy_noise", "noise_clip"], "spp_ddpg": ["exploration_noise"],
+              "spp_sac": ["alpha", "alpha_learning_rate"]}
+
+
+def test_every_hyperparameter_of_the_table_has_a_flag_naming_the_table(spp):
     import inspect
+
     source = inspect.getsource(spp.Args)
-    for name in ["gamma", "learning_rate", "cm_update_batches", "random_samples"]:
+    fields = {f.name for f in dataclasses.fields(spp.Args)}
+    for name in TABLE_FIELDS + TABLE_ONLY[spp.__name__]:
+        assert name in fields, name
         doc = source.split(f"    {name}:")[1].split('"""')[1]
         assert "Table" in doc, name
+
+
+# ----------------------------------------------------------------------------- algorithm-specific
+def optimizer_steps(optimizer) -> int:
+    first = optimizer.param_groups[0]["params"][0]
+    return int(optimizer.state[first]["step"]) if first in optimizer.state else 0
+
+
+@pytest.mark.parametrize("name, actor_steps", [("spp_td3", 2), ("spp_ddpg", 4), ("spp_sac", 4)])
+def test_actor_steps_per_block_td3_delays_ddpg_and_sac_do_not(name, actor_steps):
+    spp = SCRIPTS[name][0]
+    args = make_args(spp, gradient_steps=4, batch_size=8)
+    agent, _ = make_agent(spp, args)
+    agent.normalizer.update(torch.randn(500, 2))
+    buffer = spp.ReplayBuffer(100, 3, 2, 1, "stop", torch.device("cpu"))
+    for i in range(50):
+        buffer.add([i, 0.0, 0.5], [i, 0.0], [0.1], 1.0, [i + 1, 0.0, 0.5], False)
+    stats = spp.update_block(agent, buffer, args)
+    assert optimizer_steps(agent.q_optimizer) == 4
+    assert optimizer_steps(agent.actor_optimizer) == actor_steps
+    assert optimizer_steps(agent.lambda_optimizer) == actor_steps  # lambda moves after each actor step
+    assert all(torch.isfinite(v) for v in stats.values())
+
+
+def test_ddpg_target_is_one_critic_on_the_target_actors_plan():
+    agent, _ = make_agent(spp_ddpg, make_args(spp_ddpg))
+    agent.normalizer.update(torch.randn(500, 2))
+    b = batch_of(spp_ddpg, 16, 3, 2, 1)
+    with torch.no_grad():
+        z_next = agent.normalizer.to_state(agent.actor_target(b.next_obs))
+        expected = b.rewards + 0.99 * agent.qf_target(b.next_obs, agent.cm(b.next_obs, z_next))
+    assert torch.allclose(agent.td_target(b), expected)
+
+
+def test_sac_log_prob_has_the_tanh_correction():
+    agent, _ = make_agent(spp_sac, make_args(spp_sac))
+    obs = torch.randn(64, 3)
+    u, log_prob = agent.actor(obs)
+    mean, log_std = agent.actor.net(obs).chunk(2, -1)
+    x = torch.atanh(u)
+    reference = torch.distributions.Normal(mean, log_std.exp()).log_prob(x).sum(-1) - torch.log(1 - u ** 2).sum(-1)
+    assert torch.allclose(log_prob, reference, atol=1e-4)
+
+
+def test_sac_evaluation_uses_the_mean_target():
+    agent, _ = make_agent(spp_sac, make_args(spp_sac))
+    agent.normalizer.update(torch.randn(500, 2))
+    obs = np.array([0.1, -0.2, 0.5])
+    with torch.no_grad():
+        mean = agent.actor.net(torch.tensor(obs, dtype=torch.float32)).chunk(2, -1)[0]
+        expected = agent.to_action(torch.tensor(obs, dtype=torch.float32), torch.tanh(mean)).numpy()
+    assert np.allclose(agent.act(obs), expected) and np.allclose(agent.act(obs), agent.act(obs))
+    explored = [agent.explore(obs)[0] for _ in range(5)]
+    assert not all(np.allclose(explored[0], e) for e in explored[1:])  # acting samples the plan
+
+
+@pytest.mark.parametrize("target_entropy, rises", [(100.0, True), (-100.0, False)])
+def test_sac_alpha_rises_while_entropy_is_below_target_and_falls_above(target_entropy, rises):
+    agent, _ = make_agent(spp_sac, make_args(spp_sac, target_entropy=target_entropy))
+    agent.normalizer.update(torch.randn(500, 2))
+    before = agent.alpha.item()
+    agent.update_actor_and_lambda(batch_of(spp_sac, 100, 3, 2, 1))
+    assert (agent.alpha.item() > before) if rises else (agent.alpha.item() < before)
+
+
+def test_sac_target_entropy_defaults_to_minus_action_dim():
+    agent, _ = make_agent(spp_sac, make_args(spp_sac))
+    assert agent.target_entropy == -1.0
+
+
+def test_sac_soft_target_subtracts_alpha_log_pi():
+    soft, _ = make_agent(spp_sac, make_args(spp_sac))
+    hard, _ = make_agent(spp_sac, make_args(spp_sac, soft_target=False))
+    soft.normalizer.update(torch.randn(500, 2))
+    for name in ["actor", "qf1_target", "qf2_target", "cm"]:
+        getattr(hard, name).load_state_dict(getattr(soft, name).state_dict())
+    hard.normalizer = soft.normalizer
+    b = batch_of(spp_sac, 16, 3, 2, 1)
+    torch.manual_seed(5)
+    y_soft = soft.td_target(b)
+    torch.manual_seed(5)
+    y_hard = hard.td_target(b)
+    torch.manual_seed(5)
+    _, log_prob = soft.actor(b.next_obs)
+    assert torch.allclose(y_soft, y_hard - 0.99 * 0.2 * log_prob.detach(), atol=1e-5)

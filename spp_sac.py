@@ -1,0 +1,757 @@
+"""SPP-SAC: State Planning Policy SAC (Algorithm 2 of the SPP-RL paper), in one file.
+
+The actor does not output an action: it samples a plan for the next state z ~ pi(.|s),
+a tanh-squashed Gaussian in a normalised target space u in [-1, 1]. A learned inverse-dynamics control model
+CM(s, z) turns the plan into the action, and a Lagrange multiplier lambda keeps
+the plans reachable, E||s' - z||^2 <= d (eq. 1b). `--vanilla` runs plain SAC with
+the same schedule, buffer, evaluation and logs, so the two compare run for run.
+
+    python spp_sac.py --env Ant-v4             # SPP-SAC, Table 6
+    python spp_sac.py --env Ant-v4 --vanilla   # SAC, same common hyperparameters
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import difflib
+import json
+import math
+import os
+import platform
+import random
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from typing import Literal, NamedTuple, NoReturn, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+
+try:
+    import envs  # noqa: F401  registers AntPush-v0 and the safety-gym level-0 tasks
+except ModuleNotFoundError as error:
+    if error.name != "envs":
+        raise
+
+
+# ----------------------------------------------------------------------------- arguments
+@dataclass
+class Args:
+    """SPP-SAC (Algorithm 2) and, with --vanilla, plain SAC on the same schedule.
+
+    Fields marked "preset" are filled from the paper's table unless given on the
+    command line. Table 6 is the paper's one table for SPP-SAC, and every env gets it.
+    """
+
+    # --- experiment
+    env: str = "Ant-v4"
+    """gymnasium env id (Box observation and action spaces); importing envs/ registers AntPush-v0 and the safety tasks"""
+    seed: int = 1
+    """seed of torch, numpy, python, the envs and the action space"""
+    total_timesteps: int = 1_000_000
+    """env steps in all, the random phase included (the paper: 1M to 3M)"""
+    vanilla: bool = False
+    """run plain SAC instead of SPP-SAC, with the same common hyperparameters (Table 6)"""
+    preset: Literal["auto", "mujoco"] = "auto"
+    """hyperparameter table: Table 6, the only one the paper gives for SPP-SAC"""
+    exp_name: Optional[str] = None
+    """name in the run directory; default spp_sac, or sac with --vanilla"""
+    run_dir: Optional[str] = None
+    """where the run writes; default runs/{env}__{exp_name}__{seed}__{unix time}"""
+    quiet: bool = False
+    """no progress bar"""
+    torch_threads: int = 1
+    """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
+    device: Literal["cpu", "cuda"] = "cpu"
+    """where the networks and the replay buffer live"""
+
+    # --- common SAC hyperparameters (Table 6)
+    gamma: float = 0.99
+    """discount gamma (Table 6: 0.99)"""
+    tau: float = 0.005
+    """Polyak coefficient tau of the target critics (Table 6: 0.005)"""
+    learning_rate: Optional[float] = None
+    """actor and critic learning rate l_theta = l_phi, Adam. preset: Table 6 1e-3"""
+    critic_learning_rate: Optional[float] = None
+    """critic learning rate where it should differ from --learning-rate (Table 6: the same; the authors' code: 5e-4)"""
+    lambda_learning_rate: float = 1e-4
+    """learning rate l_lambda of the Lagrange multiplier's parameter p (Table 6: 1e-4)"""
+    eval_every: int = 1000
+    """env steps between evaluations, and the normaliser's epoch (Table 6 "test episodes 10 each 1000 frames")"""
+    eval_episodes: int = 10
+    """episodes per evaluation, mean (deterministic) target (Table 6 "test episodes": 10)"""
+    batch_size: int = 100
+    """minibatch size of actor and critic updates (Table 6: 100)"""
+    update_every: int = 50
+    """env steps between update blocks (Table 6 "update freq.": 50)"""
+    gradient_steps: int = 50
+    """gradient steps per update block (Table 6 "grad. steps": 50)"""
+    alpha: float = 0.2
+    """entropy temperature alpha, its start value with --autotune (Table 6: 0.2)"""
+    autotune: bool = True
+    """tune alpha to the target entropy (Table 6 "alpha learning rate"; --no-autotune keeps alpha fixed)"""
+    alpha_learning_rate: float = 1e-3
+    """learning rate of log alpha, Adam (Table 6: 0.001)"""
+    target_entropy: Optional[float] = None
+    """entropy the tuned alpha aims at; default -dim(A), the authors' choice (SPEC.md), also in SPP mode where the policy is over K target dims"""
+    soft_target: bool = True
+    """subtract alpha * log pi(z'|s') in the critic target, as SAC defines it; --no-soft-target uses Alg. 2's y literally"""
+    buffer_size: Optional[int] = None
+    """replay buffer capacity. preset: Table 6 1e6"""
+    buffer_mode: Optional[Literal["stop", "fifo"]] = None
+    """when full: stop collecting and only train (Alg. 2, "if buffer D is not full") or overwrite the oldest. preset: Table 6 stop"""
+
+    # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
+    consistency_threshold: float = 0.2
+    """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 6: 0.2)"""
+    lambda_init: float = 0.01
+    """initial lambda = softplus(p) (the authors' code: 0.01)"""
+    normalize_every: Optional[int] = None
+    """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
+
+    # --- SPP: control model CM (the "CM hyper-parameters" of Table 6)
+    random_samples: Optional[int] = None
+    """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 6 10000 (the authors' code: 50000)"""
+    cm_learning_rate: float = 1e-3
+    """CM learning rate, Adam (Table 6: 0.001)"""
+    cm_batch_size: int = 100
+    """CM minibatch size (Table 6: 100)"""
+    cm_update_every: int = 1000
+    """env steps between CM updates (Table 6 "update frequency": 1000 steps)"""
+    cm_update_epochs: int = 1
+    """repeats of the CM update's batches (not in Table 6; 1 as in Tables 2-5)"""
+    cm_update_batches: int = 100
+    """minibatches per CM update, drawn from the whole buffer (Table 6 "update batches": 100)"""
+    cm_pretrain_epochs: int = 10
+    """epochs over the random-phase samples before the actor starts (the authors' code: 10)"""
+
+
+# Table 6; None would mean "same as total-timesteps".
+PRESETS = {
+    "mujoco": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop"),
+}
+
+
+def fail(message: str, code: int = 2) -> NoReturn:
+    """Bad input ends the run with one line on stderr, never a traceback."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+def preset_for(env_id: str) -> str:
+    return "mujoco"
+
+
+def resolve_args(args: Args) -> Args:
+    """Fill the fields left unset from the preset's table; flags given on the command line win."""
+    preset = preset_for(args.env) if args.preset == "auto" else args.preset
+    values = {k: v for k, v in PRESETS[preset].items() if getattr(args, k) is None}
+    args = dataclasses.replace(args, preset=preset, **values)
+    if args.buffer_size is None:
+        args = dataclasses.replace(args, buffer_size=args.total_timesteps)
+    if args.critic_learning_rate is None:
+        args = dataclasses.replace(args, critic_learning_rate=args.learning_rate)
+    if args.normalize_every is None:
+        args = dataclasses.replace(args, normalize_every=args.eval_every)
+    if args.exp_name is None:
+        args = dataclasses.replace(args, exp_name="sac" if args.vanilla else "spp_sac")
+    return args
+
+
+def validate(args: Args) -> None:
+    """Numbers out of range are refused before anything is built."""
+    positive = ["total_timesteps", "eval_every", "eval_episodes", "batch_size", "update_every", "gradient_steps",
+                "buffer_size", "cm_batch_size", "cm_update_every", "cm_update_batches",
+                "normalize_every", "torch_threads", "random_samples"]
+    for name in positive:
+        if getattr(args, name) <= 0:
+            fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    for name in ["learning_rate", "critic_learning_rate", "lambda_learning_rate", "cm_learning_rate", "alpha",
+                 "alpha_learning_rate", "tau", "consistency_threshold", "lambda_init"]:
+        if not getattr(args, name) > 0:
+            fail(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
+    for name in ["cm_update_epochs", "cm_pretrain_epochs"]:
+        if not getattr(args, name) >= 0:
+            fail(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    if not 0 <= args.gamma <= 1 or not args.tau <= 1:
+        fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
+    if args.random_samples >= args.total_timesteps:
+        fail(f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): the run would never train")
+    if args.buffer_size < args.random_samples:
+        fail(f"--buffer-size ({args.buffer_size}) is smaller than the random phase --random-samples ({args.random_samples})")
+    if args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples:
+        fail(f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
+             f"{args.random_samples} transitions stored when training starts (--random-samples)")
+    if args.device == "cuda" and not torch.cuda.is_available():
+        fail("--device cuda asked for, but torch sees no CUDA device")
+
+
+# ----------------------------------------------------------------------------- environment
+def make_env(env_id: str) -> gym.Env:
+    """gym.make with a one-line error for unknown ids and for spaces SPP cannot plan in."""
+    try:
+        env = gym.make(env_id)
+    except gym.error.Error as error:
+        close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
+        hint = f"; close ids: {', '.join(close)}" if close else ""
+        fail(f"cannot make env {env_id!r}: {str(error).splitlines()[0]}{hint}")
+    obs_space, act_space = env.observation_space, env.action_space
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        fail(f"env {env_id!r} has observation space {obs_space}; SPP needs a flat Box")
+    if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
+        fail(f"env {env_id!r} has action space {act_space}; SAC needs a flat Box")
+    if not (np.isfinite(act_space.low).all() and np.isfinite(act_space.high).all()):
+        fail(f"env {env_id!r} has unbounded actions {act_space}; the actor needs finite bounds")
+    return env
+
+
+def planning_target_dims(env: gym.Env) -> list[int]:
+    """Observation dims the planner targets: the env's `spp_target_dims` if it declares them, else all."""
+    obs_dim = env.observation_space.shape[0]
+    dims = getattr(env.unwrapped, "spp_target_dims", None)
+    if dims is None:
+        return list(range(obs_dim))
+    dims = [int(i) for i in dims]
+    if not dims or len(set(dims)) != len(dims) or not all(0 <= i < obs_dim for i in dims):
+        fail(f"env declares spp_target_dims {dims}, not distinct indices into its {obs_dim} observation dims")
+    return dims
+
+
+# ----------------------------------------------------------------------------- networks (App. D)
+def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...], activation: type[nn.Module]) -> nn.Sequential:
+    layers, width = [], in_dim
+    for h in hidden:
+        layers += [nn.Linear(width, h), activation()]
+        width = h
+    return nn.Sequential(*layers, nn.Linear(width, out_dim))
+
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # Spinning Up's clamp of the policy's log std
+
+
+class Actor(nn.Module):
+    """pi_theta(u|s): S -> 256 ReLU -> 256 ReLU -> mean and log std of a Gaussian over K dims, squashed by tanh.
+
+    SPP: u in [-1, 1]^K plans the K target dims; vanilla: K = dim(A).
+    """
+
+    def __init__(self, obs_dim: int, out_dim: int):
+        super().__init__()
+        self.net = mlp(obs_dim, 2 * out_dim, (256, 256), nn.ReLU)
+
+    def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """u = tanh(x), x ~ N(mean, std) (x = mean if deterministic), and log pi(u|s) with the tanh correction."""
+        mean, log_std = self.net(obs).chunk(2, -1)
+        log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+        noise = torch.zeros_like(mean) if deterministic else torch.randn_like(mean)
+        x = mean + noise * log_std.exp()  # the reparametrisation trick: differentiable in theta
+        log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        # change of variables u = tanh(x): log pi(u) = log N(x) - sum log(1 - tanh(x)^2), in a stable form
+        log_prob = log_prob - (2 * (math.log(2) - x - F.softplus(-2 * x))).sum(-1)
+        return torch.tanh(x), log_prob
+
+
+class QNetwork(nn.Module):
+    """Q_phi(s, a): (S + A) -> 256 ReLU -> 256 ReLU -> 1, on the executed env action (eq. 3)."""
+
+    def __init__(self, obs_dim: int, action_dim: int):
+        super().__init__()
+        self.net = mlp(obs_dim + action_dim, 1, (256, 256), nn.ReLU)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, action], -1)).squeeze(-1)
+
+
+class ControlModel(nn.Module):
+    """CM_psi(s, z) = a (Def. 2): (S + K) -> 64 tanh -> 32 tanh -> A tanh (SPP-SAC's, App. D), mapped onto the action bounds."""
+
+    def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray):
+        super().__init__()
+        self.net = mlp(obs_dim + target_dim, len(action_low), (64, 32), nn.Tanh)
+        self.register_buffer("action_scale", torch.tensor((action_high - action_low) / 2, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.tensor((action_high + action_low) / 2, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return self.action_bias + self.action_scale * torch.tanh(self.net(torch.cat([obs, target], -1)))
+
+
+# ----------------------------------------------------------------------------- replay buffer
+class Batch(NamedTuple):
+    obs: torch.Tensor  # s_t
+    targets: torch.Tensor  # z_t, raw target state (SPP only)
+    actions: torch.Tensor  # a_t, the executed action
+    rewards: torch.Tensor  # r_{t+1}
+    next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
+    terminations: torch.Tensor  # 1.0 where s_{t+1} is terminal (not where the episode was only truncated)
+
+    def split(self, size: int) -> list[Batch]:
+        return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
+
+
+class ReplayBuffer:
+    """Preallocated D of (s_t, z_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device.
+
+    mode "stop": once full, collection stops (Alg. 2, "if buffer D is not full"); "fifo": a ring (as Table 5 for TD3).
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, target_dim: int, action_dim: int, mode: str, device: torch.device):
+        def zeros(*shape):
+            return torch.zeros((capacity, *shape), dtype=torch.float32, device=device)
+
+        self.capacity, self.mode, self.device = capacity, mode, device
+        self.obs, self.next_obs = zeros(obs_dim), zeros(obs_dim)
+        self.targets, self.actions = zeros(target_dim), zeros(action_dim)
+        self.rewards, self.terminations = zeros(), zeros()
+        self.ptr, self.size = 0, 0
+
+    @property
+    def full(self) -> bool:
+        return self.mode == "stop" and self.size == self.capacity
+
+    def add(self, obs, target, action, reward: float, next_obs, terminated: bool) -> None:
+        i = self.ptr
+        self.obs[i] = torch.as_tensor(obs)
+        self.targets[i] = torch.as_tensor(target)
+        self.actions[i] = torch.as_tensor(action)
+        self.rewards[i] = reward
+        self.next_obs[i] = torch.as_tensor(next_obs)
+        self.terminations[i] = float(terminated)
+        self.ptr = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def get(self, idx: torch.Tensor) -> Batch:
+        return Batch(self.obs[idx], self.targets[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx],
+                     self.terminations[idx])
+
+    def sample(self, n: int) -> Batch:
+        """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
+        return self.get(torch.randint(0, self.size, (n,), device=self.device))
+
+
+# ----------------------------------------------------------------------------- target normalisation (Sec. 4)
+class TargetNormalizer:
+    """The map between the actor's u in [-1, 1]^K and raw target states z: z = mid + u * half.
+
+    mid = (hi + lo) / 2, half = (hi - lo) / 2, with lo, hi the 1st and 99th percentiles of the
+    buffer's states per target dim. The bounds only widen. Dims with hi == lo are masked out of
+    the consistency distance (a constant dim, such as a goal, has nothing to plan).
+    """
+
+    def __init__(self, dim: int, device: torch.device):
+        self.lo = torch.full((dim,), float("inf"), device=device)
+        self.hi = torch.full((dim,), float("-inf"), device=device)
+        self.update_map()
+
+    def update_map(self) -> None:
+        bounded = torch.isfinite(self.lo) & torch.isfinite(self.hi)
+        self.mid = torch.where(bounded, (self.hi + self.lo) / 2, 0.0)
+        self.half = torch.where(bounded, (self.hi - self.lo) / 2, 0.0)
+        self.mask = (self.half > 0).float()
+        self.safe_half = torch.where(self.half > 0, self.half, 1.0)
+        self.active_dims = self.mask.sum().clamp(min=1.0)
+
+    def update(self, states: torch.Tensor) -> None:
+        """Widen the bounds to the 1st and 99th percentiles of `states` (n x K)."""
+        n = states.shape[0]
+        k_lo, k_hi = 1 + round(0.01 * (n - 1)), 1 + round(0.99 * (n - 1))
+        by_dim = states.T.contiguous()  # kthvalue along contiguous rows is 3x faster on a 1M buffer
+        self.lo = torch.minimum(self.lo, by_dim.kthvalue(k_lo, dim=1).values)
+        self.hi = torch.maximum(self.hi, by_dim.kthvalue(k_hi, dim=1).values)
+        self.update_map()
+
+    def to_state(self, u: torch.Tensor) -> torch.Tensor:
+        return self.mid + u * self.half
+
+    def to_unit(self, z: torch.Tensor) -> torch.Tensor:
+        return (z - self.mid) / self.safe_half * self.mask
+
+    def consistency_distance(self, u: torch.Tensor, next_targets: torch.Tensor) -> torch.Tensor:
+        """E ||s_{t+1} - z_t||^2 of eq. (1b), as a mean square over the unmasked dims of the normalised space."""
+        return (((u - self.to_unit(next_targets)) ** 2 * self.mask).sum(-1) / self.active_dims).mean()
+
+
+# ----------------------------------------------------------------------------- the agent and its updates
+class SPPSAC:
+    """Actor pi_theta, twin critics Q_phi1, Q_phi2 and their targets, CM_psi, alpha, lambda = softplus(p), and optimisers.
+
+    The actor's u becomes an env action through `to_action`: SPP plans z = mid + u * half and asks the CM;
+    vanilla SAC scales u onto the action bounds. Everything else is shared, so the two modes compare like for like.
+    """
+
+    def __init__(self, args: Args, obs_dim: int, action_space: gym.spaces.Box, target_dims: list[int],
+                 device: torch.device):
+        self.args, self.vanilla, self.device = args, args.vanilla, device
+        low, high = action_space.low.astype(np.float64), action_space.high.astype(np.float64)
+        action_dim = len(low)
+        self.action_scale = torch.tensor((high - low) / 2, dtype=torch.float32, device=device)
+        self.action_bias = torch.tensor((high + low) / 2, dtype=torch.float32, device=device)
+        self.target_index = torch.tensor(target_dims, dtype=torch.long, device=device)
+        plan_dim = action_dim if self.vanilla else len(target_dims)
+
+        def adam(params, lr):
+            return torch.optim.Adam(params, lr=lr, fused=True)
+
+        self.actor = Actor(obs_dim, plan_dim).to(device)
+        self.qf1, self.qf2 = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
+        self.qf1_target, self.qf2_target = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
+        for target, online in [(self.qf1_target, self.qf1), (self.qf2_target, self.qf2)]:
+            target.load_state_dict(online.state_dict())
+        self.online_params = [*self.qf1.parameters(), *self.qf2.parameters()]
+        self.target_params = [*self.qf1_target.parameters(), *self.qf2_target.parameters()]
+        self.actor_optimizer = adam(self.actor.parameters(), args.learning_rate)
+        self.q_optimizer = adam([*self.qf1.parameters(), *self.qf2.parameters()], args.critic_learning_rate)
+        self.actor_params = list(self.actor.parameters())
+        # SAC's temperature: log alpha tuned so the policy's entropy tracks target_entropy (-dim(A) by default)
+        self.target_entropy = -float(action_dim) if args.target_entropy is None else args.target_entropy
+        self.log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=args.autotune)
+        if args.autotune:
+            self.alpha_optimizer = adam([self.log_alpha], args.alpha_learning_rate)
+
+        self.cm = self.normalizer = self.lambda_param = None
+        if not self.vanilla:
+            self.cm = ControlModel(obs_dim, len(target_dims), low, high).to(device)
+            self.cm_optimizer = adam(self.cm.parameters(), args.cm_learning_rate)
+            self.normalizer = TargetNormalizer(len(target_dims), device)
+            # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
+            p0 = float(np.log(np.expm1(args.lambda_init)))
+            self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
+            self.lambda_optimizer = adam([self.lambda_param], args.lambda_learning_rate)
+        self.zero = torch.zeros((), device=device)
+        self.obs_buffer = torch.zeros(obs_dim, device=device)
+
+    @property
+    def lam(self) -> torch.Tensor:
+        return self.zero if self.vanilla else F.softplus(self.lambda_param)
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.detach().exp()
+
+    def to_action(self, obs: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """SPP: a = CM(s, z) with z = mid + u * half (Alg. 2 "a_t = CM(s_t, z_t)"); vanilla: u on the action bounds."""
+        if self.vanilla:
+            return self.action_bias + self.action_scale * u
+        return self.cm(obs, self.normalizer.to_state(u))
+
+    @torch.inference_mode()
+    def explore(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Alg. 2: "Sample actor prediction z_t ~ pi(s_t)"; a_t = CM(s_t, z_t)."""
+        s = self.obs_buffer.copy_(torch.from_numpy(obs))
+        u, _ = self.actor(s)
+        action = self.to_action(s, u)
+        if self.vanilla:
+            return action.cpu().numpy(), np.zeros(0, dtype=np.float32)
+        both = torch.cat([action, self.normalizer.to_state(u)]).cpu().numpy()  # one device-to-host copy
+        return both[: action.shape[0]], both[action.shape[0]:]
+
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The policy of evaluation: the mean target, a = CM(s, z(tanh(mean)))."""
+        s = self.obs_buffer.copy_(torch.from_numpy(obs))
+        return self.to_action(s, self.actor(s, deterministic=True)[0]).cpu().numpy()
+
+    @torch.no_grad()
+    def td_target(self, b: Batch) -> torch.Tensor:
+        # Alg. 2: a^_{t+1} = CM(s_{t+1}, z^_{t+1}), using samples z^_{t+1} ~ pi(z_{t+1}|s_{t+1})
+        u_next, log_prob_next = self.actor(b.next_obs)
+        a_next = self.to_action(b.next_obs, u_next)
+        # Alg. 2: y = r_t + gamma * min_i Q_targ,i(s_{t+1}, a^_{t+1}), with SAC's entropy term - alpha log pi(z^|s');
+        # a terminal s_{t+1} has no future, a truncated one has
+        q_next = torch.minimum(self.qf1_target(b.next_obs, a_next), self.qf2_target(b.next_obs, a_next))
+        if self.args.soft_target:
+            q_next = q_next - self.alpha * log_prob_next
+        return b.rewards + self.args.gamma * (1.0 - b.terminations) * q_next
+
+    def update_critics(self, b: Batch) -> dict[str, torch.Tensor]:
+        y = self.td_target(b)
+        # Alg. 2: phi_i = phi_i - l_phi * grad (1/|B|) sum (y - Q_phi_i(s_t, a_t))^2, on the executed actions (eq. 3)
+        q1, q2 = self.qf1(b.obs, b.actions), self.qf2(b.obs, b.actions)
+        qf1_loss, qf2_loss = F.mse_loss(q1, y), F.mse_loss(q2, y)
+        self.q_optimizer.zero_grad()
+        (qf1_loss + qf2_loss).backward()
+        self.q_optimizer.step()
+        return {"losses/qf1_loss": qf1_loss.detach(), "losses/qf2_loss": qf2_loss.detach(),
+                "losses/qf1_values": q1.detach().mean()}
+
+    def update_actor_and_lambda(self, b: Batch) -> dict[str, torch.Tensor]:
+        args = self.args
+        # Alg. 2: z~_theta(s_t) ~ pi(z_t|s_t), differentiable in theta
+        u, log_prob = self.actor(b.obs)
+        a = self.to_action(b.obs, u)
+        q = torch.minimum(self.qf1(b.obs, a), self.qf2(b.obs, a))
+        # Alg. 2: theta += l_theta * grad (1/|B|) sum (min_i Q_phi_i(s_t, a~) - alpha log pi(z~|s_t))
+        actor_loss = (self.alpha * log_prob - q).mean()
+        dist = self.zero
+        if not self.vanilla:
+            # eq. (1b) on the sampled plan; Alg. 2: theta -= l_theta lambda / |B| * grad sum ||s_{t+1} - z~||^2  (eq. 6)
+            dist = self.normalizer.consistency_distance(u, b.next_obs.index_select(1, self.target_index))
+            actor_loss = actor_loss + self.lam.detach() * (dist - args.consistency_threshold)
+        self.actor_optimizer.zero_grad()
+        # Only theta moves: the gradient flows through Q and the CM, but their parameters stay frozen here.
+        actor_loss.backward(inputs=self.actor_params)
+        self.actor_optimizer.step()
+        if not self.vanilla:
+            # Alg. 2: lambda += l_lambda * (dist - d): dual ascent, lambda grows while the constraint (1b) is violated
+            lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold)
+            self.lambda_optimizer.zero_grad()
+            lambda_loss.backward()
+            self.lambda_optimizer.step()
+        stats = {"losses/actor_loss": actor_loss.detach(), "spp/consistency_distance": dist.detach()}
+        if args.autotune:
+            # SAC's temperature step: alpha falls while the entropy -log pi exceeds the target, rises below it
+            alpha_loss = -(self.log_alpha.exp() * (log_prob.detach() + self.target_entropy)).mean()
+            self.alpha_optimizer.zero_grad()
+            alpha_loss.backward()
+            self.alpha_optimizer.step()
+            stats["losses/alpha_loss"] = alpha_loss.detach()
+        return stats
+
+    @torch.no_grad()
+    def update_targets(self) -> None:
+        # Alg. 2: phi_targ,i = (1 - tau) phi_targ,i + tau phi_i, for i = 1, 2
+        torch._foreach_lerp_(self.target_params, self.online_params, self.args.tau)
+
+    def update_cm(self, b: Batch) -> torch.Tensor:
+        """Alg. 2: "SGD train CM using the batches and MSE loss": CM(s_t, s_{t+1}) should give a_t."""
+        loss = F.mse_loss(self.cm(b.obs, b.next_obs.index_select(1, self.target_index)), b.actions)
+        self.cm_optimizer.zero_grad()
+        loss.backward()
+        self.cm_optimizer.step()
+        return loss.detach()
+
+    def state_dict(self) -> dict:
+        model = {name: getattr(self, name).state_dict() for name in ["actor", "qf1", "qf2", "qf1_target", "qf2_target"]}
+        model["target_dims"] = self.target_index.tolist()
+        model["log_alpha"] = self.log_alpha.detach().cpu()
+        if not self.vanilla:
+            model["cm"] = self.cm.state_dict()
+            model["normalizer"] = {"lo": self.normalizer.lo.cpu(), "hi": self.normalizer.hi.cpu()}
+            model["lambda_param"] = self.lambda_param.detach().cpu()
+        return model
+
+
+def update_block(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
+    """Alg. 2, "for update steps do": gradient_steps steps of the critics, the actor, lambda, alpha and the targets."""
+    stats = {}
+    for batch in buffer.sample(args.gradient_steps * args.batch_size).split(args.batch_size):
+        stats.update(agent.update_critics(batch))
+        stats.update(agent.update_actor_and_lambda(batch))
+        agent.update_targets()
+    stats["spp/lambda"] = agent.lam.detach()
+    stats["losses/alpha"] = agent.alpha
+    return stats
+
+
+def train_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
+    """Alg. 2, "if it's time to update CM": cm_update_batches random batches from the whole buffer, cm_update_epochs times."""
+    loss = agent.zero
+    for _ in range(args.cm_update_epochs):
+        for batch in buffer.sample(args.cm_update_batches * args.cm_batch_size).split(args.cm_batch_size):
+            loss = agent.update_cm(batch)
+    return loss
+
+
+def pretrain_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
+    """CM pre-training: cm_pretrain_epochs shuffled passes over the random-phase samples."""
+    loss = agent.zero
+    for _ in range(args.cm_pretrain_epochs):
+        for idx in torch.randperm(buffer.size, device=buffer.device).split(args.cm_batch_size):
+            loss = agent.update_cm(buffer.get(idx))
+    return loss
+
+
+# ----------------------------------------------------------------------------- evaluation
+def evaluate(agent: SPPSAC, env: gym.Env, episodes: int) -> tuple[list[float], Optional[float]]:
+    """Deterministic actor on its own env; success rate where the env reports info["success"]."""
+    returns, successes = [], []
+    for _ in range(episodes):
+        obs, _ = env.reset()
+        done, total, info = False, 0.0, {}
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+        if "success" in info:
+            successes.append(float(info["success"]))
+    return returns, (float(np.mean(successes)) if successes else None)
+
+
+# ----------------------------------------------------------------------------- run directory and logs
+def versions() -> dict:
+    import mujoco
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
+                                capture_output=True, text=True, timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"python": platform.python_version(), "torch": torch.__version__, "gymnasium": gym.__version__,
+            "mujoco": mujoco.__version__, "numpy": np.__version__, "git_commit": commit}
+
+
+class RunLog:
+    """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation) and model.pt."""
+
+    EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate", "wall_seconds"]
+
+    def __init__(self, args: Args, extra: dict):
+        from torch.utils.tensorboard import SummaryWriter
+
+        env_name = args.env.replace("/", "_").replace(":", "_")
+        self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        if os.path.isdir(self.dir) and os.listdir(self.dir):
+            fail(f"run directory {self.dir} already holds files; choose another --run-dir")
+        try:
+            os.makedirs(self.dir, exist_ok=True)
+            with open(os.path.join(self.dir, "config.json"), "w") as f:
+                json.dump({"args": dataclasses.asdict(args), **extra, "versions": versions()}, f, indent=2)
+            self.eval_file = open(os.path.join(self.dir, "eval.csv"), "w", newline="")
+        except OSError as error:
+            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+        self.eval_csv = csv.writer(self.eval_file)
+        self.eval_csv.writerow(self.EVAL_HEADER)
+        self.eval_file.flush()
+        self.writer = SummaryWriter(self.dir)
+        table = "\n".join(f"|{k}|{v}|" for k, v in dataclasses.asdict(args).items())
+        self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
+        self.start = time.time()
+
+    def scalars(self, values: dict[str, float], step: int) -> None:
+        for name, value in values.items():
+            self.writer.add_scalar(name, value, step)
+
+    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float]) -> None:
+        row = [step, float(np.mean(returns)), float(np.std(returns)), "" if success_rate is None else success_rate,
+               round(time.time() - self.start, 3)]
+        self.eval_csv.writerow(row)
+        self.eval_file.flush()
+
+    def save_model(self, model: dict) -> None:
+        torch.save(model, os.path.join(self.dir, "model.pt"))
+
+    def close(self) -> None:
+        self.writer.close()
+        self.eval_file.close()
+
+
+# ----------------------------------------------------------------------------- main loop (Alg. 2)
+def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, target: Optional[np.ndarray],
+             stored_dims: np.ndarray, step: int) -> tuple[np.ndarray, float, bool]:
+    """Act once and store (s_t, z_t, a_t, s_{t+1}, r_{t+1}) in D (Alg. 2); target None means z_t = s_{t+1}.
+
+    gymnasium 1.x: the stored s_{t+1} is the real last state even when the episode was truncated, and
+    only termination (not truncation) marks it terminal, so the critic still bootstraps at a time limit.
+    """
+    next_obs, reward, terminated, truncated, _ = env.step(action)
+    if not (np.isfinite(next_obs).all() and np.isfinite(reward)):
+        raise FloatingPointError(f"non-finite observation or reward from the env at env step {step}")
+    if target is None:
+        target = next_obs[stored_dims]  # Alg. 2: "use next-state as the initial actor actions"
+    buffer.add(obs, target, action, float(reward), next_obs, terminated)
+    if terminated or truncated:
+        next_obs, _ = env.reset()
+    return next_obs, float(reward), terminated or truncated
+
+
+def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    env.action_space.seed(seed)
+    eval_env.action_space.seed(seed + 1)
+    eval_env.reset(seed=seed + 1)  # later evaluation resets continue from this seed's stream
+
+
+def train(args: Args) -> str:
+    torch.set_num_threads(args.torch_threads)
+    device = torch.device(args.device)
+    env, eval_env = make_env(args.env), make_env(args.env)
+    target_dims = planning_target_dims(env)
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    seed_everything(args.seed, env, eval_env)
+    run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
+    agent = SPPSAC(args, obs_dim, env.action_space, target_dims, device)
+    buffer = ReplayBuffer(args.buffer_size, obs_dim, 0 if args.vanilla else len(target_dims), action_dim,
+                          args.buffer_mode, device)
+    stored_dims = np.array([] if args.vanilla else target_dims, dtype=int)  # vanilla SAC plans no targets
+    progress = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        progress = tqdm(total=args.total_timesteps, unit="step", dynamic_ncols=True, file=sys.stderr)
+
+    obs, _ = env.reset(seed=args.seed)
+    episode_return, episode_length, last_eval = 0.0, 0, float("nan")
+    try:
+        for step in range(1, args.total_timesteps + 1):
+            random_phase = step <= args.random_samples
+            if random_phase or not buffer.full:
+                if random_phase:
+                    # Alg. 2, first loop: "Sample random action a ~ U"; z_t = s_{t+1} below
+                    action, target = env.action_space.sample(), None
+                else:
+                    action, target = agent.explore(obs)
+                obs, reward, done = env_step(env, buffer, obs, action, target, stored_dims, step)
+                episode_return += reward
+                episode_length += 1
+                if done:
+                    run.scalars({"charts/episodic_return": episode_return, "charts/episodic_length": episode_length}, step)
+                    episode_return, episode_length = 0.0, 0
+
+            if step == args.random_samples and not args.vanilla:
+                cm_loss = pretrain_cm(agent, buffer, args)
+                agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+                run.scalars({"losses/cm_loss": cm_loss.item()}, step)
+            if step > args.random_samples:
+                if not args.vanilla and step % args.cm_update_every == 0:
+                    run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
+                if step % args.update_every == 0:
+                    stats = {k: v.item() for k, v in update_block(agent, buffer, args).items()}
+                    if not all(np.isfinite(v) for v in stats.values()):
+                        raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
+                    if args.vanilla:
+                        stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
+                    stats["charts/SPS"] = step / (time.time() - run.start)
+                    run.scalars(stats, step)
+                if not args.vanilla and step % args.normalize_every == 0:
+                    # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
+                    agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+            if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
+                returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)
+                run.eval_row(step, returns, success_rate)
+                last_eval = float(np.mean(returns))
+                run.scalars({"charts/eval_return": last_eval}, step)
+                if success_rate is not None:
+                    run.scalars({"charts/eval_success_rate": success_rate}, step)
+            if progress is not None and (step % args.update_every == 0 or step == args.total_timesteps):
+                progress.update(step - progress.n)
+                progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{last_eval:.1f}", refresh=False)
+        run.save_model(agent.state_dict())
+    except FloatingPointError as error:
+        run.close()
+        fail(f"{error}; stopped, what the run wrote so far is in {run.dir}", code=1)
+    except KeyboardInterrupt:
+        run.close()
+        fail(f"interrupted; what the run wrote so far is in {run.dir}", code=130)
+    finally:
+        if progress is not None:
+            progress.close()
+        env.close()
+        eval_env.close()
+    run.close()
+    return run.dir
+
+
+if __name__ == "__main__":
+    args = resolve_args(tyro.cli(Args))
+    validate(args)
+    run_dir = train(args)
+    if not args.quiet:
+        print(f"run written to {run_dir}")
