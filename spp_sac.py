@@ -1,10 +1,11 @@
 """SPP-SAC: State Planning Policy SAC (Algorithm 2 of the SPP-RL paper), in one file.
 
 The actor does not output an action: it samples a plan for the next state z ~ pi(.|s),
-a tanh-squashed Gaussian in a normalised target space u in [-1, 1]. A learned inverse-dynamics control model
-CM(s, z) turns the plan into the action, and a Lagrange multiplier lambda keeps
-the plans reachable, E||s' - z||^2 <= d (eq. 1b). `--vanilla` runs plain SAC with
-the same schedule, buffer, evaluation and logs, so the two compare run for run.
+a tanh-squashed Gaussian in a normalised target space u in [-1, 1]. A learned
+inverse-dynamics control model CM(s, z) turns the plan into the action, and a Lagrange
+multiplier lambda keeps the plans reachable, E||s' - z||^2 <= d (eq. 1b). `--vanilla`
+runs plain SAC with the same schedule, buffer, evaluation and logs, so the two compare
+run for run.
 
     python spp_sac.py --env Ant-v4             # SPP-SAC, Table 6
     python spp_sac.py --env Ant-v4 --vanilla   # SAC, same common hyperparameters
@@ -577,6 +578,8 @@ def evaluate(agent: SPPSAC, env: gym.Env, episodes: int) -> tuple[list[float], O
             obs, reward, terminated, truncated, info = env.step(agent.act(obs))
             total += float(reward)
             done = terminated or truncated
+        if not np.isfinite(total):
+            raise FloatingPointError("non-finite return in evaluation")
         returns.append(total)
         if "success" in info:
             successes.append(float(info["success"]))
@@ -724,7 +727,10 @@ def train(args: Args) -> str:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
                     agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
-                returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)
+                try:
+                    returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)
+                except FloatingPointError as error:
+                    raise FloatingPointError(f"{error} at env step {step}") from None
                 run.eval_row(step, returns, success_rate)
                 last_eval = float(np.mean(returns))
                 run.scalars({"charts/eval_return": last_eval}, step)

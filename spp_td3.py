@@ -552,6 +552,8 @@ def evaluate(agent: SPPTD3, env: gym.Env, episodes: int) -> tuple[list[float], O
             obs, reward, terminated, truncated, info = env.step(agent.act(obs))
             total += float(reward)
             done = terminated or truncated
+        if not np.isfinite(total):
+            raise FloatingPointError("non-finite return in evaluation")
         returns.append(total)
         if "success" in info:
             successes.append(float(info["success"]))
@@ -699,7 +701,10 @@ def train(args: Args) -> str:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
                     agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
-                returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)
+                try:
+                    returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)
+                except FloatingPointError as error:
+                    raise FloatingPointError(f"{error} at env step {step}") from None
                 run.eval_row(step, returns, success_rate)
                 last_eval = float(np.mean(returns))
                 run.scalars({"charts/eval_return": last_eval}, step)

@@ -1,8 +1,10 @@
-"""Learning check: on InvertedPendulum-v4, which TD3 reliably solves within 30k env steps, both SPP-TD3 and
-vanilla TD3 must reach 90% of the maximum return (1000). Selected with `-m learning`; a few minutes on 2 cores.
+"""Learning check: on InvertedPendulum-v4, which TD3 reliably solves within 30k env steps, each script in SPP
+and in vanilla mode must reach 90% of the maximum return (1000) at some evaluation. Selected with
+`-m learning`; about 15 minutes on 2 cores for the three scripts.
 
-The paper's learning rate 1e-4 is too slow for this budget (SPEC.md: neither passes ~100 by 20k steps), so the
-check raises it to 1e-3 and shortens the random phase to 2000 steps; everything else is Table 3.
+The paper's learning rates (TD3 1e-4, DDPG 5e-4) are too slow for this budget (SPEC.md: at 1e-4 neither TD3
+passes ~100 by 20k steps), so the check runs every script at 1e-3 (SAC's Table 6 value) with a random phase of
+2000 steps; everything else is each script's table.
 """
 
 import csv
@@ -19,17 +21,18 @@ FLAGS = ["--env", "InvertedPendulum-v4", "--total-timesteps", "30000", "--random
 
 
 @pytest.mark.learning
-def test_spp_td3_and_td3_reach_90_percent_of_the_maximum_return_within_30k_steps(tmp_path):
-    modes = {"spp_td3": [], "td3": ["--vanilla"]}
-    procs = {name: subprocess.Popen([sys.executable, os.path.join(HERE, "spp_td3.py"), *FLAGS, *extra,
+@pytest.mark.parametrize("script", ["spp_td3.py", "spp_ddpg.py", "spp_sac.py"])
+def test_spp_and_vanilla_reach_90_percent_of_the_maximum_return_within_30k_steps(tmp_path, script):
+    modes = {"spp": [], "vanilla": ["--vanilla"]}
+    procs = {name: subprocess.Popen([sys.executable, os.path.join(HERE, script), *FLAGS, *extra,
                                      "--run-dir", str(tmp_path / name)], stderr=subprocess.PIPE, text=True)
              for name, extra in modes.items()}  # the two runs share the machine's two cores
     best = {}
     for name, proc in procs.items():
-        _, err = proc.communicate(timeout=1800)
+        _, err = proc.communicate(timeout=3000)
         assert proc.returncode == 0, err
         with open(tmp_path / name / "eval.csv") as f:
             returns = [float(row["return_mean"]) for row in csv.DictReader(f)]
-        print(name, "eval returns:", returns)
+        print(script, name, "eval returns:", returns)
         best[name] = max(returns)
     assert all(b >= 0.9 * MAX_RETURN for b in best.values()), best

@@ -4,7 +4,10 @@
 
 Runs `--jobs` trainings at a time (default 2, one per core, one torch thread each), each in its own run
 directory under --out, then prints one row per algorithm and mode: the final evaluation return of every
-seed, their mean and std, and the steps per second the run logged last (charts/SPS, random phase included).
+seed, their mean and std, the best evaluation of every seed, the steps per second of the whole run
+(charts/SPS at the end, random phase and evaluations included), and of its training phase alone (env steps
+over wall time between the first and last charts/SPS point, which come after the random phase;
+evaluations included).
 Extra flags after `--` go to every run.
 """
 
@@ -22,12 +25,15 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ALGORITHMS = {"spp_ddpg.py": ("SPP-DDPG", "DDPG"), "spp_td3.py": ("SPP-TD3", "TD3"), "spp_sac.py": ("SPP-SAC", "SAC")}
 
 
-def last_sps(run_dir: str) -> float:
+def sps(run_dir: str) -> tuple[float, float]:
+    """(steps per second of the whole run, of the training phase) from the charts/SPS events."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     acc = EventAccumulator(run_dir, size_guidance={"scalars": 0})
     acc.Reload()
-    return acc.Scalars("charts/SPS")[-1].value
+    events = acc.Scalars("charts/SPS")
+    first, last = events[0], events[-1]
+    return last.value, (last.step - first.step) / max(last.wall_time - first.wall_time, 1e-9)
 
 
 def run(job):
@@ -42,7 +48,8 @@ def run(job):
         return job, None, f"failed: {result.stderr.strip().splitlines()[-1] if result.stderr.strip() else result.returncode}"
     with open(os.path.join(run_dir, "eval.csv")) as f:
         rows = list(csv.DictReader(f))
-    return job, (float(rows[-1]["return_mean"]), last_sps(run_dir), time.time() - start), None
+    returns = [float(r["return_mean"]) for r in rows]
+    return job, (returns[-1], max(returns), *sps(run_dir), time.time() - start), None
 
 
 def main():
@@ -61,7 +68,8 @@ def main():
         results = list(pool.map(run, jobs))
     print(f"env {args.env}, {args.total_timesteps} env steps, seeds {args.seeds}, {args.jobs} runs at a time, "
           f"extra flags {extra or 'none'}; runs in {args.out}")
-    print(f"{'algorithm':<10} {'final eval return per seed':<34} {'mean':>8} {'std':>7} {'SPS':>6} {'wall s':>7}")
+    print(f"{'algorithm':<10} {'final eval return per seed':<28} {'mean':>8} {'std':>7}  {'best eval per seed':<24} "
+          f"{'SPS':>5} {'train SPS':>9} {'wall s':>6}")
     for script in args.scripts:
         for vanilla in (False, True):
             rows = [(job, res, err) for job, res, err in results if job[0] == script and job[1] == vanilla]
@@ -70,9 +78,11 @@ def main():
             returns = [r[0] for r in ok]
             label = ALGORITHMS[script][1 if vanilla else 0]
             per_seed = " ".join(f"{r:.1f}" for r in returns)
+            best = " ".join(f"{r[1]:.1f}" for r in ok)
             if ok:
-                print(f"{label:<10} {per_seed:<34} {np.mean(returns):>8.1f} {np.std(returns):>7.1f} "
-                      f"{np.mean([r[1] for r in ok]):>6.0f} {np.mean([r[2] for r in ok]):>7.0f}")
+                print(f"{label:<10} {per_seed:<28} {np.mean(returns):>8.1f} {np.std(returns):>7.1f}  {best:<24} "
+                      f"{np.mean([r[2] for r in ok]):>5.0f} {np.mean([r[3] for r in ok]):>9.0f} "
+                      f"{np.mean([r[4] for r in ok]):>6.0f}")
             for err in errors:
                 print(f"{label:<10} {err}")
 
