@@ -40,7 +40,7 @@ class ToyPointEnv(gym.Env):
 
 
 gym.register("ToyPoint-v0", entry_point=ToyPointEnv, max_episode_steps=25)
-gym.register("ToyPointTerminating-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"terminate_at": 0.05})
+gym.register("ToyPointTerminating-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"terminate_at": 1.0})
 gym.register("ToyPointNaN-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"nan_after": 300})
 
 

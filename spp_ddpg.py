@@ -102,8 +102,8 @@ class Args:
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 2: 0.2)"""
     lambda_init: float = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
-    exploration_clip: float = 1.0
-    """clip of the noisy plan u (1.0 keeps it in the target range, as Alg. 3 does; the authors' code: 1.1)"""
+    exploration_clip: float = float("inf")
+    """clip of the noisy plan u (Alg. 1: z_t = pi(s_t) + eps, no clip; the authors' code: 1.1)"""
     normalize_every: Optional[int] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
 
@@ -248,7 +248,11 @@ class QNetwork(nn.Module):
 
 
 class ControlModel(nn.Module):
-    """CM_psi(s, z) = a (Def. 2): (S + K) -> 100 tanh -> 50 tanh -> A tanh, the tanh mapped onto the action bounds."""
+    """CM_psi(s, z) = a (Def. 2): (S + K) -> 100 tanh -> 50 tanh -> A tanh, the tanh mapped onto the action bounds.
+
+    The input is s and the K planned dims of z: 2S (App. D) where the whole observation is planned, less where
+    an env leaves dims out of the plan (SPEC.md: the safety tasks and AntPush).
+    """
 
     def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray):
         super().__init__()
@@ -287,7 +291,7 @@ class ReplayBuffer:
         self.obs, self.next_obs = zeros(obs_dim), zeros(obs_dim)
         self.targets, self.actions = zeros(target_dim), zeros(action_dim)
         self.rewards, self.terminations = zeros(), zeros()
-        self.ptr, self.size = 0, 0
+        self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
 
     @property
     def full(self) -> bool:
@@ -303,6 +307,7 @@ class ReplayBuffer:
         self.terminations[i] = float(terminated)
         self.ptr = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+        self.added += 1
 
     def get(self, idx: torch.Tensor) -> Batch:
         return Batch(self.obs[idx], self.targets[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx],
@@ -413,7 +418,7 @@ class SPPDDPG:
 
     @torch.inference_mode()
     def explore(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Alg. 1: z_t = pi(s_t) + eps, eps ~ N(0, sigma) in u-space, clipped to the target range; a_t = CM(s_t, z_t)."""
+        """Alg. 1: z_t = pi(s_t) + eps, eps ~ N(0, sigma) in u-space (clipped at --exploration-clip); a_t = CM(s_t, z_t)."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
         clip = 1.0 if self.vanilla else self.args.exploration_clip
         u = (self.actor(s) + self.noise_buffer.normal_(0.0, self.args.exploration_noise)).clamp_(-clip, clip)
@@ -647,6 +652,7 @@ def train(args: Args) -> str:
 
     obs, _ = env.reset(seed=args.seed)
     episode_return, episode_length, last_eval = 0.0, 0, float("nan")
+    normalized_at = 0  # buffer.added when the bounds were last computed: a stopped buffer needs no recompute
     try:
         for step in range(1, args.total_timesteps + 1):
             random_phase = step <= args.random_samples
@@ -666,21 +672,24 @@ def train(args: Args) -> str:
             if step == args.random_samples and not args.vanilla:
                 cm_loss = pretrain_cm(agent, buffer, args)
                 agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+                normalized_at = buffer.added
                 run.scalars({"losses/cm_loss": cm_loss.item()}, step)
             if step > args.random_samples:
                 if not args.vanilla and step % args.cm_update_every == 0:
                     run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
                 if step % args.update_every == 0:
-                    stats = {k: v.item() for k, v in update_block(agent, buffer, args).items()}
+                    stats = update_block(agent, buffer, args)
+                    stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
                     if not all(np.isfinite(v) for v in stats.values()):
                         raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
                     if args.vanilla:
                         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
                     stats["charts/SPS"] = step / (time.time() - run.start)
                     run.scalars(stats, step)
-                if not args.vanilla and step % args.normalize_every == 0:
+                if not args.vanilla and step % args.normalize_every == 0 and buffer.added != normalized_at:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
                     agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+                    normalized_at = buffer.added
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 try:
                     returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)

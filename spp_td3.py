@@ -259,7 +259,11 @@ class QNetwork(nn.Module):
 
 
 class ControlModel(nn.Module):
-    """CM_psi(s, z) = a (Def. 2): (S + K) -> 100 tanh -> 50 tanh -> A tanh, the tanh mapped onto the action bounds."""
+    """CM_psi(s, z) = a (Def. 2): (S + K) -> 100 tanh -> 50 tanh -> A tanh, the tanh mapped onto the action bounds.
+
+    The input is s and the K planned dims of z: 2S (App. D) where the whole observation is planned, less where
+    an env leaves dims out of the plan (SPEC.md: the safety tasks and AntPush).
+    """
 
     def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray):
         super().__init__()
@@ -298,7 +302,7 @@ class ReplayBuffer:
         self.obs, self.next_obs = zeros(obs_dim), zeros(obs_dim)
         self.targets, self.actions = zeros(target_dim), zeros(action_dim)
         self.rewards, self.terminations = zeros(), zeros()
-        self.ptr, self.size = 0, 0
+        self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
 
     @property
     def full(self) -> bool:
@@ -314,6 +318,7 @@ class ReplayBuffer:
         self.terminations[i] = float(terminated)
         self.ptr = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+        self.added += 1
 
     def get(self, idx: torch.Tensor) -> Batch:
         return Batch(self.obs[idx], self.targets[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx],
@@ -408,6 +413,7 @@ class SPPTD3:
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
             self.lambda_optimizer = adam([self.lambda_param], args.lambda_learning_rate)
+        self.critic_steps = 0  # for the policy delay
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)
         self.noise_buffer = torch.zeros(plan_dim, device=device)
@@ -514,9 +520,10 @@ class SPPTD3:
 def update_block(agent: SPPTD3, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
     """Alg. 3, "for update steps do": gradient_steps critic steps, the actor, lambda and targets every policy_delay."""
     stats = {}
-    for j, batch in enumerate(buffer.sample(args.gradient_steps * args.batch_size).split(args.batch_size)):
+    for batch in buffer.sample(args.gradient_steps * args.batch_size).split(args.batch_size):
         stats.update(agent.update_critics(batch))
-        if j % args.policy_delay == 0:
+        agent.critic_steps += 1
+        if (agent.critic_steps - 1) % args.policy_delay == 0:  # counted over the run, not the block
             stats.update(agent.update_actor_and_lambda(batch))
             agent.update_targets()
     stats["spp/lambda"] = agent.lam.detach()
@@ -666,6 +673,7 @@ def train(args: Args) -> str:
 
     obs, _ = env.reset(seed=args.seed)
     episode_return, episode_length, last_eval = 0.0, 0, float("nan")
+    normalized_at = 0  # buffer.added when the bounds were last computed: a stopped buffer needs no recompute
     try:
         for step in range(1, args.total_timesteps + 1):
             random_phase = step <= args.random_samples
@@ -685,21 +693,24 @@ def train(args: Args) -> str:
             if step == args.random_samples and not args.vanilla:
                 cm_loss = pretrain_cm(agent, buffer, args)
                 agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+                normalized_at = buffer.added
                 run.scalars({"losses/cm_loss": cm_loss.item()}, step)
             if step > args.random_samples:
                 if not args.vanilla and step % args.cm_update_every == 0:
                     run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
                 if step % args.update_every == 0:
-                    stats = {k: v.item() for k, v in update_block(agent, buffer, args).items()}
+                    stats = update_block(agent, buffer, args)
+                    stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
                     if not all(np.isfinite(v) for v in stats.values()):
                         raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
                     if args.vanilla:
                         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
                     stats["charts/SPS"] = step / (time.time() - run.start)
                     run.scalars(stats, step)
-                if not args.vanilla and step % args.normalize_every == 0:
+                if not args.vanilla and step % args.normalize_every == 0 and buffer.added != normalized_at:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
                     agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+                    normalized_at = buffer.added
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 try:
                     returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)

@@ -174,8 +174,7 @@ def test_env_step_stores_the_real_last_state_and_marks_only_termination(spp, env
     assert torch.equal(buffer.targets[last], final_state[:2])  # random phase: z_t = s_{t+1}
     assert buffer.terminations[last].item() == float(terminal)
     assert buffer.terminations[:last].sum().item() == 0.0
-    if not terminal:
-        assert buffer.size == 25  # the time limit truncated it
+    assert buffer.size == (3 if terminal else 25)  # |x| > 1 after 3 pushes; else the time limit truncates
 
 
 # ----------------------------------------------------------------------------- replay buffer
@@ -189,11 +188,11 @@ def test_buffer_stop_mode_fills_then_reports_full_and_fifo_overwrites_oldest(spp
     assert sorted(buffer.rewards.tolist()) == [2.0, 3.0, 4.0]
 
 
-def test_update_block_samples_only_stored_transitions(spp):
+def test_buffer_samples_only_stored_transitions(spp):
     buffer = spp.ReplayBuffer(1000, 1, 0, 1, "stop", torch.device("cpu"))
     for i in range(10):
-        buffer.add([i], [], [0.0], float(i), [i], False)
-    assert buffer.sample(5000).rewards.max().item() == 9.0
+        buffer.add([i], [], [0.0], float(i + 1), [i], False)  # rewards 1..10; empty slots hold 0
+    assert set(buffer.sample(5000).rewards.tolist()) == {float(r) for r in range(1, 11)}
 
 
 # ----------------------------------------------------------------------------- targets and presets
@@ -348,3 +347,127 @@ def test_sac_soft_target_subtracts_alpha_log_pi():
     torch.manual_seed(5)
     _, log_prob = soft.actor(b.next_obs)
     assert torch.allclose(y_soft, y_hard - 0.99 * 0.2 * log_prob.detach(), atol=1e-5)
+
+
+def test_td3_target_smooths_the_target_plan_clips_it_and_takes_the_smaller_critic():
+    agent, _ = make_agent(spp_td3, make_args(spp_td3, policy_noise=0.0))
+    agent.normalizer.update(torch.randn(500, 2))
+    b = batch_of(spp_td3, 16, 3, 2, 1)
+    with torch.no_grad():
+        a_next = agent.cm(b.next_obs, agent.normalizer.to_state(agent.actor_target(b.next_obs)))
+        q_min = torch.minimum(agent.qf1_target(b.next_obs, a_next), agent.qf2_target(b.next_obs, a_next))
+    assert torch.allclose(agent.td_target(b), b.rewards + 0.99 * q_min)
+    # huge smoothing noise is clipped at +-c, then the plan at +-1: u' = clamp(u_targ +- 0.5, -1, 1)
+    loud, _ = make_agent(spp_td3, make_args(spp_td3, policy_noise=1e6, noise_clip=0.5))
+    loud.normalizer = agent.normalizer
+    for name in ["actor_target", "qf1_target", "qf2_target", "cm"]:
+        getattr(loud, name).load_state_dict(getattr(agent, name).state_dict())
+    seen = []
+    original = loud.to_action
+    loud.to_action = lambda obs, u: seen.append(u.clone()) or original(obs, u)
+    loud.td_target(b)
+    with torch.no_grad():
+        u_targ = agent.actor_target(b.next_obs)
+    up, down = (u_targ + 0.5).clamp(-1, 1), (u_targ - 0.5).clamp(-1, 1)
+    assert torch.all(torch.isclose(seen[0], up) | torch.isclose(seen[0], down))
+
+
+def test_actor_gradient_flows_through_the_control_model_into_q(spp):
+    agent, _ = make_agent(spp, make_args(spp, lambda_init=1e-12))
+    agent.normalizer.update(torch.randn(500, 2))
+    b = batch_of(spp, 64, 3, 2, 1)
+    agent.actor_optimizer.step = lambda: None  # keep theta where the gradient was taken
+    alpha = agent.alpha if spp is spp_sac else None  # the step moves alpha after the actor's gradient
+    torch.manual_seed(0)
+    agent.update_actor_and_lambda(b)
+    got = [p.grad.clone() for p in agent.actor.parameters()]
+    torch.manual_seed(0)
+    if spp is spp_sac:
+        u, log_prob = agent.actor(b.obs)
+        a = agent.cm(b.obs, agent.normalizer.to_state(u))
+        loss = (alpha * log_prob - torch.minimum(agent.qf1(b.obs, a), agent.qf2(b.obs, a))).mean()
+    else:
+        a = agent.cm(b.obs, agent.normalizer.to_state(agent.actor(b.obs)))
+        loss = -(agent.qf1 if spp is spp_td3 else agent.qf)(b.obs, a).mean()
+    expected = torch.autograd.grad(loss, list(agent.actor.parameters()))
+    assert any(g.abs().sum() > 0 for g in expected)
+    for g, e in zip(got, expected):
+        assert torch.allclose(g, e, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["spp_td3", "spp_ddpg"])
+def test_exploration_noise_is_added_in_target_space_and_clipped(name):
+    spp = SCRIPTS[name][0]
+    agent, _ = make_agent(spp, make_args(spp, exploration_noise=1e6, exploration_clip=1.1))
+    agent.normalizer.update(torch.randn(500, 2))
+    for _ in range(5):
+        action, z = agent.explore(np.array([0.1, -0.2, 0.5]))
+        u = (torch.from_numpy(z) - agent.normalizer.mid) / agent.normalizer.half
+        assert torch.allclose(u.abs(), torch.full((2,), 1.1), atol=1e-5)  # every dim pinned at the clip
+        assert np.all(np.abs(action) <= 2.0)
+
+
+def test_td3_table_values():
+    args = spp_td3.resolve_args(spp_td3.Args())
+    assert (args.gamma, args.tau, args.lambda_learning_rate, args.batch_size, args.eval_episodes, args.update_every,
+            args.gradient_steps, args.policy_noise, args.noise_clip, args.consistency_threshold, args.cm_learning_rate,
+            args.cm_batch_size, args.cm_update_every, args.cm_update_epochs, args.cm_update_batches,
+            args.eval_every) == (0.99, 0.005, 1e-4, 100, 10, 50, 50, 0.2, 0.5, 0.2, 1e-3, 128, 500, 1, 200, 5000)
+
+
+@pytest.mark.parametrize("mode", ["stop", "fifo"])
+def test_main_loop_schedule(spp, monkeypatch, tmp_path, mode):
+    """Pre-training, CM updates, update blocks, bound refreshes and evaluations happen at the steps of the schedule."""
+    calls = {"pretrain": [], "cm": [], "update": [], "bounds": [], "eval": []}
+    buffers = []
+    original_buffer = spp.ReplayBuffer
+
+    def recording_buffer(*a, **k):
+        buffers.append(original_buffer(*a, **k))
+        return buffers[-1]
+
+    def record(name, fn):
+        def wrapped(*a, **k):
+            calls[name].append(buffers[0].added)  # transitions stored so far: the env step while collecting
+            return fn(*a, **k)
+        return wrapped
+
+    monkeypatch.setattr(spp, "ReplayBuffer", recording_buffer)
+    for name, attr in [("pretrain", "pretrain_cm"), ("cm", "train_cm"), ("update", "update_block"), ("eval", "evaluate")]:
+        monkeypatch.setattr(spp, attr, record(name, getattr(spp, attr)))
+    monkeypatch.setattr(spp.TargetNormalizer, "update", record("bounds", spp.TargetNormalizer.update))
+    buffer_size = 1200 if mode == "stop" else 400
+    args = make_args(spp, total_timesteps=1200, random_samples=200, eval_every=500, cm_update_every=500,
+                     cm_update_batches=2, batch_size=16, cm_batch_size=16, gradient_steps=2, eval_episodes=1,
+                     buffer_size=buffer_size, buffer_mode=mode, run_dir=str(tmp_path / "run"))
+    spp.train(args)
+    assert calls["pretrain"] == [200]
+    assert calls["cm"] == [500, 1000]
+    assert calls["update"] == list(range(250, 1201, 50))
+    assert calls["bounds"] == [200, 500, 1000]
+    assert calls["eval"] == [500, 1000, 1200]
+    assert buffers[0].size == (1200 if mode == "stop" else 400) and buffers[0].added == 1200
+
+
+def test_a_full_stop_buffer_stops_collecting_but_training_goes_on(spp, monkeypatch, tmp_path):
+    updates, buffers = [], []
+    original_buffer, original_update = spp.ReplayBuffer, spp.update_block
+    monkeypatch.setattr(spp, "ReplayBuffer", lambda *a, **k: buffers.append(original_buffer(*a, **k)) or buffers[-1])
+    monkeypatch.setattr(spp, "update_block", lambda *a: updates.append(buffers[0].added) or original_update(*a))
+    args = make_args(spp, total_timesteps=1000, random_samples=200, eval_every=500, batch_size=16, cm_batch_size=16,
+                     gradient_steps=2, cm_update_batches=2, eval_episodes=1, buffer_size=600, buffer_mode="stop",
+                     run_dir=str(tmp_path / "run"))
+    spp.train(args)
+    assert buffers[0].added == 600  # Alg. 1-3: "if buffer D is not full" gates acting and storing
+    assert len(updates) == (1000 - 200) // 50 and updates[-1] == 600  # the update blocks still run to the end
+
+
+def test_seed_fixes_the_action_space_and_the_evaluation_env(spp):
+    def draw(seed):
+        env, eval_env = gym.make("ToyPoint-v0"), gym.make("ToyPoint-v0")
+        spp.seed_everything(seed, env, eval_env)
+        actions = [env.action_space.sample().item() for _ in range(5)]
+        return actions, eval_env.reset()[0][0], torch.rand(1).item(), np.random.rand()
+
+    assert draw(3) == draw(3)
+    assert all(a != b for a, b in zip(draw(3), draw(4)))
