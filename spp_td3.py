@@ -674,6 +674,7 @@ def train(args: Args) -> str:
     obs, _ = env.reset(seed=args.seed)
     episode_return, episode_length, last_eval = 0.0, 0, float("nan")
     normalized_at = 0  # buffer.added when the bounds were last computed: a stopped buffer needs no recompute
+    stopped = None  # (message, exit code) of a run that cannot go on
     try:
         for step in range(1, args.total_timesteps + 1):
             random_phase = step <= args.random_samples
@@ -726,17 +727,17 @@ def train(args: Args) -> str:
                 progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{last_eval:.1f}", refresh=False)
         run.save_model(agent.state_dict())
     except FloatingPointError as error:
-        run.close()
-        fail(f"{error}; stopped, what the run wrote so far is in {run.dir}", code=1)
+        stopped = (f"{error}; stopped", 1)
     except KeyboardInterrupt:
-        run.close()
-        fail(f"interrupted; what the run wrote so far is in {run.dir}", code=130)
+        stopped = ("interrupted", 130)
     finally:
         if progress is not None:
             progress.close()
         env.close()
         eval_env.close()
-    run.close()
+        run.close()
+    if stopped:
+        fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
     return run.dir
 
 
