@@ -198,7 +198,7 @@ def make_env(env_id: str) -> gym.Env:
     """gym.make with a one-line error for unknown ids and for spaces SPP cannot plan in."""
     try:
         env = gym.make(env_id)
-    except gym.error.Error as error:
+    except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
         close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
         hint = f"; close ids: {', '.join(close)}" if close else ""
         fail(f"cannot make env {env_id!r}: {str(error).splitlines()[0]}{hint}")

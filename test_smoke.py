@@ -123,6 +123,7 @@ def test_another_seed_gives_other_numbers(tmp_path, script):
 BAD_INPUTS = [
     (["--env", "Antt-v4"], "close ids: Ant-v4"),
     (["--env", "CartPole-v1"], "needs a flat Box"),
+    (["--env", "no_such_module:Thing-v0"], "cannot make env 'no_such_module:Thing-v0'"),
     (["--total-timesteps", "-5"], "--total-timesteps must be positive"),
     (["--buffer-size", "100", "--random-samples", "200"], "smaller than the random phase"),
     (["--batch-size", "500", "--random-samples", "200", "--total-timesteps", "1000"], "cannot exceed"),
