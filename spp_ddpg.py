@@ -102,8 +102,8 @@ class Args:
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 2: 0.2)"""
     lambda_init: float = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
-    exploration_clip: float = float("inf")
-    """clip of the noisy plan u (Alg. 1: z_t = pi(s_t) + eps, no clip; the authors' code: 1.1)"""
+    exploration_clip: Optional[float] = None
+    """clip of the noisy plan u; None: no clip, as Alg. 1 has it (z_t = pi(s_t) + eps); the authors' code: 1.1"""
     normalize_every: Optional[int] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
 
@@ -172,7 +172,7 @@ def validate(args: Args) -> None:
             fail(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     if not 0 <= args.gamma <= 1 or not args.tau <= 1:
         fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
-    if not args.exploration_clip >= 1:
+    if args.exploration_clip is not None and not args.exploration_clip >= 1:
         fail(f"--exploration-clip must be >= 1 (1 is the edge of the target range), got {args.exploration_clip}")
     if args.random_samples >= args.total_timesteps:
         fail(f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): the run would never train")
@@ -420,7 +420,7 @@ class SPPDDPG:
     def explore(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Alg. 1: z_t = pi(s_t) + eps, eps ~ N(0, sigma) in u-space (clipped at --exploration-clip); a_t = CM(s_t, z_t)."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
-        clip = 1.0 if self.vanilla else self.args.exploration_clip
+        clip = 1.0 if self.vanilla else self.args.exploration_clip or float("inf")
         u = (self.actor(s) + self.noise_buffer.normal_(0.0, self.args.exploration_noise)).clamp_(-clip, clip)
         action = self.to_action(s, u)
         if self.vanilla:
