@@ -716,11 +716,12 @@ def train(args: Args) -> str:
                     episode_return, episode_length = 0.0, 0
 
             if step == args.random_samples and not args.vanilla:
+                # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
                 cm_loss = pretrain_cm(agent, buffer, args)
                 agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
                 normalized_at = buffer.added
                 run.scalars({"losses/cm_loss": cm_loss.item()}, step)
-            if step > args.random_samples:
+            if step > args.random_samples:  # Alg. 2, second loop: "repeat ... until convergence"
                 if not args.vanilla and step % args.cm_update_every == 0:
                     run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
                 if step % args.update_every == 0:
