@@ -59,11 +59,11 @@ def test_total_mass_is_the_originals(model):
 
 
 def test_torso_is_two_cylinders_joined_by_the_waist(model):
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
     for name, x_range in [("torso_front", (0, 0.2)), ("torso_rear", (-0.2, 0))]:
         g = model.geom(name)
         assert g.type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER and g.size[0] == pytest.approx(0.075)
-        data = mujoco.MjData(model)
-        mujoco.mj_kinematics(model, data)
         centre = data.geom_xpos[g.id] - data.xpos[model.body("robot").id]
         assert centre == pytest.approx([np.mean(x_range), 0, 0], abs=1e-9)
         assert g.size[1] == pytest.approx(0.1)  # half-length
@@ -126,10 +126,9 @@ def test_torso_sensors_read_in_the_body_frame(model):
     data.qpos[3:7] = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]
     data.qvel[:3] = [0, 0.3, 0]  # free-joint linear velocity is in the world frame
     mujoco.mj_forward(model, data)
-    read = lambda name: data.sensor(name).data  # noqa: E731
-    assert read("velocimeter") == pytest.approx([0.3, 0, 0], abs=1e-9)
+    assert data.sensor("velocimeter").data == pytest.approx([0.3, 0, 0], abs=1e-9)
     field = model.opt.magnetic  # world frame
-    assert read("magnetometer") == pytest.approx([field[1], -field[0], field[2]], abs=1e-9)
+    assert data.sensor("magnetometer").data == pytest.approx([field[1], -field[0], field[2]], abs=1e-9)
 
 
 def test_settles_upright_at_spec_height_under_zero_control(model):
@@ -141,9 +140,9 @@ def test_settles_upright_at_spec_height_under_zero_control(model):
     assert np.abs(data.qvel).max() < 0.05
     # It stands on its four feet, knees off the floor, and the accelerometer reads
     # the floor's push against gravity in the (slightly pitched) torso frame.
-    touch = lambda s: np.array([data.sensor(f"touch_ankle_{i}{s}").data[0] for i in range(1, 5)])  # noqa: E731
-    assert (touch("b") > 0).all() and (touch("a") == 0).all()
-    assert touch("b").sum() == pytest.approx(model.body_subtreemass[1] * 9.81, rel=0.05)
+    knees, feet = (np.array([data.sensor(f"touch_ankle_{i}{s}").data[0] for i in range(1, 5)]) for s in "ab")
+    assert (feet > 0).all() and (knees == 0).all()
+    assert feet.sum() == pytest.approx(model.body_subtreemass[1] * 9.81, rel=0.05)
     assert data.sensor("accelerometer").data == pytest.approx(rot.T @ [0, 0, 9.81], abs=0.05)
 
 
