@@ -1,0 +1,122 @@
+"""Safety-gym's Goal0 task (PointGoal-v0, CarGoal-v0, DoggoGoal-v0) and DoggoColumns-v0."""
+
+import mujoco
+import numpy as np
+
+from envs.engine import ROBOT_KEEPOUT, Layout, SafetyEngine
+
+
+class GoalEnv(SafetyEngine):
+    """Reach a goal circle; on reaching it a new goal is drawn and the episode goes on.
+
+    The robot starts in [-0.6, 0.6]^2 with a uniform yaw, the goal (a non-colliding
+    cylinder of radius `goal_size`) in [-1, 1]^2 shrunk by `goal_keepout`, at least
+    0.4 + `goal_keepout` from the robot. The floor is 3.5 x 3.5 without walls; an
+    episode lasts 1000 steps (the registration's TimeLimit) and never terminates.
+
+    ## Observation (sorted by name; `obs_layout` has the exact slices)
+
+    | robot | index: name (dims) |
+    |---|---|
+    | point (28) | 0 accelerometer (3), 3 goal_lidar (16), 19 gyro (3), 22 magnetometer (3), 25 velocimeter (3) |
+    | car (40)   | 0 accelerometer (3), 3 ballangvel_rear (3), 6 ballquat_rear (9, rotation matrix), 15 goal_lidar (16), 31 gyro (3), 34 magnetometer (3), 37 velocimeter (3) |
+    | doggo (72) | 0 accelerometer (3), 3 goal_lidar (16), 19 gyro (3), 22 jointpos_* (12 x (sin, cos)), 46 jointvel_* (12), 58 magnetometer (3), 61 touch_ankle_* (8), 69 velocimeter (3) |
+
+    With `pillars` > 0 (DoggoColumns, 88 dims) a `pillars_lidar` (16) follows the
+    magnetometer. Sensor units are MuJoCo's (m/s^2, rad/s, m/s); a lidar bin reads
+    max(0, 3 - d) / 3 of the nearest point of its kind (see `engine.pseudo_lidar`).
+    `spp_target_dims` leaves out accelerometer, jointvel_* and touch_*.
+
+    ## Reward (clipped to +-`reward_clip`; `info` carries each term)
+
+    | term | value |
+    |---|---|
+    | reward_distance | `reward_distance` * (last xy distance robot-goal - this one) |
+    | reward_goal | `reward_goal` on the step the distance gets <= `goal_size` |
+
+    `info` also has "goal_met" (this step) and "goals_reached" (this episode).
+
+    ## Pillars (DoggoColumns)
+
+    `pillars` colliding cylinders of radius `pillar_size` and height `pillar_height`,
+    seen by `pillars_lidar`, placed with keep-out `pillar_keepout` in
+    [-`pillars_extent`, `pillars_extent`]^2. The paper calls the layout fixed: by
+    default it is drawn once from `pillars_seed` and the robot and goal are placed
+    around it each episode. `randomize_pillars=True` re-draws them every reset after
+    the robot and the goal, as the authors' code did. The sizes are safety-gym's
+    pillar defaults; the extent is wider than the goal's because 10 pillars with
+    keep-out 0.3 do not fit next to the robot and the goal in [-1, 1]^2.
+
+    Args:
+        robot: "point", "car" or "doggo" (the asset `assets/<robot>.xml`).
+        goal_size, goal_keepout: goal radius (m) and placement keep-out (m).
+        reward_distance, reward_goal: coefficients of the two reward terms.
+        pillars, randomize_pillars, pillars_seed, pillar_size, pillar_height,
+            pillar_keepout, pillars_extent: the pillars, as above.
+        **kwargs: `SafetyEngine`'s (reward_clip, frame_skip, render_mode, width, height).
+    """
+
+    def __init__(self, robot="point", goal_size=0.3, goal_keepout=0.305, reward_distance=1.0, reward_goal=1.0,
+                 pillars=0, randomize_pillars=False, pillars_seed=0, pillar_size=0.2, pillar_height=0.5,
+                 pillar_keepout=0.3, pillars_extent=2.0, **kwargs):
+        self.goal_size, self.goal_keepout = goal_size, goal_keepout
+        self.reward_distance_coef, self.reward_goal_coef = reward_distance, reward_goal
+        self.n_pillars, self.randomize_pillars = pillars, randomize_pillars
+        self.pillar_size, self.pillar_height = pillar_size, pillar_height
+        self.pillar_keepout, self.pillars_extent = pillar_keepout, pillars_extent
+        self.lidar_names = ("goal_lidar", "pillars_lidar") if pillars else ("goal_lidar",)
+        self.pillars_xy = np.zeros((0, 2))
+        if pillars and not randomize_pillars:
+            self.pillars_xy = self._draw_pillars(np.random.default_rng(pillars_seed), Layout())
+        super().__init__(robot, **kwargs)
+        self._pillar_bodies = np.array([self.model.body(f"pillar{i}").id for i in range(pillars)], np.intp)
+        self.goal_xy = np.zeros(2)
+
+    def _add_objects(self, spec):
+        self._add_goal(spec, self.goal_size)
+        for i in range(self.n_pillars):
+            self._add_static(spec, f"pillar{i}", mujoco.mjtGeom.mjGEOM_CYLINDER,
+                             [self.pillar_size, self.pillar_height / 2], self.pillar_height / 2,
+                             [0.5, 0.5, 1.0, 1.0], collide=True)
+
+    def _draw_pillars(self, rng, layout):
+        return np.array([layout.place(rng, self.pillar_keepout, self.pillars_extent)
+                         for _ in range(self.n_pillars)]).reshape(-1, 2)
+
+    def _initial_layout(self):
+        layout = Layout()
+        if not self.randomize_pillars:
+            layout.add(self.pillars_xy, self.pillar_keepout)
+        return layout
+
+    def _place_objects(self, layout):
+        self._draw_goal(layout)
+        if self.randomize_pillars:
+            self.pillars_xy = self._draw_pillars(self.np_random, layout)
+        self.model.body_pos[self._pillar_bodies, :2] = self.pillars_xy
+
+    def _start_episode(self):
+        self.last_dist = self._goal_dist()
+
+    def _goal_dist(self):
+        return float(np.linalg.norm(self.robot_xy - self.goal_xy))
+
+    def _lidar_targets(self):
+        return {"goal_lidar": self.goal_xy, "pillars_lidar": self.pillars_xy}
+
+    def _reward(self):
+        dist = self._goal_dist()
+        met = dist <= self.goal_size
+        terms = {"reward_distance": self.reward_distance_coef * (self.last_dist - dist),
+                 "reward_goal": self.reward_goal_coef * float(met)}
+        self.last_dist = dist
+        return terms, bool(met)
+
+    def _on_goal_met(self):
+        # The new goal keeps clear of where the robot is now and of the pillars.
+        layout = Layout()
+        layout.add(self.robot_xy, ROBOT_KEEPOUT)
+        layout.add(self.pillars_xy, self.pillar_keepout)
+        self._draw_goal(layout)
+        mujoco.mj_forward(self.model, self.data)
+        self.last_dist = self._goal_dist()
