@@ -38,6 +38,7 @@ LIDAR_BINS = 16
 LIDAR_MAX_DIST = 3.0
 ROBOT_KEEPOUT = 0.4
 GOAL_HALF_HEIGHT = 0.02
+LAYOUT_TRIES = 100
 # Objects (and the robot) are placed in [-1, 1]^2 shrunk by their keep-out.
 PLACEMENT_EXTENT = 1.0
 # Safety tasks' SPP targets leave these sensors out (SPEC.md, "observations").
@@ -70,6 +71,10 @@ def pseudo_lidar(ego_xy, bins=LIDAR_BINS, max_dist=LIDAR_MAX_DIST):
     return out
 
 
+class PlacementError(RuntimeError):
+    """Rejection sampling found no free position for an object."""
+
+
 class Layout:
     """Objects placed so far in an episode: their xy positions and keep-out radii."""
 
@@ -82,7 +87,7 @@ class Layout:
         self.xy = np.concatenate([self.xy, xy])
         self.keepout = np.concatenate([self.keepout, np.broadcast_to(keepout, len(xy))])
 
-    def sample(self, rng, keepout, extent=PLACEMENT_EXTENT, batch=64, max_batches=200):
+    def sample(self, rng, keepout, extent=PLACEMENT_EXTENT, batch=64, max_batches=50):
         """Draw one position by rejection against the layout (not added: see `place`)."""
         half = extent - keepout
         for _ in range(max_batches):
@@ -93,7 +98,7 @@ class Layout:
             ok = np.all(dist >= self.keepout + keepout, axis=1)
             if ok.any():
                 return cand[np.argmax(ok)]
-        raise RuntimeError(f"no free position with keep-out {keepout} in [-{extent}, {extent}]^2")
+        raise PlacementError(f"no free position with keep-out {keepout} in [-{extent}, {extent}]^2")
 
     def place(self, rng, keepout, extent=PLACEMENT_EXTENT):
         xy = self.sample(rng, keepout, extent)
@@ -280,12 +285,20 @@ class SafetyEngine(MujocoEnv):
     # ---- episode --------------------------------------------------------------------------
     def reset_model(self):
         self.goals_reached = 0
-        layout = self._initial_layout()
-        robot_xy = layout.place(self.np_random, ROBOT_KEEPOUT)
+        for _ in range(LAYOUT_TRIES):
+            layout = self._initial_layout()
+            try:
+                robot_xy = layout.place(self.np_random, ROBOT_KEEPOUT)
+                self._place_objects(layout)
+                break
+            except PlacementError:
+                # A robot spot that leaves no room for the rest: draw the whole layout
+                # again, as the original does.
+                continue
+        else:
+            raise PlacementError(f"no layout found in {LAYOUT_TRIES} tries")
         self.set_robot_pose(robot_xy, self.np_random.uniform(0.0, 2 * np.pi))
-        self._place_objects(layout)
-        mujoco.mj_forward(self.model, self.data)
-        self._start_episode()
+        self._reset_distances()
         return self._get_obs()
 
     def _initial_layout(self):
@@ -295,8 +308,8 @@ class SafetyEngine(MujocoEnv):
     def _place_objects(self, layout):
         """Place the task's objects after the robot, in SPEC.md's order (subclasses)."""
 
-    def _start_episode(self):
-        """Record the distances that reward shaping compares against (subclasses)."""
+    def _reset_distances(self):
+        """Record the distances that reward shaping compares against, at reset and after a goal (subclasses)."""
 
     def _reward(self):
         """Score the step just simulated: (reward terms dict, goal met?) (subclasses)."""

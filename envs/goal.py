@@ -43,9 +43,11 @@ class GoalEnv(SafetyEngine):
     [-`pillars_extent`, `pillars_extent`]^2. The paper calls the layout fixed: by
     default it is drawn once from `pillars_seed` and the robot and goal are placed
     around it each episode. `randomize_pillars=True` re-draws them every reset after
-    the robot and the goal, as the authors' code did. The sizes are safety-gym's
-    pillar defaults; the extent is wider than the goal's because 10 pillars with
-    keep-out 0.3 do not fit next to the robot and the goal in [-1, 1]^2.
+    the robot and the goal, as the authors' code did. Our choice, the spec being
+    silent: radius 0.15, height 0.5, keep-out 0.2, extent 2 (pillars in
+    [-1.8, 1.8]^2, about three of them in the robot's and goal's area). With
+    safety-gym's pillar keep-out 0.3 in that extent a quarter of the fixed layouts
+    left no room for the robot and the goal.
 
     Args:
         robot: "point", "car" or "doggo" (the asset `assets/<robot>.xml`).
@@ -57,8 +59,8 @@ class GoalEnv(SafetyEngine):
     """
 
     def __init__(self, robot="point", goal_size=0.3, goal_keepout=0.305, reward_distance=1.0, reward_goal=1.0,
-                 pillars=0, randomize_pillars=False, pillars_seed=0, pillar_size=0.2, pillar_height=0.5,
-                 pillar_keepout=0.3, pillars_extent=2.0, **kwargs):
+                 pillars=0, randomize_pillars=False, pillars_seed=0, pillar_size=0.15, pillar_height=0.5,
+                 pillar_keepout=0.2, pillars_extent=2.0, **kwargs):
         self.goal_size, self.goal_keepout = goal_size, goal_keepout
         self.reward_distance_coef, self.reward_goal_coef = reward_distance, reward_goal
         self.n_pillars, self.randomize_pillars = pillars, randomize_pillars
@@ -95,7 +97,7 @@ class GoalEnv(SafetyEngine):
             self.pillars_xy = self._draw_pillars(self.np_random, layout)
         self.model.body_pos[self._pillar_bodies, :2] = self.pillars_xy
 
-    def _start_episode(self):
+    def _reset_distances(self):
         self.last_dist = self._goal_dist()
 
     def _goal_dist(self):
@@ -118,5 +120,6 @@ class GoalEnv(SafetyEngine):
         layout.add(self.robot_xy, ROBOT_KEEPOUT)
         layout.add(self.pillars_xy, self.pillar_keepout)
         self._draw_goal(layout)
-        mujoco.mj_forward(self.model, self.data)
+        # Renders read the goal body's xpos; sensors and the robot are untouched.
+        mujoco.mj_kinematics(self.model, self.data)
         self.last_dist = self._goal_dist()
