@@ -18,7 +18,7 @@
   <option timestep="0.02" integrator="RK4"/>
   <visual>
     <global offwidth="480" offheight="480"/>
-    <headlight ambient="0.3 0.3 0.3" diffuse="0.5 0.5 0.5"/>
+    <headlight ambient="0.2 0.2 0.2" diffuse="0.3 0.3 0.3"/>
   </visual>
   <default>
     <joint armature="1" damping="1" limited="true"/>
@@ -35,7 +35,7 @@
     <material name="floor" texture="grid" texrepeat="20 20"/>
   </asset>
   <worldbody>
-    <light directional="true" pos="0 8 60" dir="0 0 -1" diffuse="0.6 0.6 0.6" castshadow="false"/>
+    <light directional="true" pos="0 8 60" dir="0 0 -1" diffuse="0.5 0.5 0.5" castshadow="false"/>
     <!-- Sees the whole maze (x in [-20, 20], y in [-12, 28]) straight from above at the default fovy 45. -->
     <camera name="top" pos="0 8 52" xyaxes="1 0 0 0 1 0"/>
     <geom name="floor" type="plane" pos="0 0 0" size="40 40 40" conaffinity="1" material="floor"/>
