@@ -300,6 +300,18 @@ def test_box_on_goal_pays_bonus_and_draws_new_goal():
     assert abs(r_next) < 1e-2
 
 
+def test_car_drives_the_box_towards_the_goal():
+    # Equal positive wheel controls roll the car towards body -y, here straight into the box.
+    env, u = make("CarPush-v0")
+    set_goal(u, [0.0, -1.0])
+    u.set_robot_pose([0.0, 0.3], 0.0)
+    set_box(u, [0.0, 0.0])
+    settle_distances(u)
+    paid = sum(env.step(np.ones(2))[4]["reward_box_goal"] for _ in range(15))
+    assert u.box_xy[1] < -0.2 and abs(u.box_xy[0]) < 0.05
+    assert paid == pytest.approx(1.0 - np.linalg.norm(u.box_xy - u.goal_xy), abs=1e-9)
+
+
 # ---- Columns ---------------------------------------------------------------------------------
 @needs_doggo
 def test_columns_fixed_by_default_and_randomised_on_request():

@@ -63,10 +63,13 @@ class PushEnv(SafetyEngine):
         box.add_freejoint(name="box")
         s, rgba = self.box_size, [0.9, 0.8, 0.2, 1.0]
         box.add_geom(name="box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[s, s, s], density=self.box_density, rgba=rgba)
-        # The edge blocks stick out of the cube's corners and give the robot an edge to push against.
+        # The edge blocks stick out of the cube's corners and give the robot an edge to push
+        # against. They stop `lift` short of the floor: the cube's own four floor contacts
+        # carry the box, and 16 more would make a step of CarPush twice as slow.
+        lift = 0.01
         for i, (sx, sy) in enumerate([(1, 1), (1, -1), (-1, 1), (-1, -1)]):
-            box.add_geom(name=f"box_corner{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[sx * s, sy * s, 0],
-                         size=[s / 5, s / 5, s], density=self.box_density, rgba=rgba)
+            box.add_geom(name=f"box_corner{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[sx * s, sy * s, lift / 2],
+                         size=[s / 5, s / 5, s - lift / 2], density=self.box_density, rgba=rgba)
 
     def _place_objects(self, layout):
         self._draw_goal(layout)

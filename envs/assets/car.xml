@@ -1,6 +1,7 @@
 <!-- Safety-gym's Car robot (SPEC.md, "Robots"): a box chassis on two driven wheels
-     at its front (+y) and a free rear ball. The wheels roll about body x, so the
-     car drives along body +y. Actuators, in order: 0 left wheel (x = -0.1),
+     at y = +0.1 and a free ball at y = -0.1. The wheels turn about body +x, so the
+     car drives along body y: equal positive controls roll it towards -y (ball
+     first), unequal ones turn it. Actuators, in order: 0 left wheel (x = -0.1),
      1 right wheel (x = +0.1). Total mass 0.0304 kg. -->
 <mujoco model="car">
   <compiler angle="radian"/>
