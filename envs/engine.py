@@ -263,7 +263,7 @@ class SafetyEngine(MujocoEnv):
         return qmap
 
     def set_robot_pose(self, xy, yaw):
-        """Put the robot at floor position xy with heading yaw (radians), at rest; forward kinematics run."""
+        """Put the robot at floor position xy with heading yaw (radians); zeroes every velocity, runs mj_forward."""
         q = self.data.qpos
         if "free" in self._robot_qpos:
             a = self._robot_qpos["free"]
