@@ -150,7 +150,8 @@ class SafetyEngine(MujocoEnv):
 
     @staticmethod
     def _add_camera(spec):
-        spec.worldbody.add_light(name="arena", pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+        spec.worldbody.add_light(name="arena", pos=[0, 0, 4], dir=[0, 0, -1],
+                                 type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
         # Tilted 45 degrees about x, it looks from the -y side down onto the origin and
         # keeps in view the whole area where objects live ([-2, 2]^2 at most).
         spec.worldbody.add_camera(name="arena", pos=[0, -3.6, 3.6], fovy=60,
