@@ -25,7 +25,7 @@ class AntPushEnv(MujocoEnv, utils.EzPickle):
 
         1 1 1 1 1
         1 0 r 1 1        r: start (0, 0)
-        1 0 B 0 1        B: block at (0, 8), free to slide in x and y
+        1 0 B 0 1        B: block at (0, 8), half-size 3.96, free to slide in x and y
         1 1 0 1 1        goal (0, 19) lies in the cell below B
         1 1 1 1 1
 

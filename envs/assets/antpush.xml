@@ -9,8 +9,8 @@
       1 1 0 1 1        row 3, y = 16
       1 1 1 1 1        row 4, y = 24
 
-  Walls are boxes of half-size (4, 4, 2); B is a box of the same size on two
-  unlimited slide joints. Ant: timestep 0.02, RK4, 8 motors of gear 1 and
+  Walls are boxes of half-size (4, 4, 2); B is a box of half-size (3.96, 3.96, 2)
+  on two unlimited slide joints. Ant: timestep 0.02, RK4, 8 motors of gear 1 and
   ctrlrange +-30. The goal (0, 19) is a marker only: it has no geom that collides.
 -->
 <mujoco model="antpush">
@@ -113,13 +113,16 @@
       </body>
     </body>
 
-    <!-- B of the map. Its two dofs follow the ant's in qpos/qvel and are not observed. -->
+    <!-- B of the map. Its two dofs follow the ant's in qpos/qvel and are not observed.
+         Half-size 3.96 (HIRO's 0.99 shrink of its falling blocks), not 4: flush with the
+         walls, the corner contacts (within the 0.02 of both margins) nudge B back by 0.02,
+         then catch it with normals along x, and a push into the free cell (2, 3) jams. -->
     <body name="block" pos="0 8 2">
       <joint name="block_x" type="slide" axis="1 0 0" pos="0 0 0" armature="0" damping="0"
              limited="false" margin="0.01"/>
       <joint name="block_y" type="slide" axis="0 1 0" pos="0 0 0" armature="0" damping="0"
              limited="false" margin="0.01"/>
-      <geom name="block_geom" type="box" size="4 4 2" mass="0.0002" conaffinity="1" contype="1"
+      <geom name="block_geom" type="box" size="3.96 3.96 2" mass="0.0002" conaffinity="1" contype="1"
             rgba="0.9 0.1 0.1 1"/>
     </body>
   </worldbody>
