@@ -40,25 +40,27 @@
     <camera name="top" pos="0 8 52" xyaxes="1 0 0 0 1 0"/>
     <geom name="floor" type="plane" pos="0 0 0" size="40 40 40" conaffinity="1" material="floor"/>
 
-    <geom name="wall_0_0" class="wall" pos="-16 -8 2"/>
-    <geom name="wall_0_1" class="wall" pos="-8 -8 2"/>
-    <geom name="wall_0_2" class="wall" pos="0 -8 2"/>
-    <geom name="wall_0_3" class="wall" pos="8 -8 2"/>
-    <geom name="wall_0_4" class="wall" pos="16 -8 2"/>
-    <geom name="wall_1_0" class="wall" pos="-16 0 2"/>
-    <geom name="wall_1_3" class="wall" pos="8 0 2"/>
-    <geom name="wall_1_4" class="wall" pos="16 0 2"/>
-    <geom name="wall_2_0" class="wall" pos="-16 8 2"/>
-    <geom name="wall_2_4" class="wall" pos="16 8 2"/>
-    <geom name="wall_3_0" class="wall" pos="-16 16 2"/>
-    <geom name="wall_3_1" class="wall" pos="-8 16 2"/>
-    <geom name="wall_3_3" class="wall" pos="8 16 2"/>
-    <geom name="wall_3_4" class="wall" pos="16 16 2"/>
-    <geom name="wall_4_0" class="wall" pos="-16 24 2"/>
-    <geom name="wall_4_1" class="wall" pos="-8 24 2"/>
-    <geom name="wall_4_2" class="wall" pos="0 24 2"/>
-    <geom name="wall_4_3" class="wall" pos="8 24 2"/>
-    <geom name="wall_4_4" class="wall" pos="16 24 2"/>
+    <!-- One static body a wall: the broadphase then prunes walls far from the ant by their
+         own bounding boxes, where geoms of the world body would all be tested pairwise. -->
+    <body name="wall_0_0" pos="-16 -8 2"><geom name="wall_0_0" class="wall"/></body>
+    <body name="wall_0_1" pos="-8 -8 2"><geom name="wall_0_1" class="wall"/></body>
+    <body name="wall_0_2" pos="0 -8 2"><geom name="wall_0_2" class="wall"/></body>
+    <body name="wall_0_3" pos="8 -8 2"><geom name="wall_0_3" class="wall"/></body>
+    <body name="wall_0_4" pos="16 -8 2"><geom name="wall_0_4" class="wall"/></body>
+    <body name="wall_1_0" pos="-16 0 2"><geom name="wall_1_0" class="wall"/></body>
+    <body name="wall_1_3" pos="8 0 2"><geom name="wall_1_3" class="wall"/></body>
+    <body name="wall_1_4" pos="16 0 2"><geom name="wall_1_4" class="wall"/></body>
+    <body name="wall_2_0" pos="-16 8 2"><geom name="wall_2_0" class="wall"/></body>
+    <body name="wall_2_4" pos="16 8 2"><geom name="wall_2_4" class="wall"/></body>
+    <body name="wall_3_0" pos="-16 16 2"><geom name="wall_3_0" class="wall"/></body>
+    <body name="wall_3_1" pos="-8 16 2"><geom name="wall_3_1" class="wall"/></body>
+    <body name="wall_3_3" pos="8 16 2"><geom name="wall_3_3" class="wall"/></body>
+    <body name="wall_3_4" pos="16 16 2"><geom name="wall_3_4" class="wall"/></body>
+    <body name="wall_4_0" pos="-16 24 2"><geom name="wall_4_0" class="wall"/></body>
+    <body name="wall_4_1" pos="-8 24 2"><geom name="wall_4_1" class="wall"/></body>
+    <body name="wall_4_2" pos="0 24 2"><geom name="wall_4_2" class="wall"/></body>
+    <body name="wall_4_3" pos="8 24 2"><geom name="wall_4_3" class="wall"/></body>
+    <body name="wall_4_4" pos="16 24 2"><geom name="wall_4_4" class="wall"/></body>
 
     <site name="goal" type="cylinder" pos="0 19 0.02" size="5 0.02" rgba="0.2 0.8 0.2 0.3"/>
 
