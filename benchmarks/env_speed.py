@@ -49,21 +49,22 @@ def physics_steps(env: gym.Env) -> int | None:
     return None
 
 
+def play(env: gym.Env, actions: np.ndarray) -> None:
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+
+
 def steps_per_second(env: gym.Env, steps: int, warmup: int, repeats: int, seed: int) -> float:
     env.action_space.seed(seed)
     actions = np.stack([env.action_space.sample() for _ in range(warmup + steps)])
     best = 0.0
     for _ in range(repeats):
         env.reset(seed=seed)
-        for action in actions[:warmup]:
-            _, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
-                env.reset()
+        play(env, actions[:warmup])
         start = time.perf_counter()
-        for action in actions[warmup:]:
-            _, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
-                env.reset()
+        play(env, actions[warmup:])
         best = max(best, steps / (time.perf_counter() - start))
     return best
 
