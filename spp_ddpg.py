@@ -267,7 +267,6 @@ class ControlModel(nn.Module):
 # ----------------------------------------------------------------------------- replay buffer
 class Batch(NamedTuple):
     obs: torch.Tensor  # s_t
-    targets: torch.Tensor  # z_t, raw target state (SPP only)
     actions: torch.Tensor  # a_t, the executed action
     rewards: torch.Tensor  # r_{t+1}
     next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
@@ -278,40 +277,43 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Preallocated D of (s_t, z_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device.
+    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated), one row per transition, on the run's device.
 
-    mode "stop": once full, collection stops (Alg. 1, "if buffer D is not full"); "fifo": a ring (as Table 5 for TD3).
+    Alg. 1 also stores the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
+    CM and eq. 1b take s_{t+1}), so it is left out. A transition is one row of one tensor: a step writes
+    one row (through a host staging row) and a minibatch is one gather, its fields views of the rows.
+    mode "stop": once full, collection stops (Alg. 1, "if buffer D is not full"); "fifo": a ring (Table 5).
     """
 
-    def __init__(self, capacity: int, obs_dim: int, target_dim: int, action_dim: int, mode: str, device: torch.device):
-        def zeros(*shape):
-            return torch.zeros((capacity, *shape), dtype=torch.float32, device=device)
-
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
+        widths = [obs_dim, action_dim, 1, obs_dim, 1]  # the fields of Batch, in order
         self.capacity, self.mode, self.device = capacity, mode, device
-        self.obs, self.next_obs = zeros(obs_dim), zeros(obs_dim)
-        self.targets, self.actions = zeros(target_dim), zeros(action_dim)
-        self.rewards, self.terminations = zeros(), zeros()
+        self.rows = torch.zeros((capacity, sum(widths)), dtype=torch.float32, device=device)
+        self.staging = torch.zeros(sum(widths), dtype=torch.float32)
+        ends = np.cumsum(widths).tolist()
+        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
+        self.staged = [self.staging.numpy()[field] for field in self.fields]  # numpy views: writing them allocates nothing
+        self.obs, self.actions, self.rewards, self.next_obs, self.terminations = self.columns(self.rows)
         self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
+
+    def columns(self, rows: torch.Tensor) -> Batch:
+        obs, actions, rewards, next_obs, terminations = (rows[:, field] for field in self.fields)
+        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
 
     @property
     def full(self) -> bool:
         return self.mode == "stop" and self.size == self.capacity
 
-    def add(self, obs, target, action, reward: float, next_obs, terminated: bool) -> None:
-        i = self.ptr
-        self.obs[i] = torch.as_tensor(obs)
-        self.targets[i] = torch.as_tensor(target)
-        self.actions[i] = torch.as_tensor(action)
-        self.rewards[i] = reward
-        self.next_obs[i] = torch.as_tensor(next_obs)
-        self.terminations[i] = float(terminated)
-        self.ptr = (i + 1) % self.capacity
+    def add(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
+        for view, value in zip(self.staged, (obs, action, reward, next_obs, float(terminated))):
+            view[:] = value
+        self.rows[self.ptr].copy_(self.staging)
+        self.ptr = (self.ptr + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.added += 1
 
     def get(self, idx: torch.Tensor) -> Batch:
-        return Batch(self.obs[idx], self.targets[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx],
-                     self.terminations[idx])
+        return self.columns(self.rows[idx])
 
     def sample(self, n: int) -> Batch:
         """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
@@ -381,17 +383,15 @@ class SPPDDPG:
         def adam(params, lr):
             return torch.optim.Adam(params, lr=lr, fused=True)
 
-        self.actor = Actor(obs_dim, plan_dim).to(device)
-        self.qf = QNetwork(obs_dim, action_dim).to(device)
-        self.actor_target = Actor(obs_dim, plan_dim).to(device)
-        self.qf_target = QNetwork(obs_dim, action_dim).to(device)
+        self.actor, self.actor_target = Actor(obs_dim, plan_dim).to(device), Actor(obs_dim, plan_dim).to(device)
+        self.qf, self.qf_target = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
         for target, online in [(self.actor_target, self.actor), (self.qf_target, self.qf)]:
             target.load_state_dict(online.state_dict())
         self.online_params = [*self.actor.parameters(), *self.qf.parameters()]
         self.target_params = [*self.actor_target.parameters(), *self.qf_target.parameters()]
-        self.actor_optimizer = adam(self.actor.parameters(), args.learning_rate)
         self.q_optimizer = adam(self.qf.parameters(), args.learning_rate)
         self.actor_params = list(self.actor.parameters())
+        actor_groups = [{"params": self.actor_params, "lr": args.learning_rate}]
 
         self.cm = self.normalizer = self.lambda_param = None
         if not self.vanilla:
@@ -401,7 +401,10 @@ class SPPDDPG:
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
-            self.lambda_optimizer = adam([self.lambda_param], args.lambda_learning_rate)
+            actor_groups.append({"params": [self.lambda_param], "lr": args.lambda_learning_rate})
+        # theta and p step in one Adam call, one group per learning rate: see update_actor_and_lambda
+        self.actor_optimizer = adam(actor_groups, args.learning_rate)
+        self.actor_and_lambda_params = [p for group in actor_groups for p in group["params"]]
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)
         self.noise_buffer = torch.zeros(plan_dim, device=device)
@@ -417,16 +420,12 @@ class SPPDDPG:
         return self.cm(obs, self.normalizer.to_state(u))
 
     @torch.inference_mode()
-    def explore(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def explore(self, obs: np.ndarray) -> np.ndarray:
         """Alg. 1: z_t = pi(s_t) + eps, eps ~ N(0, sigma) in u-space (clipped at --exploration-clip); a_t = CM(s_t, z_t)."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
         clip = 1.0 if self.vanilla else self.args.exploration_clip or float("inf")
         u = (self.actor(s) + self.noise_buffer.normal_(0.0, self.args.exploration_noise)).clamp_(-clip, clip)
-        action = self.to_action(s, u)
-        if self.vanilla:
-            return action.cpu().numpy(), np.zeros(0, dtype=np.float32)
-        both = torch.cat([action, self.normalizer.to_state(u)]).cpu().numpy()  # one device-to-host copy
-        return both[: action.shape[0]], both[action.shape[0]:]
+        return self.to_action(s, u).cpu().numpy()
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -456,22 +455,20 @@ class SPPDDPG:
         u = self.actor(b.obs)
         q = self.qf(b.obs, self.to_action(b.obs, u))
         if self.vanilla:
-            actor_loss, dist = -q.mean(), self.zero
+            actor_loss, dist, lambda_loss = -q.mean(), self.zero, self.zero
         else:
             # eq. (1b): the consistency distance of the plan to the state actually reached
             dist = self.normalizer.consistency_distance(u, b.next_obs.index_select(1, self.target_index))
             # Alg. 1: theta += l_theta * grad[(1/|B|) sum Q(s_t, CM(s_t, pi(s_t))) - lambda (dist - d)]  (eq. 6)
             actor_loss = -q.mean() + self.lam.detach() * (dist - args.consistency_threshold)
-        self.actor_optimizer.zero_grad()
-        # Only theta moves: the gradient flows through Q and the CM, but their parameters stay frozen here.
-        actor_loss.backward(inputs=self.actor_params)
-        self.actor_optimizer.step()
-        if not self.vanilla:
             # Alg. 1: lambda += l_lambda * (dist - d): dual ascent, lambda grows while the constraint (1b) is violated
             lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold)
-            self.lambda_optimizer.zero_grad()
-            lambda_loss.backward()
-            self.lambda_optimizer.step()
+        self.actor_optimizer.zero_grad()
+        # One backward and one Adam call move theta and p, each on its own loss: the actor's loss sees lambda
+        # detached, lambda's loss sees dist detached. The gradient flows through Q and the CM, whose
+        # parameters stay frozen here (they are not among the inputs).
+        (actor_loss + lambda_loss).backward(inputs=self.actor_and_lambda_params)
+        self.actor_optimizer.step()
         return {"losses/actor_loss": actor_loss.detach(), "spp/consistency_distance": dist.detach()}
 
     @torch.no_grad()
@@ -605,9 +602,9 @@ class RunLog:
 
 
 # ----------------------------------------------------------------------------- main loop (Alg. 1)
-def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, target: Optional[np.ndarray],
-             stored_dims: np.ndarray, step: int) -> tuple[np.ndarray, float, bool]:
-    """Act once and store (s_t, z_t, a_t, s_{t+1}, r_{t+1}) in D (Alg. 1); target None means z_t = s_{t+1}.
+def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray,
+             step: int) -> tuple[np.ndarray, float, bool]:
+    """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D (Alg. 1).
 
     gymnasium 1.x: the stored s_{t+1} is the real last state even when the episode was truncated, and
     only termination (not truncation) marks it terminal, so the critic still bootstraps at a time limit.
@@ -615,9 +612,7 @@ def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.nda
     next_obs, reward, terminated, truncated, _ = env.step(action)
     if not (np.isfinite(next_obs).all() and np.isfinite(reward)):
         raise FloatingPointError(f"non-finite observation or reward from the env at env step {step}")
-    if target is None:
-        target = next_obs[stored_dims]  # Alg. 1: "use next-state as the initial actor actions"
-    buffer.add(obs, target, action, float(reward), next_obs, terminated)
+    buffer.add(obs, action, float(reward), next_obs, terminated)
     if terminated or truncated:
         next_obs, _ = env.reset()
     return next_obs, float(reward), terminated or truncated
@@ -641,9 +636,7 @@ def train(args: Args) -> str:
     seed_everything(args.seed, env, eval_env)
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     agent = SPPDDPG(args, obs_dim, env.action_space, target_dims, device)
-    buffer = ReplayBuffer(args.buffer_size, obs_dim, 0 if args.vanilla else len(target_dims), action_dim,
-                          args.buffer_mode, device)
-    stored_dims = np.array([] if args.vanilla else target_dims, dtype=int)  # vanilla DDPG plans no targets
+    buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
     progress = None
     if not args.quiet:
         from tqdm import tqdm
@@ -658,12 +651,9 @@ def train(args: Args) -> str:
         for step in range(1, args.total_timesteps + 1):
             random_phase = step <= args.random_samples
             if random_phase or not buffer.full:
-                if random_phase:
-                    # Alg. 1, first loop: "Sample random action a ~ U"; z_t = s_{t+1} below
-                    action, target = env.action_space.sample(), None
-                else:
-                    action, target = agent.explore(obs)
-                obs, reward, done = env_step(env, buffer, obs, action, target, stored_dims, step)
+                # Alg. 1, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
+                action = env.action_space.sample() if random_phase else agent.explore(obs)
+                obs, reward, done = env_step(env, buffer, obs, action, step)
                 episode_return += reward
                 episode_length += 1
                 if done:

@@ -258,15 +258,30 @@ class Actor(nn.Module):
         return torch.tanh(x), log_prob
 
 
-class QNetwork(nn.Module):
-    """Q_phi(s, a): (S + A) -> 256 ReLU -> 256 ReLU -> 1, on the executed env action (eq. 3)."""
+class TwinQNetwork(nn.Module):
+    """Q_phi1(s, a), Q_phi2(s, a): each (S + A) -> 256 ReLU -> 256 ReLU -> 1, on the executed env action (eq. 3).
 
-    def __init__(self, obs_dim: int, action_dim: int):
+    The twins are one batched network: a layer holds both critics' weights as one (2, in, out) tensor, so it
+    costs one batched matmul instead of two. Each critic starts as nn.Linear layers would, U(+-1/sqrt(fan_in)).
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (256, 256), critics: int = 2):
         super().__init__()
-        self.net = mlp(obs_dim + action_dim, 1, (256, 256), nn.ReLU)
+        sizes = [obs_dim + action_dim, *hidden, 1]
+        self.weights, self.biases = nn.ParameterList(), nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+            bound = 1 / math.sqrt(fan_in)
+            self.weights.append(nn.Parameter(torch.empty(critics, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(critics, 1, fan_out).uniform_(-bound, bound)))
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, action], -1)).squeeze(-1)
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, critics: slice = slice(None)) -> torch.Tensor:
+        """(critics, B): every selected critic's Q of every (s, a) of the batch."""
+        x = torch.cat([obs, action], -1).expand(len(self.weights[0][critics]), -1, -1)
+        for layer, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b[critics], x, w[critics])
+            if layer < len(self.weights) - 1:
+                x = F.relu(x)
+        return x.squeeze(-1)
 
 
 class ControlModel(nn.Module):
@@ -289,7 +304,6 @@ class ControlModel(nn.Module):
 # ----------------------------------------------------------------------------- replay buffer
 class Batch(NamedTuple):
     obs: torch.Tensor  # s_t
-    targets: torch.Tensor  # z_t, raw target state (SPP only)
     actions: torch.Tensor  # a_t, the executed action
     rewards: torch.Tensor  # r_{t+1}
     next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
@@ -300,40 +314,43 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Preallocated D of (s_t, z_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device.
+    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated), one row per transition, on the run's device.
 
-    mode "stop": once full, collection stops (Alg. 2, "if buffer D is not full"); "fifo": a ring (as Table 5 for TD3).
+    Alg. 2 also stores the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
+    CM and eq. 1b take s_{t+1}), so it is left out. A transition is one row of one tensor: a step writes
+    one row (through a host staging row) and a minibatch is one gather, its fields views of the rows.
+    mode "stop": once full, collection stops (Alg. 2, "if buffer D is not full"); "fifo": a ring (Table 5).
     """
 
-    def __init__(self, capacity: int, obs_dim: int, target_dim: int, action_dim: int, mode: str, device: torch.device):
-        def zeros(*shape):
-            return torch.zeros((capacity, *shape), dtype=torch.float32, device=device)
-
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
+        widths = [obs_dim, action_dim, 1, obs_dim, 1]  # the fields of Batch, in order
         self.capacity, self.mode, self.device = capacity, mode, device
-        self.obs, self.next_obs = zeros(obs_dim), zeros(obs_dim)
-        self.targets, self.actions = zeros(target_dim), zeros(action_dim)
-        self.rewards, self.terminations = zeros(), zeros()
+        self.rows = torch.zeros((capacity, sum(widths)), dtype=torch.float32, device=device)
+        self.staging = torch.zeros(sum(widths), dtype=torch.float32)
+        ends = np.cumsum(widths).tolist()
+        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
+        self.staged = [self.staging.numpy()[field] for field in self.fields]  # numpy views: writing them allocates nothing
+        self.obs, self.actions, self.rewards, self.next_obs, self.terminations = self.columns(self.rows)
         self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
+
+    def columns(self, rows: torch.Tensor) -> Batch:
+        obs, actions, rewards, next_obs, terminations = (rows[:, field] for field in self.fields)
+        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
 
     @property
     def full(self) -> bool:
         return self.mode == "stop" and self.size == self.capacity
 
-    def add(self, obs, target, action, reward: float, next_obs, terminated: bool) -> None:
-        i = self.ptr
-        self.obs[i] = torch.as_tensor(obs)
-        self.targets[i] = torch.as_tensor(target)
-        self.actions[i] = torch.as_tensor(action)
-        self.rewards[i] = reward
-        self.next_obs[i] = torch.as_tensor(next_obs)
-        self.terminations[i] = float(terminated)
-        self.ptr = (i + 1) % self.capacity
+    def add(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
+        for view, value in zip(self.staged, (obs, action, reward, next_obs, float(terminated))):
+            view[:] = value
+        self.rows[self.ptr].copy_(self.staging)
+        self.ptr = (self.ptr + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.added += 1
 
     def get(self, idx: torch.Tensor) -> Batch:
-        return Batch(self.obs[idx], self.targets[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx],
-                     self.terminations[idx])
+        return self.columns(self.rows[idx])
 
     def sample(self, n: int) -> Batch:
         """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
@@ -404,20 +421,17 @@ class SPPSAC:
             return torch.optim.Adam(params, lr=lr, fused=True)
 
         self.actor = Actor(obs_dim, plan_dim).to(device)
-        self.qf1, self.qf2 = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
-        self.qf1_target, self.qf2_target = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
-        for target, online in [(self.qf1_target, self.qf1), (self.qf2_target, self.qf2)]:
-            target.load_state_dict(online.state_dict())
-        self.online_params = [*self.qf1.parameters(), *self.qf2.parameters()]
-        self.target_params = [*self.qf1_target.parameters(), *self.qf2_target.parameters()]
-        self.actor_optimizer = adam(self.actor.parameters(), args.learning_rate)
-        self.q_optimizer = adam([*self.qf1.parameters(), *self.qf2.parameters()], args.critic_learning_rate)
+        self.qf, self.qf_target = TwinQNetwork(obs_dim, action_dim).to(device), TwinQNetwork(obs_dim, action_dim).to(device)
+        self.qf_target.load_state_dict(self.qf.state_dict())
+        self.online_params, self.target_params = list(self.qf.parameters()), list(self.qf_target.parameters())
+        self.q_optimizer = adam(self.qf.parameters(), args.critic_learning_rate)
         self.actor_params = list(self.actor.parameters())
+        actor_groups = [{"params": self.actor_params, "lr": args.learning_rate}]
         # SAC's temperature: log alpha tuned so the policy's entropy tracks target_entropy (-dim(A) by default)
         self.target_entropy = -float(action_dim) if args.target_entropy is None else args.target_entropy
         self.log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=args.autotune)
         if args.autotune:
-            self.alpha_optimizer = adam([self.log_alpha], args.alpha_learning_rate)
+            actor_groups.append({"params": [self.log_alpha], "lr": args.alpha_learning_rate})
 
         self.cm = self.normalizer = self.lambda_param = None
         if not self.vanilla:
@@ -427,7 +441,10 @@ class SPPSAC:
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
-            self.lambda_optimizer = adam([self.lambda_param], args.lambda_learning_rate)
+            actor_groups.append({"params": [self.lambda_param], "lr": args.lambda_learning_rate})
+        # theta, alpha and p step in one Adam call, one group per learning rate: see update_actor_and_lambda
+        self.actor_optimizer = adam(actor_groups, args.learning_rate)
+        self.actor_and_lambda_params = [p for group in actor_groups for p in group["params"]]
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)
 
@@ -446,15 +463,10 @@ class SPPSAC:
         return self.cm(obs, self.normalizer.to_state(u))
 
     @torch.inference_mode()
-    def explore(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def explore(self, obs: np.ndarray) -> np.ndarray:
         """Alg. 2: "Sample actor prediction z_t ~ pi(s_t)"; a_t = CM(s_t, z_t)."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
-        u, _ = self.actor(s)
-        action = self.to_action(s, u)
-        if self.vanilla:
-            return action.cpu().numpy(), np.zeros(0, dtype=np.float32)
-        both = torch.cat([action, self.normalizer.to_state(u)]).cpu().numpy()  # one device-to-host copy
-        return both[: action.shape[0]], both[action.shape[0]:]
+        return self.to_action(s, self.actor(s)[0]).cpu().numpy()
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -469,7 +481,7 @@ class SPPSAC:
         a_next = self.to_action(b.next_obs, u_next)
         # Alg. 2: y = r_t + gamma * min_i Q_targ,i(s_{t+1}, a^_{t+1}), with SAC's entropy term - alpha log pi(z^|s');
         # a terminal s_{t+1} has no future, a truncated one has
-        q_next = torch.minimum(self.qf1_target(b.next_obs, a_next), self.qf2_target(b.next_obs, a_next))
+        q_next = self.qf_target(b.next_obs, a_next).min(0).values
         if self.args.soft_target:
             q_next = q_next - self.alpha * log_prob_next
         return b.rewards + self.args.gamma * (1.0 - b.terminations) * q_next
@@ -477,7 +489,7 @@ class SPPSAC:
     def update_critics(self, b: Batch) -> dict[str, torch.Tensor]:
         y = self.td_target(b)
         # Alg. 2: phi_i = phi_i - l_phi * grad (1/|B|) sum (y - Q_phi_i(s_t, a_t))^2, on the executed actions (eq. 3)
-        q1, q2 = self.qf1(b.obs, b.actions), self.qf2(b.obs, b.actions)
+        q1, q2 = self.qf(b.obs, b.actions)
         qf1_loss, qf2_loss = F.mse_loss(q1, y), F.mse_loss(q2, y)
         self.q_optimizer.zero_grad()
         (qf1_loss + qf2_loss).backward()
@@ -490,31 +502,27 @@ class SPPSAC:
         # Alg. 2: z~_theta(s_t) ~ pi(z_t|s_t), differentiable in theta
         u, log_prob = self.actor(b.obs)
         a = self.to_action(b.obs, u)
-        q = torch.minimum(self.qf1(b.obs, a), self.qf2(b.obs, a))
+        q = self.qf(b.obs, a).min(0).values
         # Alg. 2: theta += l_theta * grad (1/|B|) sum (min_i Q_phi_i(s_t, a~) - alpha log pi(z~|s_t))
         actor_loss = (self.alpha * log_prob - q).mean()
-        dist = self.zero
+        dist, lambda_loss, alpha_loss = self.zero, self.zero, self.zero
         if not self.vanilla:
             # eq. (1b) on the sampled plan; Alg. 2: theta -= l_theta lambda / |B| * grad sum ||s_{t+1} - z~||^2  (eq. 6)
             dist = self.normalizer.consistency_distance(u, b.next_obs.index_select(1, self.target_index))
             actor_loss = actor_loss + self.lam.detach() * (dist - args.consistency_threshold)
-        self.actor_optimizer.zero_grad()
-        # Only theta moves: the gradient flows through Q and the CM, but their parameters stay frozen here.
-        actor_loss.backward(inputs=self.actor_params)
-        self.actor_optimizer.step()
-        if not self.vanilla:
             # Alg. 2: lambda += l_lambda * (dist - d): dual ascent, lambda grows while the constraint (1b) is violated
             lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold)
-            self.lambda_optimizer.zero_grad()
-            lambda_loss.backward()
-            self.lambda_optimizer.step()
-        stats = {"losses/actor_loss": actor_loss.detach(), "spp/consistency_distance": dist.detach()}
         if args.autotune:
             # SAC's temperature step: alpha falls while the entropy -log pi exceeds the target, rises below it
             alpha_loss = -(self.log_alpha.exp() * (log_prob.detach() + self.target_entropy)).mean()
-            self.alpha_optimizer.zero_grad()
-            alpha_loss.backward()
-            self.alpha_optimizer.step()
+        self.actor_optimizer.zero_grad()
+        # One backward and one Adam call move theta, alpha and p, each on its own loss: the actor's loss sees
+        # alpha and lambda detached, theirs see log pi and dist detached. The gradient flows through Q and
+        # the CM, whose parameters stay frozen here (they are not among the inputs).
+        (actor_loss + lambda_loss + alpha_loss).backward(inputs=self.actor_and_lambda_params)
+        self.actor_optimizer.step()
+        stats = {"losses/actor_loss": actor_loss.detach(), "spp/consistency_distance": dist.detach()}
+        if args.autotune:
             stats["losses/alpha_loss"] = alpha_loss.detach()
         return stats
 
@@ -532,7 +540,7 @@ class SPPSAC:
         return loss.detach()
 
     def state_dict(self) -> dict:
-        model = {name: getattr(self, name).state_dict() for name in ["actor", "qf1", "qf2", "qf1_target", "qf2_target"]}
+        model = {name: getattr(self, name).state_dict() for name in ["actor", "qf", "qf_target"]}
         model["target_dims"] = self.target_index.tolist()
         model["log_alpha"] = self.log_alpha.detach().cpu()
         if not self.vanilla:
@@ -650,9 +658,9 @@ class RunLog:
 
 
 # ----------------------------------------------------------------------------- main loop (Alg. 2)
-def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, target: Optional[np.ndarray],
-             stored_dims: np.ndarray, step: int) -> tuple[np.ndarray, float, bool]:
-    """Act once and store (s_t, z_t, a_t, s_{t+1}, r_{t+1}) in D (Alg. 2); target None means z_t = s_{t+1}.
+def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray,
+             step: int) -> tuple[np.ndarray, float, bool]:
+    """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D (Alg. 2).
 
     gymnasium 1.x: the stored s_{t+1} is the real last state even when the episode was truncated, and
     only termination (not truncation) marks it terminal, so the critic still bootstraps at a time limit.
@@ -660,9 +668,7 @@ def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.nda
     next_obs, reward, terminated, truncated, _ = env.step(action)
     if not (np.isfinite(next_obs).all() and np.isfinite(reward)):
         raise FloatingPointError(f"non-finite observation or reward from the env at env step {step}")
-    if target is None:
-        target = next_obs[stored_dims]  # Alg. 2: "use next-state as the initial actor actions"
-    buffer.add(obs, target, action, float(reward), next_obs, terminated)
+    buffer.add(obs, action, float(reward), next_obs, terminated)
     if terminated or truncated:
         next_obs, _ = env.reset()
     return next_obs, float(reward), terminated or truncated
@@ -686,9 +692,7 @@ def train(args: Args) -> str:
     seed_everything(args.seed, env, eval_env)
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     agent = SPPSAC(args, obs_dim, env.action_space, target_dims, device)
-    buffer = ReplayBuffer(args.buffer_size, obs_dim, 0 if args.vanilla else len(target_dims), action_dim,
-                          args.buffer_mode, device)
-    stored_dims = np.array([] if args.vanilla else target_dims, dtype=int)  # vanilla SAC plans no targets
+    buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
     progress = None
     if not args.quiet:
         from tqdm import tqdm
@@ -703,12 +707,9 @@ def train(args: Args) -> str:
         for step in range(1, args.total_timesteps + 1):
             random_phase = step <= args.random_samples
             if random_phase or not buffer.full:
-                if random_phase:
-                    # Alg. 2, first loop: "Sample random action a ~ U"; z_t = s_{t+1} below
-                    action, target = env.action_space.sample(), None
-                else:
-                    action, target = agent.explore(obs)
-                obs, reward, done = env_step(env, buffer, obs, action, target, stored_dims, step)
+                # Alg. 2, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
+                action = env.action_space.sample() if random_phase else agent.explore(obs)
+                obs, reward, done = env_step(env, buffer, obs, action, step)
                 episode_return += reward
                 episode_length += 1
                 if done:

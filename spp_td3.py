@@ -16,6 +16,7 @@ import csv
 import dataclasses
 import difflib
 import json
+import math
 import os
 import platform
 import random
@@ -46,7 +47,7 @@ class Args:
 
     Fields marked "preset" are filled from the paper's table for the env family
     unless given on the command line: mujoco = Table 3, safety = Table 4 (Doggo*,
-    Car*), antpush = Table 5 (AntPush*). --preset overrides the choice by env id.
+    Car*, Point*), antpush = Table 5 (AntPush*). --preset overrides the choice by env id.
     """
 
     # --- experiment
@@ -59,7 +60,7 @@ class Args:
     vanilla: bool = False
     """run plain TD3 instead of SPP-TD3 (Table 3: "TD3 used the same (common) hyperparameters")"""
     preset: Literal["auto", "mujoco", "safety", "antpush"] = "auto"
-    """hyperparameter table: auto picks safety for Doggo*/Car*, antpush for AntPush*, mujoco otherwise"""
+    """hyperparameter table: auto picks safety for Doggo*/Car*/Point*, antpush for AntPush*, mujoco otherwise"""
     exp_name: Optional[str] = None
     """name in the run directory; default spp_td3, or td3 with --vanilla"""
     run_dir: Optional[str] = None
@@ -146,7 +147,7 @@ def fail(message: str, code: int = 2) -> NoReturn:
 
 def preset_for(env_id: str) -> str:
     name = env_id.split(":")[-1].split("/")[-1]
-    if name.startswith(("Doggo", "Car")):
+    if name.startswith(("Doggo", "Car", "Point")):  # the safety-gym tasks of envs/
         return "safety"
     if name.startswith("AntPush"):
         return "antpush"
@@ -247,15 +248,34 @@ class Actor(nn.Module):
         return torch.tanh(self.net(obs))
 
 
-class QNetwork(nn.Module):
-    """Q_phi(s, a): (S + A) -> 256 ReLU -> 256 ReLU -> 1, on the executed env action (eq. 3)."""
+class TwinQNetwork(nn.Module):
+    """Q_phi1(s, a), Q_phi2(s, a): each (S + A) -> 256 ReLU -> 256 ReLU -> 1, on the executed env action (eq. 3).
 
-    def __init__(self, obs_dim: int, action_dim: int):
+    The twins are one batched network: a layer holds both critics' weights as one (2, in, out) tensor, so it
+    costs one batched matmul instead of two. Each critic starts as nn.Linear layers would, U(+-1/sqrt(fan_in)).
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (256, 256), critics: int = 2):
         super().__init__()
-        self.net = mlp(obs_dim + action_dim, 1, (256, 256), nn.ReLU)
+        sizes = [obs_dim + action_dim, *hidden, 1]
+        self.weights, self.biases = nn.ParameterList(), nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+            bound = 1 / math.sqrt(fan_in)
+            self.weights.append(nn.Parameter(torch.empty(critics, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(critics, 1, fan_out).uniform_(-bound, bound)))
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, action], -1)).squeeze(-1)
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, critics: slice = slice(None)) -> torch.Tensor:
+        """(critics, B): every selected critic's Q of every (s, a) of the batch."""
+        x = torch.cat([obs, action], -1).expand(len(self.weights[0][critics]), -1, -1)
+        for layer, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b[critics], x, w[critics])
+            if layer < len(self.weights) - 1:
+                x = F.relu(x)
+        return x.squeeze(-1)
+
+    def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Q_phi1 alone, at the cost of one critic: TD3's actor climbs Q_phi1 (Fujimoto et al. 2018)."""
+        return self(obs, action, slice(0, 1))[0]
 
 
 class ControlModel(nn.Module):
@@ -278,7 +298,6 @@ class ControlModel(nn.Module):
 # ----------------------------------------------------------------------------- replay buffer
 class Batch(NamedTuple):
     obs: torch.Tensor  # s_t
-    targets: torch.Tensor  # z_t, raw target state (SPP only)
     actions: torch.Tensor  # a_t, the executed action
     rewards: torch.Tensor  # r_{t+1}
     next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
@@ -289,40 +308,43 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Preallocated D of (s_t, z_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device.
+    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated), one row per transition, on the run's device.
 
+    Alg. 3 also stores the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
+    CM and eq. 1b take s_{t+1}), so it is left out. A transition is one row of one tensor: a step writes
+    one row (through a host staging row) and a minibatch is one gather, its fields views of the rows.
     mode "stop": once full, collection stops (Alg. 3, "if buffer D is not full"); "fifo": a ring (Table 5).
     """
 
-    def __init__(self, capacity: int, obs_dim: int, target_dim: int, action_dim: int, mode: str, device: torch.device):
-        def zeros(*shape):
-            return torch.zeros((capacity, *shape), dtype=torch.float32, device=device)
-
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
+        widths = [obs_dim, action_dim, 1, obs_dim, 1]  # the fields of Batch, in order
         self.capacity, self.mode, self.device = capacity, mode, device
-        self.obs, self.next_obs = zeros(obs_dim), zeros(obs_dim)
-        self.targets, self.actions = zeros(target_dim), zeros(action_dim)
-        self.rewards, self.terminations = zeros(), zeros()
+        self.rows = torch.zeros((capacity, sum(widths)), dtype=torch.float32, device=device)
+        self.staging = torch.zeros(sum(widths), dtype=torch.float32)
+        ends = np.cumsum(widths).tolist()
+        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
+        self.staged = [self.staging.numpy()[field] for field in self.fields]  # numpy views: writing them allocates nothing
+        self.obs, self.actions, self.rewards, self.next_obs, self.terminations = self.columns(self.rows)
         self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
+
+    def columns(self, rows: torch.Tensor) -> Batch:
+        obs, actions, rewards, next_obs, terminations = (rows[:, field] for field in self.fields)
+        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
 
     @property
     def full(self) -> bool:
         return self.mode == "stop" and self.size == self.capacity
 
-    def add(self, obs, target, action, reward: float, next_obs, terminated: bool) -> None:
-        i = self.ptr
-        self.obs[i] = torch.as_tensor(obs)
-        self.targets[i] = torch.as_tensor(target)
-        self.actions[i] = torch.as_tensor(action)
-        self.rewards[i] = reward
-        self.next_obs[i] = torch.as_tensor(next_obs)
-        self.terminations[i] = float(terminated)
-        self.ptr = (i + 1) % self.capacity
+    def add(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
+        for view, value in zip(self.staged, (obs, action, reward, next_obs, float(terminated))):
+            view[:] = value
+        self.rows[self.ptr].copy_(self.staging)
+        self.ptr = (self.ptr + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.added += 1
 
     def get(self, idx: torch.Tensor) -> Batch:
-        return Batch(self.obs[idx], self.targets[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx],
-                     self.terminations[idx])
+        return self.columns(self.rows[idx])
 
     def sample(self, n: int) -> Batch:
         """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
@@ -392,17 +414,15 @@ class SPPTD3:
         def adam(params, lr):
             return torch.optim.Adam(params, lr=lr, fused=True)
 
-        self.actor = Actor(obs_dim, plan_dim).to(device)
-        self.qf1, self.qf2 = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
-        self.actor_target = Actor(obs_dim, plan_dim).to(device)
-        self.qf1_target, self.qf2_target = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
-        for target, online in [(self.actor_target, self.actor), (self.qf1_target, self.qf1), (self.qf2_target, self.qf2)]:
+        self.actor, self.actor_target = Actor(obs_dim, plan_dim).to(device), Actor(obs_dim, plan_dim).to(device)
+        self.qf, self.qf_target = TwinQNetwork(obs_dim, action_dim).to(device), TwinQNetwork(obs_dim, action_dim).to(device)
+        for target, online in [(self.actor_target, self.actor), (self.qf_target, self.qf)]:
             target.load_state_dict(online.state_dict())
-        self.online_params = [*self.actor.parameters(), *self.qf1.parameters(), *self.qf2.parameters()]
-        self.target_params = [*self.actor_target.parameters(), *self.qf1_target.parameters(), *self.qf2_target.parameters()]
-        self.actor_optimizer = adam(self.actor.parameters(), args.learning_rate)
-        self.q_optimizer = adam([*self.qf1.parameters(), *self.qf2.parameters()], args.learning_rate)
+        self.online_params = [*self.actor.parameters(), *self.qf.parameters()]
+        self.target_params = [*self.actor_target.parameters(), *self.qf_target.parameters()]
+        self.q_optimizer = adam(self.qf.parameters(), args.learning_rate)
         self.actor_params = list(self.actor.parameters())
+        actor_groups = [{"params": self.actor_params, "lr": args.learning_rate}]
 
         self.cm = self.normalizer = self.lambda_param = None
         if not self.vanilla:
@@ -412,7 +432,10 @@ class SPPTD3:
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
-            self.lambda_optimizer = adam([self.lambda_param], args.lambda_learning_rate)
+            actor_groups.append({"params": [self.lambda_param], "lr": args.lambda_learning_rate})
+        # theta and p step in one Adam call, one group per learning rate: see update_actor_and_lambda
+        self.actor_optimizer = adam(actor_groups, args.learning_rate)
+        self.actor_and_lambda_params = [p for group in actor_groups for p in group["params"]]
         self.critic_steps = 0  # for the policy delay
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)
@@ -429,16 +452,12 @@ class SPPTD3:
         return self.cm(obs, self.normalizer.to_state(u))
 
     @torch.inference_mode()
-    def explore(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def explore(self, obs: np.ndarray) -> np.ndarray:
         """Alg. 3: z_t = clip(pi(s_t) + eps, z_low, z_high), eps ~ N(0, sigma) in u-space; a_t = CM(s_t, z_t)."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
         clip = 1.0 if self.vanilla else self.args.exploration_clip
         u = (self.actor(s) + self.noise_buffer.normal_(0.0, self.args.exploration_noise)).clamp_(-clip, clip)
-        action = self.to_action(s, u)
-        if self.vanilla:
-            return action.cpu().numpy(), np.zeros(0, dtype=np.float32)
-        both = torch.cat([action, self.normalizer.to_state(u)]).cpu().numpy()  # one device-to-host copy
-        return both[: action.shape[0]], both[action.shape[0]:]
+        return self.to_action(s, u).cpu().numpy()
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -456,13 +475,13 @@ class SPPTD3:
         # Alg. 3: a~_{t+1} = CM(s_{t+1}, z~_{t+1})
         a_next = self.to_action(b.next_obs, u_next)
         # Alg. 3: y = r + gamma * min_i Q_targ,i(s_{t+1}, a~_{t+1}); a terminal s_{t+1} has no future, a truncated one has
-        q_next = torch.minimum(self.qf1_target(b.next_obs, a_next), self.qf2_target(b.next_obs, a_next))
+        q_next = self.qf_target(b.next_obs, a_next).min(0).values
         return b.rewards + args.gamma * (1.0 - b.terminations) * q_next
 
     def update_critics(self, b: Batch) -> dict[str, torch.Tensor]:
         y = self.td_target(b)
         # Alg. 3: phi_i -= l_phi * grad (1/|B|) sum (y - Q_phi_i(s_t, a_t))^2, on the executed actions (eq. 3)
-        q1, q2 = self.qf1(b.obs, b.actions), self.qf2(b.obs, b.actions)
+        q1, q2 = self.qf(b.obs, b.actions)
         qf1_loss, qf2_loss = F.mse_loss(q1, y), F.mse_loss(q2, y)
         self.q_optimizer.zero_grad()
         (qf1_loss + qf2_loss).backward()
@@ -473,24 +492,22 @@ class SPPTD3:
     def update_actor_and_lambda(self, b: Batch) -> dict[str, torch.Tensor]:
         args = self.args
         u = self.actor(b.obs)
-        q = self.qf1(b.obs, self.to_action(b.obs, u))
+        q = self.qf.q1(b.obs, self.to_action(b.obs, u))
         if self.vanilla:
-            actor_loss, dist = -q.mean(), self.zero
+            actor_loss, dist, lambda_loss = -q.mean(), self.zero, self.zero
         else:
             # eq. (1b): the consistency distance of the plan to the state actually reached
             dist = self.normalizer.consistency_distance(u, b.next_obs.index_select(1, self.target_index))
             # Alg. 3: theta += l_theta * grad[(1/|B|) sum Q(s_t, CM(s_t, pi(s_t))) - lambda (dist - d)]  (eq. 6)
             actor_loss = -q.mean() + self.lam.detach() * (dist - args.consistency_threshold)
-        self.actor_optimizer.zero_grad()
-        # Only theta moves: the gradient flows through Q and the CM, but their parameters stay frozen here.
-        actor_loss.backward(inputs=self.actor_params)
-        self.actor_optimizer.step()
-        if not self.vanilla:
             # Alg. 3: lambda += l_lambda * (dist - d): dual ascent, lambda grows while the constraint (1b) is violated
             lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold)
-            self.lambda_optimizer.zero_grad()
-            lambda_loss.backward()
-            self.lambda_optimizer.step()
+        self.actor_optimizer.zero_grad()
+        # One backward and one Adam call move theta and p, each on its own loss: the actor's loss sees lambda
+        # detached, lambda's loss sees dist detached. The gradient flows through Q and the CM, whose
+        # parameters stay frozen here (they are not among the inputs).
+        (actor_loss + lambda_loss).backward(inputs=self.actor_and_lambda_params)
+        self.actor_optimizer.step()
         return {"losses/actor_loss": actor_loss.detach(), "spp/consistency_distance": dist.detach()}
 
     @torch.no_grad()
@@ -508,7 +525,7 @@ class SPPTD3:
 
     def state_dict(self) -> dict:
         model = {name: getattr(self, name).state_dict() for name in
-                 ["actor", "actor_target", "qf1", "qf2", "qf1_target", "qf2_target"]}
+                 ["actor", "actor_target", "qf", "qf_target"]}
         model["target_dims"] = self.target_index.tolist()
         if not self.vanilla:
             model["cm"] = self.cm.state_dict()
@@ -626,9 +643,9 @@ class RunLog:
 
 
 # ----------------------------------------------------------------------------- main loop (Alg. 3)
-def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, target: Optional[np.ndarray],
-             stored_dims: np.ndarray, step: int) -> tuple[np.ndarray, float, bool]:
-    """Act once and store (s_t, z_t, a_t, s_{t+1}, r_{t+1}) in D (Alg. 3); target None means z_t = s_{t+1}.
+def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray,
+             step: int) -> tuple[np.ndarray, float, bool]:
+    """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D (Alg. 3).
 
     gymnasium 1.x: the stored s_{t+1} is the real last state even when the episode was truncated, and
     only termination (not truncation) marks it terminal, so the critic still bootstraps at a time limit.
@@ -636,9 +653,7 @@ def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.nda
     next_obs, reward, terminated, truncated, _ = env.step(action)
     if not (np.isfinite(next_obs).all() and np.isfinite(reward)):
         raise FloatingPointError(f"non-finite observation or reward from the env at env step {step}")
-    if target is None:
-        target = next_obs[stored_dims]  # Alg. 3: "use next-state as the initial actor actions"
-    buffer.add(obs, target, action, float(reward), next_obs, terminated)
+    buffer.add(obs, action, float(reward), next_obs, terminated)
     if terminated or truncated:
         next_obs, _ = env.reset()
     return next_obs, float(reward), terminated or truncated
@@ -662,9 +677,7 @@ def train(args: Args) -> str:
     seed_everything(args.seed, env, eval_env)
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     agent = SPPTD3(args, obs_dim, env.action_space, target_dims, device)
-    buffer = ReplayBuffer(args.buffer_size, obs_dim, 0 if args.vanilla else len(target_dims), action_dim,
-                          args.buffer_mode, device)
-    stored_dims = np.array([] if args.vanilla else target_dims, dtype=int)  # vanilla TD3 plans no targets
+    buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
     progress = None
     if not args.quiet:
         from tqdm import tqdm
@@ -679,12 +692,9 @@ def train(args: Args) -> str:
         for step in range(1, args.total_timesteps + 1):
             random_phase = step <= args.random_samples
             if random_phase or not buffer.full:
-                if random_phase:
-                    # Alg. 3, first loop: "Sample random action a ~ U"; z_t = s_{t+1} below
-                    action, target = env.action_space.sample(), None
-                else:
-                    action, target = agent.explore(obs)
-                obs, reward, done = env_step(env, buffer, obs, action, target, stored_dims, step)
+                # Alg. 3, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
+                action = env.action_space.sample() if random_phase else agent.explore(obs)
+                obs, reward, done = env_step(env, buffer, obs, action, step)
                 episode_return += reward
                 episode_length += 1
                 if done:

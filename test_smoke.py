@@ -78,9 +78,9 @@ def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, m
     actor = spp.Actor(4, plan_dim)
     actor.load_state_dict(model["actor"])
     critics = [k for k in model if k.startswith("qf")]
-    assert len(critics) == (2 if script == "spp_ddpg.py" else 4)
+    assert sorted(critics) == ["qf", "qf_target"]  # DDPG's critic, or TD3's and SAC's batched twins
     for name in critics:
-        spp.QNetwork(4, 1).load_state_dict(model[name])
+        (spp.QNetwork if script == "spp_ddpg.py" else spp.TwinQNetwork)(4, 1).load_state_dict(model[name])
     if mode == "spp":
         cm = spp.ControlModel(4, 4, env.action_space.low, env.action_space.high)
         cm.load_state_dict(model["cm"])

@@ -41,10 +41,10 @@ def critics(agent):
     return [getattr(agent, name) for name in ["qf", "qf1", "qf2"] if hasattr(agent, name)]
 
 
-def batch_of(spp, n: int, obs_dim: int, target_dim: int, action_dim: int, seed: int = 0):
+def batch_of(spp, n: int, obs_dim: int, action_dim: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
-    return spp.Batch(torch.randn(n, obs_dim, generator=g), torch.randn(n, target_dim, generator=g),
-                     torch.rand(n, action_dim, generator=g) * 4 - 2, torch.randn(n, generator=g),
+    return spp.Batch(torch.randn(n, obs_dim, generator=g), torch.rand(n, action_dim, generator=g) * 4 - 2,
+                     torch.randn(n, generator=g),
                      torch.randn(n, obs_dim, generator=g), torch.zeros(n))
 
 
@@ -84,7 +84,7 @@ def test_consistency_distance_masks_constant_dims(spp):
 def test_lambda_grows_while_constraint_violated_and_shrinks_while_met(spp, threshold, grows):
     agent, _ = make_agent(spp, make_args(spp, consistency_threshold=threshold, lambda_learning_rate=1e-2))
     agent.normalizer.update(torch.randn(500, 2))
-    b = batch_of(spp, 100, 3, 2, 1)
+    b = batch_of(spp, 100, 3, 1)
     before = agent.lam.item()
     for _ in range(5):
         dist = agent.update_actor_and_lambda(b)["spp/consistency_distance"]
@@ -104,7 +104,7 @@ def test_actor_step_moves_only_the_actor(spp):
     agent.normalizer.update(torch.randn(500, 2))
     frozen = {i: [p.clone() for p in m.parameters()] for i, m in enumerate([*critics(agent), agent.cm])}
     actor_before = [p.clone() for p in agent.actor.parameters()]
-    agent.update_actor_and_lambda(batch_of(spp, 100, 3, 2, 1))
+    agent.update_actor_and_lambda(batch_of(spp, 100, 3, 1))
     for i, module in enumerate([*critics(agent), agent.cm]):
         assert all(torch.equal(a, b) for a, b in zip(frozen[i], module.parameters())), module
         assert all(p.grad is None for p in module.parameters()), f"{module} got gradients"
@@ -121,7 +121,7 @@ def test_control_model_learns_a_known_inverse_model(spp):
         a = torch.rand(n, 1) * 4 - 2
         s_next = s.clone()
         s_next[:, :2] += 0.3 * a
-        return spp.Batch(s, s_next[:, :2], a, torch.zeros(n), s_next, torch.zeros(n))
+        return spp.Batch(s, a, torch.zeros(n), s_next, torch.zeros(n))
     test = sample(1000)
     before = torch.nn.functional.mse_loss(agent.cm(test.obs, test.next_obs[:, :2]), test.actions).item()
     for _ in range(3000):
@@ -141,7 +141,7 @@ def test_control_model_output_stays_within_action_bounds(spp):
 def test_td_target_bootstraps_on_truncation_but_not_on_termination(spp):
     agent, _ = make_agent(spp, make_args(spp, ))
     agent.normalizer.update(torch.randn(500, 2))
-    b = batch_of(spp, 8, 3, 2, 1)
+    b = batch_of(spp, 8, 3, 1)
     terminal = b._replace(terminations=torch.ones(8))
     assert torch.equal(agent.td_target(terminal), terminal.rewards)
     torch.manual_seed(0)
@@ -161,17 +161,16 @@ class LastStepObs(gym.Wrapper):
 @pytest.mark.parametrize("env_id, terminal", [("ToyPoint-v0", False), ("ToyPointTerminating-v0", True)])
 def test_env_step_stores_the_real_last_state_and_marks_only_termination(spp, env_id, terminal):
     env = LastStepObs(gym.make(env_id))
-    buffer = spp.ReplayBuffer(100, 3, 2, 1, "stop", torch.device("cpu"))
+    buffer = spp.ReplayBuffer(100, 3, 1, "stop", torch.device("cpu"))
     obs, _ = env.reset(seed=0)
     action = np.array([2.0], dtype=np.float32)
     for step in range(1, 100):
-        obs, _, done = spp.env_step(env, buffer, obs, action, None, np.array([0, 1]), step)
+        obs, _, done = spp.env_step(env, buffer, obs, action, step)
         if done:
             break
     last, final_state = buffer.size - 1, torch.from_numpy(env.last)
     assert not np.allclose(obs, env.last)  # what comes back is the reset state ...
     assert torch.equal(buffer.next_obs[last], final_state)  # ... what is stored is the state the episode ended in
-    assert torch.equal(buffer.targets[last], final_state[:2])  # random phase: z_t = s_{t+1}
     assert buffer.terminations[last].item() == float(terminal)
     assert buffer.terminations[:last].sum().item() == 0.0
     assert buffer.size == (3 if terminal else 25)  # |x| > 1 after 3 pushes; else the time limit truncates
@@ -180,18 +179,18 @@ def test_env_step_stores_the_real_last_state_and_marks_only_termination(spp, env
 # ----------------------------------------------------------------------------- replay buffer
 def test_buffer_stop_mode_fills_then_reports_full_and_fifo_overwrites_oldest(spp):
     for mode in ["stop", "fifo"]:
-        buffer = spp.ReplayBuffer(3, 1, 0, 1, mode, torch.device("cpu"))
+        buffer = spp.ReplayBuffer(3, 1, 1, mode, torch.device("cpu"))
         for i in range(5 if mode == "fifo" else 3):
-            buffer.add([i], [], [0.0], float(i), [i + 1], False)
+            buffer.add([i], [0.0], float(i), [i + 1], False)
         assert buffer.size == 3
         assert buffer.full == (mode == "stop")
     assert sorted(buffer.rewards.tolist()) == [2.0, 3.0, 4.0]
 
 
 def test_buffer_samples_only_stored_transitions(spp):
-    buffer = spp.ReplayBuffer(1000, 1, 0, 1, "stop", torch.device("cpu"))
+    buffer = spp.ReplayBuffer(1000, 1, 1, "stop", torch.device("cpu"))
     for i in range(10):
-        buffer.add([i], [], [0.0], float(i + 1), [i], False)  # rewards 1..10; empty slots hold 0
+        buffer.add([i], [0.0], float(i + 1), [i], False)  # rewards 1..10; empty slots hold 0
     assert set(buffer.sample(5000).rewards.tolist()) == {float(r) for r in range(1, 11)}
 
 
@@ -212,6 +211,24 @@ def test_declared_target_dims_are_what_the_actor_plans(spp):
 
 def test_full_observation_is_the_target_by_default(spp):
     assert spp.planning_target_dims(gym.make("InvertedPendulum-v5")) == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize("env_id, left_out", [("AntPush-v0", ("goal",)), ("PointGoal-v0", ("accelerometer",)),
+                                              ("DoggoGoal-v0", ("accelerometer", "jointvel_", "touch_"))])
+def test_the_planner_targets_the_dims_an_envs_task_declares(spp, env_id, left_out):
+    """SPEC.md "observations": AntPush plans all but the goal; safety tasks leave out accelerometer, joint velocities, touch."""
+    env = gym.make(env_id)
+    dropped = {i for name, part in env.unwrapped.obs_layout.items() if name.startswith(left_out)
+               for i in range(part.start, part.stop)}
+    assert dropped
+    assert spp.planning_target_dims(env) == [i for i in range(env.observation_space.shape[0]) if i not in dropped]
+
+
+@pytest.mark.parametrize("env_id, preset", [("Ant-v4", "mujoco"), ("AntPush-v0", "antpush"), ("DoggoGoal-v0", "safety"),
+                                            ("DoggoButton-v0", "safety"), ("DoggoColumns-v0", "safety"),
+                                            ("CarPush-v0", "safety"), ("CarGoal-v0", "safety"), ("PointGoal-v0", "safety")])
+def test_td3_preset_follows_the_task_family(env_id, preset):
+    assert spp_td3.resolve_args(spp_td3.Args(env=env_id)).preset == preset
 
 
 def test_td3_presets_fill_unset_fields_and_flags_win():
@@ -265,9 +282,9 @@ def test_every_hyperparameter_of_the_table_has_a_flag_naming_the_table(spp):
 
 
 # ----------------------------------------------------------------------------- algorithm-specific
-def optimizer_steps(optimizer) -> int:
-    first = optimizer.param_groups[0]["params"][0]
-    return int(optimizer.state[first]["step"]) if first in optimizer.state else 0
+def optimizer_steps(optimizer, param=None) -> int:
+    param = optimizer.param_groups[0]["params"][0] if param is None else param
+    return int(optimizer.state[param]["step"]) if param in optimizer.state else 0
 
 
 @pytest.mark.parametrize("name, actor_steps", [("spp_td3", 2), ("spp_ddpg", 4), ("spp_sac", 4)])
@@ -276,20 +293,20 @@ def test_actor_steps_per_block_td3_delays_ddpg_and_sac_do_not(name, actor_steps)
     args = make_args(spp, gradient_steps=4, batch_size=8)
     agent, _ = make_agent(spp, args)
     agent.normalizer.update(torch.randn(500, 2))
-    buffer = spp.ReplayBuffer(100, 3, 2, 1, "stop", torch.device("cpu"))
+    buffer = spp.ReplayBuffer(100, 3, 1, "stop", torch.device("cpu"))
     for i in range(50):
-        buffer.add([i, 0.0, 0.5], [i, 0.0], [0.1], 1.0, [i + 1, 0.0, 0.5], False)
+        buffer.add([i, 0.0, 0.5], [0.1], 1.0, [i + 1, 0.0, 0.5], False)
     stats = spp.update_block(agent, buffer, args)
     assert optimizer_steps(agent.q_optimizer) == 4
     assert optimizer_steps(agent.actor_optimizer) == actor_steps
-    assert optimizer_steps(agent.lambda_optimizer) == actor_steps  # lambda moves after each actor step
+    assert optimizer_steps(agent.actor_optimizer, agent.lambda_param) == actor_steps  # lambda moves with each actor step
     assert all(torch.isfinite(v) for v in stats.values())
 
 
 def test_ddpg_target_is_one_critic_on_the_target_actors_plan():
     agent, _ = make_agent(spp_ddpg, make_args(spp_ddpg))
     agent.normalizer.update(torch.randn(500, 2))
-    b = batch_of(spp_ddpg, 16, 3, 2, 1)
+    b = batch_of(spp_ddpg, 16, 3, 1)
     with torch.no_grad():
         z_next = agent.normalizer.to_state(agent.actor_target(b.next_obs))
         expected = b.rewards + 0.99 * agent.qf_target(b.next_obs, agent.cm(b.next_obs, z_next))
@@ -323,7 +340,7 @@ def test_sac_alpha_rises_while_entropy_is_below_target_and_falls_above(target_en
     agent, _ = make_agent(spp_sac, make_args(spp_sac, target_entropy=target_entropy))
     agent.normalizer.update(torch.randn(500, 2))
     before = agent.alpha.item()
-    agent.update_actor_and_lambda(batch_of(spp_sac, 100, 3, 2, 1))
+    agent.update_actor_and_lambda(batch_of(spp_sac, 100, 3, 1))
     assert (agent.alpha.item() > before) if rises else (agent.alpha.item() < before)
 
 
@@ -336,10 +353,10 @@ def test_sac_soft_target_subtracts_alpha_log_pi():
     soft, _ = make_agent(spp_sac, make_args(spp_sac))
     hard, _ = make_agent(spp_sac, make_args(spp_sac, soft_target=False))
     soft.normalizer.update(torch.randn(500, 2))
-    for name in ["actor", "qf1_target", "qf2_target", "cm"]:
+    for name in ["actor", "qf_target", "cm"]:
         getattr(hard, name).load_state_dict(getattr(soft, name).state_dict())
     hard.normalizer = soft.normalizer
-    b = batch_of(spp_sac, 16, 3, 2, 1)
+    b = batch_of(spp_sac, 16, 3, 1)
     torch.manual_seed(5)
     y_soft = soft.td_target(b)
     torch.manual_seed(5)
@@ -352,15 +369,15 @@ def test_sac_soft_target_subtracts_alpha_log_pi():
 def test_td3_target_smooths_the_target_plan_clips_it_and_takes_the_smaller_critic():
     agent, _ = make_agent(spp_td3, make_args(spp_td3, policy_noise=0.0))
     agent.normalizer.update(torch.randn(500, 2))
-    b = batch_of(spp_td3, 16, 3, 2, 1)
+    b = batch_of(spp_td3, 16, 3, 1)
     with torch.no_grad():
         a_next = agent.cm(b.next_obs, agent.normalizer.to_state(agent.actor_target(b.next_obs)))
-        q_min = torch.minimum(agent.qf1_target(b.next_obs, a_next), agent.qf2_target(b.next_obs, a_next))
+        q_min = agent.qf_target(b.next_obs, a_next).min(0).values
     assert torch.allclose(agent.td_target(b), b.rewards + 0.99 * q_min)
     # huge smoothing noise is clipped at +-c, then the plan at +-1: u' = clamp(u_targ +- 0.5, -1, 1)
     loud, _ = make_agent(spp_td3, make_args(spp_td3, policy_noise=1e6, noise_clip=0.5))
     loud.normalizer = agent.normalizer
-    for name in ["actor_target", "qf1_target", "qf2_target", "cm"]:
+    for name in ["actor_target", "qf_target", "cm"]:
         getattr(loud, name).load_state_dict(getattr(agent, name).state_dict())
     seen = []
     original = loud.to_action
@@ -375,7 +392,7 @@ def test_td3_target_smooths_the_target_plan_clips_it_and_takes_the_smaller_criti
 def test_actor_gradient_flows_through_the_control_model_into_q(spp):
     agent, _ = make_agent(spp, make_args(spp, lambda_init=1e-12))
     agent.normalizer.update(torch.randn(500, 2))
-    b = batch_of(spp, 64, 3, 2, 1)
+    b = batch_of(spp, 64, 3, 1)
     agent.actor_optimizer.step = lambda: None  # keep theta where the gradient was taken
     alpha = agent.alpha if spp is spp_sac else None  # the step moves alpha after the actor's gradient
     torch.manual_seed(0)
@@ -385,10 +402,10 @@ def test_actor_gradient_flows_through_the_control_model_into_q(spp):
     if spp is spp_sac:
         u, log_prob = agent.actor(b.obs)
         a = agent.cm(b.obs, agent.normalizer.to_state(u))
-        loss = (alpha * log_prob - torch.minimum(agent.qf1(b.obs, a), agent.qf2(b.obs, a))).mean()
+        loss = (alpha * log_prob - agent.qf(b.obs, a).min(0).values).mean()
     else:
         a = agent.cm(b.obs, agent.normalizer.to_state(agent.actor(b.obs)))
-        loss = -(agent.qf1 if spp is spp_td3 else agent.qf)(b.obs, a).mean()
+        loss = -(agent.qf.q1 if spp is spp_td3 else agent.qf)(b.obs, a).mean()
     expected = torch.autograd.grad(loss, list(agent.actor.parameters()))
     assert any(g.abs().sum() > 0 for g in expected)
     for g, e in zip(got, expected):
@@ -400,10 +417,12 @@ def test_exploration_noise_is_added_in_target_space_and_clipped(name):
     spp = SCRIPTS[name][0]
     agent, _ = make_agent(spp, make_args(spp, exploration_noise=1e6, exploration_clip=1.1))
     agent.normalizer.update(torch.randn(500, 2))
+    plans = []
+    original = agent.to_action
+    agent.to_action = lambda obs, u: plans.append(u.clone()) or original(obs, u)
     for _ in range(5):
-        action, z = agent.explore(np.array([0.1, -0.2, 0.5]))
-        u = (torch.from_numpy(z) - agent.normalizer.mid) / agent.normalizer.half
-        assert torch.allclose(u.abs(), torch.full((2,), 1.1), atol=1e-5)  # every dim pinned at the clip
+        action = agent.explore(np.array([0.1, -0.2, 0.5]))
+        assert torch.allclose(plans[-1].abs(), torch.full((2,), 1.1), atol=1e-5)  # every dim pinned at the clip
         assert np.all(np.abs(action) <= 2.0)
 
 

@@ -1,0 +1,312 @@
+"""Throughput of the three scripts against a plain eager reference, on the paper's schedule.
+
+    python benchmarks/throughput.py --env Ant-v4
+    python benchmarks/throughput.py --env Humanoid-v4 --train-steps 3000
+
+Every figure comes from its own subprocess (one torch thread, nothing else of this script running), so a
+measurement sees one core and its peak RSS is its own. Three kinds of measurement:
+
+- reference: a plain eager TD3 / DDPG / SAC update written the usual way (CleanRL style: separate critic
+  networks, default Adam, a Python loop for Polyak averaging, a numpy replay buffer sampled per gradient
+  step, `.item()` on every loss). It lives in this file, for comparison only.
+- update: the script's own agent and `update_block` (50 gradient steps on batch 100, one host sync per
+  block, as the training loop does), on a replay buffer filled with random transitions, holding 10k and
+  1M of them; SPP modes also do their CM update (200 batches every 500 env steps) in proportion.
+- end-to-end: the script itself, `--total-timesteps random + train`, with the env stepping, acting,
+  storing and updating; env steps per second of the training phase from its charts/SPS events, evaluation
+  left out (one 1-episode evaluation at the very end, after the last SPS point).
+
+The FLOP ceiling comes from ../shared/flop_ceiling.py where that file exists (TD3-style update, 1 update
+per env step); "% ceiling" is end-to-end env steps/s over that ceiling, for TD3 and SPP-TD3.
+"""
+
+import argparse
+import importlib
+import json
+import os
+import re
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPTS = {"ddpg": ("spp_ddpg.py", "SPPDDPG"), "td3": ("spp_td3.py", "SPPTD3"), "sac": ("spp_sac.py", "SPPSAC")}
+FLOP_CEILING = os.path.join(os.path.dirname(ROOT), "shared", "flop_ceiling.py")
+
+
+# ----------------------------------------------------------------------------- the plain eager reference
+def reference_updates_per_second(algo: str, obs_dim: int, action_dim: int, updates: int, buffer_size: int) -> float:
+    import numpy as np
+    import torch
+    import torch.nn as nn
+    import torch.nn.functional as F
+
+    def net(i, o):
+        return nn.Sequential(nn.Linear(i, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, o))
+
+    class Q(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.net = net(obs_dim + action_dim, 1)
+
+        def forward(self, s, a):
+            return self.net(torch.cat([s, a], 1))
+
+    rng = np.random.default_rng(0)
+    data = {"obs": rng.standard_normal((buffer_size, obs_dim), dtype=np.float32),
+            "next_obs": rng.standard_normal((buffer_size, obs_dim), dtype=np.float32),
+            "actions": rng.uniform(-1, 1, (buffer_size, action_dim)).astype(np.float32),
+            "rewards": rng.standard_normal((buffer_size, 1), dtype=np.float32),
+            "dones": np.zeros((buffer_size, 1), dtype=np.float32)}
+
+    def sample():
+        idx = np.random.randint(0, buffer_size, size=100)
+        return [torch.tensor(data[k][idx]) for k in ("obs", "actions", "next_obs", "rewards", "dones")]
+
+    def polyak(target, online, tau=0.005):
+        for tp, p in zip(target.parameters(), online.parameters()):
+            tp.data.copy_(tau * p.data + (1 - tau) * tp.data)
+
+    gamma = 0.99
+    qf1, qf2 = Q(), Q()
+    qf1_t, qf2_t = Q(), Q()
+    qf1_t.load_state_dict(qf1.state_dict())
+    qf2_t.load_state_dict(qf2.state_dict())
+    if algo == "sac":
+        actor = net(obs_dim, 2 * action_dim)
+        log_alpha = torch.zeros(1, requires_grad=True)
+        a_opt = torch.optim.Adam([log_alpha], lr=1e-3)
+
+        def policy(s):
+            mean, log_std = actor(s).chunk(2, -1)
+            std = log_std.clamp(-20, 2).exp()
+            x = mean + std * torch.randn_like(mean)
+            u = torch.tanh(x)
+            logp = torch.distributions.Normal(mean, std).log_prob(x) - torch.log(1 - u.pow(2) + 1e-6)
+            return u, logp.sum(1, keepdim=True)
+    else:
+        actor, actor_t = net(obs_dim, action_dim), net(obs_dim, action_dim)
+        actor_t.load_state_dict(actor.state_dict())
+    q_opt = torch.optim.Adam(list(qf1.parameters()) + ([] if algo == "ddpg" else list(qf2.parameters())), lr=1e-4)
+    pi_opt = torch.optim.Adam(actor.parameters(), lr=1e-4)
+
+    def step(i):
+        s, a, s2, r, d = sample()
+        with torch.no_grad():
+            if algo == "sac":
+                a2, logp2 = policy(s2)
+                q2 = torch.min(qf1_t(s2, a2), qf2_t(s2, a2)) - log_alpha.exp() * logp2
+            elif algo == "td3":
+                a2 = (torch.tanh(actor_t(s2)) + (torch.randn_like(a) * 0.2).clamp(-0.5, 0.5)).clamp(-1, 1)
+                q2 = torch.min(qf1_t(s2, a2), qf2_t(s2, a2))
+            else:
+                q2 = qf1_t(s2, torch.tanh(actor_t(s2)))
+            y = r + gamma * (1 - d) * q2
+        q1_loss = F.mse_loss(qf1(s, a), y)
+        q_loss = q1_loss if algo == "ddpg" else q1_loss + F.mse_loss(qf2(s, a), y)
+        q_opt.zero_grad()
+        q_loss.backward()
+        q_opt.step()
+        q1_loss.item()
+        if algo == "sac":
+            u, logp = policy(s)
+            pi_loss = (log_alpha.exp().detach() * logp - torch.min(qf1(s, u), qf2(s, u))).mean()
+            pi_opt.zero_grad()
+            pi_loss.backward()
+            pi_opt.step()
+            with torch.no_grad():
+                _, logp = policy(s)
+            alpha_loss = (-log_alpha.exp() * (logp + (-action_dim))).mean()
+            a_opt.zero_grad()
+            alpha_loss.backward()
+            a_opt.step()
+            pi_loss.item(), alpha_loss.item()
+            polyak(qf1_t, qf1), polyak(qf2_t, qf2)
+        elif algo == "ddpg" or i % 2 == 0:
+            pi_loss = -qf1(s, torch.tanh(actor(s))).mean()
+            pi_opt.zero_grad()
+            pi_loss.backward()
+            pi_opt.step()
+            pi_loss.item()
+            polyak(actor_t, actor), polyak(qf1_t, qf1)
+            if algo == "td3":
+                polyak(qf2_t, qf2)
+
+    for i in range(20):
+        step(i)
+    start = time.perf_counter()
+    for i in range(updates):
+        step(i)
+    return updates / (time.perf_counter() - start)
+
+
+# ----------------------------------------------------------------------------- the scripts' own update
+def load_script(algo: str):
+    sys.path.insert(0, ROOT)
+    return importlib.import_module(os.path.splitext(SCRIPTS[algo][0])[0])
+
+
+def script_updates_per_second(algo: str, env_id: str, vanilla: bool, buffer_fill: int, blocks: int) -> float:
+    import torch
+
+    mod = load_script(algo)
+    args = mod.resolve_args(mod.Args(env=env_id, vanilla=vanilla, total_timesteps=buffer_fill + 1,
+                                     random_samples=min(buffer_fill, 25_000), buffer_size=buffer_fill))
+    env = mod.make_env(env_id)
+    target_dims = mod.planning_target_dims(env)
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    device = torch.device("cpu")
+    agent = getattr(mod, SCRIPTS[algo][1])(args, obs_dim, env.action_space, target_dims, device)
+    buffer = mod.ReplayBuffer(args.buffer_size, obs_dim, 0 if vanilla else len(target_dims), action_dim,
+                              args.buffer_mode, device)
+    # Random transitions, written straight into the preallocated storage: every page of it is touched.
+    generator = torch.Generator().manual_seed(0)
+    for name, tensor in vars(buffer).items():
+        if torch.is_tensor(tensor) and tensor.dtype.is_floating_point and tensor.shape[:1] == (args.buffer_size,):
+            if name == "terminations":
+                tensor.zero_()
+            else:
+                tensor.normal_(generator=generator)
+    buffer.size = buffer.added = buffer_fill
+    buffer.ptr = buffer_fill % args.buffer_size
+    if not vanilla:
+        agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+    blocks_per_cm_update = args.cm_update_every // args.update_every
+
+    def block(i):
+        if not vanilla and i % blocks_per_cm_update == 0:
+            mod.train_cm(agent, buffer, args).item()
+        stats = mod.update_block(agent, buffer, args)
+        torch.stack(list(stats.values())).tolist()  # the loop's one host sync per block
+
+    for i in range(2):
+        block(i)
+    start = time.perf_counter()
+    for i in range(blocks):
+        block(i)
+    return blocks * args.gradient_steps / (time.perf_counter() - start)
+
+
+# ----------------------------------------------------------------------------- end to end, the script itself
+def end_to_end(algo: str, env_id: str, vanilla: bool, random_samples: int, train_steps: int) -> dict:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    total = random_samples + train_steps
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = os.path.join(tmp, "run")
+        cmd = [sys.executable, os.path.join(ROOT, SCRIPTS[algo][0]), "--env", env_id, "--quiet", "--run-dir", run_dir,
+               "--total-timesteps", str(total), "--random-samples", str(random_samples),
+               "--buffer-size", str(total), "--eval-every", str(total), "--eval-episodes", "1",
+               *(["--vanilla"] if vanilla else [])]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        _, status, usage = os.wait4(proc.pid, 0)
+        stderr = proc.stderr.read()
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed: {stderr.strip().splitlines()[-1:]}")
+        acc = EventAccumulator(run_dir, size_guidance={"scalars": 0})
+        acc.Reload()
+        events = acc.Scalars("charts/SPS")
+    first, last = events[0], events[-1]
+    return {"sps": (last.step - first.step) / (last.wall_time - first.wall_time), "rss_mb": usage.ru_maxrss / 1024}
+
+
+def flop_ceiling(env_id: str, spp: bool) -> float | None:
+    if not os.path.exists(FLOP_CEILING):
+        return None
+    out = subprocess.run([sys.executable, FLOP_CEILING, env_id, "100", "spp" if spp else "vanilla"],
+                         capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
+    match = re.search(r"SPS ceiling \(1 update/step\) = (\d+)", out)
+    return float(match.group(1)) if match else None
+
+
+# ----------------------------------------------------------------------------- driver
+def worker(spec: dict) -> dict:
+    import torch
+
+    torch.set_num_threads(1)
+    kind = spec["kind"]
+    if kind == "reference":
+        value = reference_updates_per_second(spec["algo"], spec["obs_dim"], spec["action_dim"], spec["updates"], 100_000)
+    elif kind == "update":
+        value = script_updates_per_second(spec["algo"], spec["env"], spec["vanilla"], spec["fill"], spec["blocks"])
+    else:
+        raise ValueError(kind)
+    return {"value": value, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def in_subprocess(spec: dict) -> dict:
+    out = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)], capture_output=True, text=True,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    if out.returncode != 0:
+        raise RuntimeError(f"worker {spec} failed:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="Ant-v4")
+    parser.add_argument("--algos", nargs="+", default=list(SCRIPTS), choices=list(SCRIPTS))
+    parser.add_argument("--blocks", type=int, default=20, help="update blocks (of 50 gradient steps) timed per figure")
+    parser.add_argument("--reference-updates", type=int, default=500)
+    parser.add_argument("--fills", type=int, nargs=2, default=[10_000, 1_000_000], help="buffer sizes compared")
+    parser.add_argument("--random-samples", type=int, default=5000, help="end to end: the random phase")
+    parser.add_argument("--train-steps", type=int, default=5000, help="end to end: env steps after the random phase")
+    parser.add_argument("--no-end-to-end", action="store_true")
+    parser.add_argument("--worker", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        print(json.dumps(worker(json.loads(args.worker))))
+        return
+
+    import gymnasium as gym
+
+    probe = gym.make(args.env)
+    obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
+    ceilings = {spp: flop_ceiling(args.env, spp) for spp in (False, True)}
+    print(f"# {args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; "
+          f"FLOP ceiling (TD3-style, 1 update/step): vanilla {ceilings[False]}, SPP {ceilings[True]} env steps/s")
+    rows = []
+    for algo in args.algos:
+        ref = in_subprocess({"kind": "reference", "algo": algo, "obs_dim": obs_dim, "action_dim": action_dim,
+                             "updates": args.reference_updates})
+        rows.append({"algo": algo.upper(), "mode": "reference", "ups_small": ref["value"], "rss": ref["rss_mb"]})
+        print(f"  {algo} reference: {ref['value']:.0f} updates/s", file=sys.stderr)
+        for vanilla in (True, False):
+            row = {"algo": algo.upper(), "mode": "vanilla" if vanilla else "SPP"}
+            for key, fill in zip(("ups_small", "ups_large"), args.fills):
+                res = in_subprocess({"kind": "update", "algo": algo, "env": args.env, "vanilla": vanilla,
+                                     "fill": fill, "blocks": args.blocks})
+                row[key] = res["value"]
+                row["rss_update"] = res["rss_mb"]  # the last one: the large buffer
+            row["ref_ratio"] = row["ups_small"] / ref["value"]
+            if not args.no_end_to_end:
+                e2e = end_to_end(algo, args.env, vanilla, args.random_samples, args.train_steps)
+                row["sps"], row["rss"] = e2e["sps"], e2e["rss_mb"]
+                if algo == "td3" and ceilings[not vanilla]:
+                    row["ceiling"] = 100 * e2e["sps"] / ceilings[not vanilla]
+            rows.append(row)
+            print(f"  {algo} {row['mode']}: {row}", file=sys.stderr)
+        vanilla_row, spp_row = rows[-2], rows[-1]
+        if "sps" in spp_row:
+            spp_row["spp_ratio"] = spp_row["sps"] / vanilla_row["sps"]
+
+    def fmt(value, spec):
+        return format(value, spec) if value is not None else "-"
+
+    small, large = (f"{n // 1000}k" if n < 1_000_000 else f"{n // 1_000_000}M" for n in args.fills)
+    print(f"| algorithm | mode | updates/s ({small} buffer) | updates/s ({large} buffer) | {large}/{small} | "
+          f"env steps/s | x reference | SPP/vanilla | % FLOP ceiling | peak RSS MB (update {large} / run) |")
+    print("|" + "---|" * 10)
+    for r in rows:
+        flat = r["ups_large"] / r["ups_small"] if "ups_large" in r else None
+        print(f"| {r['algo']} | {r['mode']} | {fmt(r['ups_small'], '.0f')} | {fmt(r.get('ups_large'), '.0f')} | "
+              f"{fmt(flat, '.2f')} | {fmt(r.get('sps'), '.0f')} | {fmt(r.get('ref_ratio'), '.2f')} | "
+              f"{fmt(r.get('spp_ratio'), '.2f')} | {fmt(r.get('ceiling'), '.0f')} | "
+              f"{fmt(r.get('rss_update'), '.0f')} / {fmt(r.get('rss'), '.0f')} |")
+
+
+if __name__ == "__main__":
+    main()
