@@ -177,3 +177,26 @@ def test_same_seed_gives_the_same_trajectory():
         trajectories.append(np.stack([obs] + [env.step(a)[0] for a in actions]))
     np.testing.assert_array_equal(trajectories[0], trajectories[1])
     assert not np.array_equal(trajectories[0][0], trajectories[2][0])
+
+
+MAP = ["11111", "10r11", "10B01", "11011", "11111"]
+
+
+def test_wall_boxes_are_exactly_the_wall_cells_of_the_map():
+    # The walls may merge cells into larger boxes; their union must still be the map's wall cells,
+    # without overlaps (an overlap would double the contacts there).
+    m = gym.make("AntPush-v0").unwrapped.model
+    walls = [g for g in range(m.ngeom) if m.geom(g).name.startswith("wall")]
+    boxes = [(m.geom_pos[g] + m.body_pos[m.geom_bodyid[g]], m.geom_size[g]) for g in walls]
+    for centre, size in boxes:
+        assert centre[2] == 2.0 and size[2] == 2.0
+    # Sample each cell on a grid strictly inside it; each sample lies in one box or in none.
+    offsets = np.linspace(-3.5, 3.5, 5)
+    for i, row in enumerate(MAP):
+        for j, cell in enumerate(row):
+            for dx in offsets:
+                for dy in offsets:
+                    p = np.array([8 * j - 16 + dx, 8 * i - 8 + dy])
+                    inside = sum(bool(np.all(np.abs(p - c[:2]) < s[:2])) for c, s in boxes)
+                    assert inside == (1 if cell == "1" else 0), (i, j, dx, dy)
+    assert sum(4 * s[0] * s[1] for _, s in boxes) == pytest.approx(19 * 64)  # no box reaches outside the maze

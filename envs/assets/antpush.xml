@@ -9,9 +9,11 @@
       1 1 0 1 1        row 3, y = 16
       1 1 1 1 1        row 4, y = 24
 
-  Walls are boxes of half-size (4, 4, 2); B is a box of half-size (3.96, 3.96, 2)
-  on two unlimited slide joints. Ant: timestep 0.02, RK4, 8 motors of gear 1 and
-  ctrlrange +-30. The goal (0, 19) is a marker only: it has no geom that collides.
+  Wall cells are boxes of half-size (4, 4, 2), merged below into 7 boxes (rows 0
+  and 4; columns 0 and 4 of rows 1-3; cells (1, 3), (3, 1), (3, 3)). B is a box
+  of half-size (3.96, 3.96, 2) on two unlimited slide joints. Ant: timestep
+  0.02, RK4, 8 motors of gear 1 and ctrlrange +-30. The goal (0, 19) is a
+  marker only: it has no geom that collides.
 -->
 <mujoco model="antpush">
   <compiler angle="degree" inertiafromgeom="true"/>
@@ -40,27 +42,18 @@
     <camera name="top" pos="0 8 52" xyaxes="1 0 0 0 1 0"/>
     <geom name="floor" type="plane" pos="0 0 0" size="40 40 40" conaffinity="1" material="floor"/>
 
-    <!-- One static body a wall: the broadphase then prunes walls far from the ant by their
-         own bounding boxes, where geoms of the world body would all be tested pairwise. -->
-    <body name="wall_0_0" pos="-16 -8 2"><geom name="wall_0_0" class="wall"/></body>
-    <body name="wall_0_1" pos="-8 -8 2"><geom name="wall_0_1" class="wall"/></body>
-    <body name="wall_0_2" pos="0 -8 2"><geom name="wall_0_2" class="wall"/></body>
-    <body name="wall_0_3" pos="8 -8 2"><geom name="wall_0_3" class="wall"/></body>
-    <body name="wall_0_4" pos="16 -8 2"><geom name="wall_0_4" class="wall"/></body>
-    <body name="wall_1_0" pos="-16 0 2"><geom name="wall_1_0" class="wall"/></body>
+    <!-- The 19 wall cells of the map as 7 boxes, each the union of aligned, adjacent cells: the
+         same solid for the ant and B, without seams inside a wall. One static body a box: the
+         broadphase prunes each box by its own bounding box (walls in the world body, or in one
+         shared body, go through the midphase instead, which timed slower). MuJoCo already
+         skips static-static pairs (walls with walls or with the floor). -->
+    <body name="wall_row_0" pos="0 -8 2"><geom name="wall_row_0" class="wall" size="20 4 2"/></body>
+    <body name="wall_row_4" pos="0 24 2"><geom name="wall_row_4" class="wall" size="20 4 2"/></body>
+    <body name="wall_col_0" pos="-16 8 2"><geom name="wall_col_0" class="wall" size="4 12 2"/></body>
+    <body name="wall_col_4" pos="16 8 2"><geom name="wall_col_4" class="wall" size="4 12 2"/></body>
     <body name="wall_1_3" pos="8 0 2"><geom name="wall_1_3" class="wall"/></body>
-    <body name="wall_1_4" pos="16 0 2"><geom name="wall_1_4" class="wall"/></body>
-    <body name="wall_2_0" pos="-16 8 2"><geom name="wall_2_0" class="wall"/></body>
-    <body name="wall_2_4" pos="16 8 2"><geom name="wall_2_4" class="wall"/></body>
-    <body name="wall_3_0" pos="-16 16 2"><geom name="wall_3_0" class="wall"/></body>
     <body name="wall_3_1" pos="-8 16 2"><geom name="wall_3_1" class="wall"/></body>
     <body name="wall_3_3" pos="8 16 2"><geom name="wall_3_3" class="wall"/></body>
-    <body name="wall_3_4" pos="16 16 2"><geom name="wall_3_4" class="wall"/></body>
-    <body name="wall_4_0" pos="-16 24 2"><geom name="wall_4_0" class="wall"/></body>
-    <body name="wall_4_1" pos="-8 24 2"><geom name="wall_4_1" class="wall"/></body>
-    <body name="wall_4_2" pos="0 24 2"><geom name="wall_4_2" class="wall"/></body>
-    <body name="wall_4_3" pos="8 24 2"><geom name="wall_4_3" class="wall"/></body>
-    <body name="wall_4_4" pos="16 24 2"><geom name="wall_4_4" class="wall"/></body>
 
     <site name="goal" type="cylinder" pos="0 19 0.02" size="5 0.02" rgba="0.2 0.8 0.2 0.3"/>
 
