@@ -308,47 +308,81 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated), one row per transition, on the run's device.
+    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
 
+    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1,
+    written as soon as it is known. Where an episode ends, row t + 1 starts the next episode, so s_{t+1}
+    (the last state, kept even at a truncation) goes to a small side table of final states instead.
     Alg. 3 also stores the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
-    CM and eq. 1b take s_{t+1}), so it is left out. A transition is one row of one tensor: a step writes
-    one row (through a host staging row) and a minibatch is one gather, its fields views of the rows.
+    CM and eq. 1b take s_{t+1}), so it is left out.
     mode "stop": once full, collection stops (Alg. 3, "if buffer D is not full"); "fifo": a ring (Table 5).
     """
 
     def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
-        widths = [obs_dim, action_dim, 1, obs_dim, 1]  # the fields of Batch, in order
         self.capacity, self.mode, self.device = capacity, mode, device
-        self.rows = torch.zeros((capacity, sum(widths)), dtype=torch.float32, device=device)
-        self.staging = torch.zeros(sum(widths), dtype=torch.float32)
+        self.slots = capacity + 1  # one more row than transitions: the newest s_{t+1} lives in the row after it
+        widths = [obs_dim, action_dim, 1, 1]  # s_t, a_t, r_{t+1}, terminated
+        self.rows = torch.zeros((self.slots, sum(widths)), dtype=torch.float32, device=device)
         ends = np.cumsum(widths).tolist()
         self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
+        self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
         self.staged = [self.staging.numpy()[field] for field in self.fields]  # numpy views: writing them allocates nothing
-        self.obs, self.actions, self.rewards, self.next_obs, self.terminations = self.columns(self.rows)
+        self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
+        self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
+        self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
+        # final states of episodes: for each transition that ended one, its row in `finals`, else -1 (a host
+        # copy keeps the bookkeeping free of device reads)
+        self.final_of = torch.full((self.slots,), -1, dtype=torch.long, device=device)
+        self.final_host = np.full(self.slots, -1, dtype=np.int64)
+        self.finals = torch.zeros((1024, obs_dim), dtype=torch.float32, device=device)
+        self.free_finals = list(range(len(self.finals) - 1, -1, -1))  # popped from the end: row 0 first
         self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
-
-    def columns(self, rows: torch.Tensor) -> Batch:
-        obs, actions, rewards, next_obs, terminations = (rows[:, field] for field in self.fields)
-        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
 
     @property
     def full(self) -> bool:
         return self.mode == "stop" and self.size == self.capacity
 
-    def add(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
-        for view, value in zip(self.staged, (obs, action, reward, next_obs, float(terminated))):
+    def add(self, obs, action, reward: float, next_obs, episode_ended: bool, terminated: bool) -> None:
+        i, after = self.ptr, (self.ptr + 1) % self.slots
+        if self.final_host[i] >= 0:  # a fifo ring overwrites a transition that ended an episode: free its final
+            self.free_finals.append(int(self.final_host[i]))
+        for view, value in zip(self.staged, (obs, action, reward, float(terminated))):
             view[:] = value
-        self.rows[self.ptr].copy_(self.staging)
-        self.ptr = (self.ptr + 1) % self.capacity
+        self.rows[i].copy_(self.staging)
+        self.next_staging.numpy()[:] = next_obs
+        final = -1
+        if episode_ended:
+            if not self.free_finals:  # more episode ends stored than ever before: double the side table
+                self.free_finals = list(range(2 * len(self.finals) - 1, len(self.finals) - 1, -1))
+                self.finals = torch.cat([self.finals, torch.zeros_like(self.finals)])
+            final = self.free_finals.pop()
+            self.finals[final].copy_(self.next_staging)
+        else:
+            self.obs[after].copy_(self.next_staging)  # s_{t+1} is the next row's s_t
+        self.final_host[i] = final
+        self.final_of[i] = final
+        self.ptr = after
         self.size = min(self.size + 1, self.capacity)
         self.added += 1
 
-    def get(self, idx: torch.Tensor) -> Batch:
-        return self.columns(self.rows[idx])
+    def get(self, age: torch.Tensor) -> Batch:
+        """The transitions `age` steps before the newest (0 = the newest), for age in [0, size)."""
+        i = (self.ptr - 1 - age) % self.slots
+        picked = self.rows[i]  # one gather; the fields are views of it
+        obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
+        final = self.final_of[i]
+        next_obs = torch.where((final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots])
+        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
 
     def sample(self, n: int) -> Batch:
         """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
         return self.get(torch.randint(0, self.size, (n,), device=self.device))
+
+    def next_states(self) -> torch.Tensor:
+        """s_{t+1} of every stored transition (size x S, in no particular order), for the target normaliser."""
+        i = (self.ptr - 1 - torch.arange(self.size, device=self.device)) % self.slots
+        final = self.final_of[i]
+        return torch.cat([self.obs[(i[final < 0] + 1) % self.slots], self.finals[final[final >= 0]]])
 
 
 # ----------------------------------------------------------------------------- target normalisation (Sec. 4)
@@ -560,8 +594,8 @@ def pretrain_cm(agent: SPPTD3, buffer: ReplayBuffer, args: Args) -> torch.Tensor
     """CM pre-training: cm_pretrain_epochs shuffled passes over the random-phase samples."""
     loss = agent.zero
     for _ in range(args.cm_pretrain_epochs):
-        for idx in torch.randperm(buffer.size, device=buffer.device).split(args.cm_batch_size):
-            loss = agent.update_cm(buffer.get(idx))
+        for age in torch.randperm(buffer.size, device=buffer.device).split(args.cm_batch_size):
+            loss = agent.update_cm(buffer.get(age))
     return loss
 
 
@@ -653,7 +687,7 @@ def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.nda
     next_obs, reward, terminated, truncated, _ = env.step(action)
     if not (np.isfinite(next_obs).all() and np.isfinite(reward)):
         raise FloatingPointError(f"non-finite observation or reward from the env at env step {step}")
-    buffer.add(obs, action, float(reward), next_obs, terminated)
+    buffer.add(obs, action, float(reward), next_obs, terminated or truncated, terminated)
     if terminated or truncated:
         next_obs, _ = env.reset()
     return next_obs, float(reward), terminated or truncated
@@ -704,7 +738,7 @@ def train(args: Args) -> str:
             if step == args.random_samples and not args.vanilla:
                 # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
                 cm_loss = pretrain_cm(agent, buffer, args)
-                agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+                agent.normalizer.update(buffer.next_states().index_select(1, agent.target_index))
                 normalized_at = buffer.added
                 run.scalars({"losses/cm_loss": cm_loss.item()}, step)
             if step > args.random_samples:  # Alg. 3, second loop: "repeat ... until convergence"
@@ -721,7 +755,7 @@ def train(args: Args) -> str:
                     run.scalars(stats, step)
                 if not args.vanilla and step % args.normalize_every == 0 and buffer.added != normalized_at:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                    agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+                    agent.normalizer.update(buffer.next_states().index_select(1, agent.target_index))
                     normalized_at = buffer.added
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 try:

@@ -168,11 +168,11 @@ def test_env_step_stores_the_real_last_state_and_marks_only_termination(spp, env
         obs, _, done = spp.env_step(env, buffer, obs, action, step)
         if done:
             break
-    last, final_state = buffer.size - 1, torch.from_numpy(env.last)
+    stored = buffer.get(torch.arange(buffer.size))  # newest first
     assert not np.allclose(obs, env.last)  # what comes back is the reset state ...
-    assert torch.equal(buffer.next_obs[last], final_state)  # ... what is stored is the state the episode ended in
-    assert buffer.terminations[last].item() == float(terminal)
-    assert buffer.terminations[:last].sum().item() == 0.0
+    assert torch.equal(stored.next_obs[0], torch.from_numpy(env.last))  # ... what is stored is the state it ended in
+    assert stored.terminations[0].item() == float(terminal)
+    assert stored.terminations[1:].sum().item() == 0.0
     assert buffer.size == (3 if terminal else 25)  # |x| > 1 after 3 pushes; else the time limit truncates
 
 
@@ -181,17 +181,49 @@ def test_buffer_stop_mode_fills_then_reports_full_and_fifo_overwrites_oldest(spp
     for mode in ["stop", "fifo"]:
         buffer = spp.ReplayBuffer(3, 1, 1, mode, torch.device("cpu"))
         for i in range(5 if mode == "fifo" else 3):
-            buffer.add([i], [0.0], float(i), [i + 1], False)
+            buffer.add([i], [0.0], float(i), [i + 1], False, False)
         assert buffer.size == 3
         assert buffer.full == (mode == "stop")
-    assert sorted(buffer.rewards.tolist()) == [2.0, 3.0, 4.0]
+    assert sorted(buffer.get(torch.arange(3)).rewards.tolist()) == [2.0, 3.0, 4.0]
 
 
 def test_buffer_samples_only_stored_transitions(spp):
     buffer = spp.ReplayBuffer(1000, 1, 1, "stop", torch.device("cpu"))
     for i in range(10):
-        buffer.add([i], [0.0], float(i + 1), [i], False)  # rewards 1..10; empty slots hold 0
+        buffer.add([i], [0.0], float(i + 1), [i + 1], False, False)  # rewards 1..10; empty slots hold 0
     assert set(buffer.sample(5000).rewards.tolist()) == {float(r) for r in range(1, 11)}
+
+
+def fill_episodes(buffer, n: int, episode_length: int) -> None:
+    """Transition k: s = k, r = k; s' = k + 1 inside an episode, the final state k + 0.5 where one ends."""
+    for k in range(n):
+        ended = k % episode_length == episode_length - 1
+        buffer.add([k], [0.0], float(k), [k + 0.5 if ended else k + 1], ended, ended and k % 2 == 0)
+
+
+@pytest.mark.parametrize("mode, capacity, n, episode_length", [("stop", 10, 10, 3), ("fifo", 10, 25, 3),
+                                                                 ("fifo", 7, 40, 1), ("stop", 3000, 2500, 1)])
+def test_buffer_stores_each_state_once_and_gives_every_transition_its_own_next_state(spp, mode, capacity, n,
+                                                                                    episode_length):
+    buffer = spp.ReplayBuffer(capacity, 1, 1, mode, torch.device("cpu"))
+    fill_episodes(buffer, n, episode_length)  # 2500 one-step episodes: the side table of final states grows
+    stored = buffer.get(torch.arange(buffer.size))
+    k = stored.rewards
+    assert k.tolist() == [float(n - 1 - age) for age in range(min(n, capacity))]  # the newest transitions, all
+    ended = (k % episode_length) == episode_length - 1
+    assert torch.equal(stored.obs[:, 0], k)
+    assert torch.equal(stored.next_obs[:, 0], torch.where(ended, k + 0.5, k + 1))
+    assert torch.equal(stored.terminations, (ended & (k % 2 == 0)).float())
+    assert buffer.rows.shape[0] == capacity + 1  # s and s' share the rows: one state per transition, plus one
+    assert sorted(buffer.next_states()[:, 0].tolist()) == sorted(stored.next_obs[:, 0].tolist())
+
+
+def test_buffer_newest_next_state_is_there_before_the_next_step(spp):
+    buffer = spp.ReplayBuffer(5, 2, 1, "fifo", torch.device("cpu"))
+    for k in range(7):
+        buffer.add([k, 0], [0.0], 0.0, [k + 1, 0], False, False)
+        assert buffer.get(torch.tensor([0])).next_obs[0, 0].item() == k + 1  # an update may run right now
+        assert set(buffer.sample(200).obs[:, 0].tolist()) == set(range(max(0, k - 4), k + 1))
 
 
 # ----------------------------------------------------------------------------- targets and presets
@@ -295,7 +327,7 @@ def test_actor_steps_per_block_td3_delays_ddpg_and_sac_do_not(name, actor_steps)
     agent.normalizer.update(torch.randn(500, 2))
     buffer = spp.ReplayBuffer(100, 3, 1, "stop", torch.device("cpu"))
     for i in range(50):
-        buffer.add([i, 0.0, 0.5], [0.1], 1.0, [i + 1, 0.0, 0.5], False)
+        buffer.add([i, 0.0, 0.5], [0.1], 1.0, [i + 1, 0.0, 0.5], False, False)
     stats = spp.update_block(agent, buffer, args)
     assert optimizer_steps(agent.q_optimizer) == 4
     assert optimizer_steps(agent.actor_optimizer) == actor_steps

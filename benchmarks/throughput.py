@@ -161,18 +161,13 @@ def script_updates_per_second(algo: str, env_id: str, vanilla: bool, buffer_fill
     agent = getattr(mod, SCRIPTS[algo][1])(args, obs_dim, env.action_space, target_dims, device)
     buffer = mod.ReplayBuffer(args.buffer_size, obs_dim, 0 if vanilla else len(target_dims), action_dim,
                               args.buffer_mode, device)
-    # Random transitions, written straight into the preallocated storage: every page of it is touched.
-    generator = torch.Generator().manual_seed(0)
-    for name, tensor in vars(buffer).items():
-        if torch.is_tensor(tensor) and tensor.dtype.is_floating_point and tensor.shape[:1] == (args.buffer_size,):
-            if name == "terminations":
-                tensor.zero_()
-            else:
-                tensor.normal_(generator=generator)
-    buffer.size = buffer.added = buffer_fill
-    buffer.ptr = buffer_fill % args.buffer_size
+    # Random transitions written straight into the preallocated rows (every page of them touched), as if
+    # `buffer_fill` steps of one endless episode had been stored.
+    buffer.rows.normal_(generator=torch.Generator().manual_seed(0))
+    buffer.terminations.zero_()
+    buffer.size = buffer.added = buffer.ptr = buffer_fill
     if not vanilla:
-        agent.normalizer.update(buffer.next_obs[: buffer.size].index_select(1, agent.target_index))
+        agent.normalizer.update(buffer.next_states().index_select(1, agent.target_index))
     blocks_per_cm_update = args.cm_update_every // args.update_every
 
     def block(i):
