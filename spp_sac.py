@@ -417,9 +417,13 @@ class TargetNormalizer:
         """Widen the bounds to the 1st and 99th percentiles of `states` (n x K)."""
         n = states.shape[0]
         k_lo, k_hi = 1 + round(0.01 * (n - 1)), 1 + round(0.99 * (n - 1))
-        by_dim = states.T.contiguous()  # kthvalue along contiguous rows is 3x faster on a 1M buffer
-        self.lo = torch.minimum(self.lo, by_dim.kthvalue(k_lo, dim=1).values)
-        self.hi = torch.maximum(self.hi, by_dim.kthvalue(k_hi, dim=1).values)
+        lo, hi = [], []
+        for d in range(states.shape[1]):  # a contiguous column at a time: fastest for kthvalue, and no full copy
+            column = states[:, d].contiguous()
+            lo.append(column.kthvalue(k_lo).values)
+            hi.append(column.kthvalue(k_hi).values)
+        self.lo = torch.minimum(self.lo, torch.stack(lo))
+        self.hi = torch.maximum(self.hi, torch.stack(hi))
         self.update_map()
 
     def to_state(self, u: torch.Tensor) -> torch.Tensor:

@@ -3,18 +3,20 @@
     python benchmarks/throughput.py --env Ant-v4
     python benchmarks/throughput.py --env Humanoid-v4 --train-steps 3000
 
-Every figure comes from its own subprocess (one torch thread, nothing else of this script running), so a
-measurement sees one core and its peak RSS is its own. Three kinds of measurement:
+The machine's speed drifts (a shared VM), so figures that are compared are measured interleaved: per
+algorithm one subprocess (one torch thread) times, round after round, the reference, then the script's
+vanilla and SPP updates on a 10k and a 1M buffer, and reports each one's median round; the end-to-end runs
+alternate vanilla and SPP. Three kinds of measurement:
 
 - reference: a plain eager TD3 / DDPG / SAC update written the usual way (CleanRL style: separate critic
   networks, default Adam, a Python loop for Polyak averaging, a numpy replay buffer sampled per gradient
   step, `.item()` on every loss). It lives in this file, for comparison only.
 - update: the script's own agent and `update_block` (50 gradient steps on batch 100, one host sync per
-  block, as the training loop does), on a replay buffer filled with random transitions, holding 10k and
-  1M of them; SPP modes also do their CM update (200 batches every 500 env steps) in proportion.
-- end-to-end: the script itself, `--total-timesteps random + train`, with the env stepping, acting,
-  storing and updating; env steps per second of the training phase from its charts/SPS events, evaluation
-  left out (one 1-episode evaluation at the very end, after the last SPS point).
+  block, as the training loop does), on replay buffers filled with random transitions; a round is 10
+  blocks, and SPP also does the CM update (200 batches) that those 500 env steps bring.
+- end-to-end: the script itself as a subprocess, `--total-timesteps random + train`, with the env stepping,
+  acting, storing and updating; env steps per second of the training phase from its charts/SPS events,
+  evaluation left out (one 1-episode evaluation at the very end, after the last SPS point); its peak RSS.
 
 The FLOP ceiling comes from ../shared/flop_ceiling.py where that file exists (TD3-style update, 1 update
 per env step); "% ceiling" is end-to-end env steps/s over that ceiling, for TD3 and SPP-TD3.
@@ -25,7 +27,6 @@ import importlib
 import json
 import os
 import re
-import resource
 import subprocess
 import sys
 import tempfile
@@ -37,7 +38,8 @@ FLOP_CEILING = os.path.join(os.path.dirname(ROOT), "shared", "flop_ceiling.py")
 
 
 # ----------------------------------------------------------------------------- the plain eager reference
-def reference_updates_per_second(algo: str, obs_dim: int, action_dim: int, updates: int, buffer_size: int) -> float:
+def reference_update(algo: str, obs_dim: int, action_dim: int, buffer_size: int):
+    """One gradient step of the plain eager version of `algo`, as a function of the step index."""
     import numpy as np
     import torch
     import torch.nn as nn
@@ -134,12 +136,7 @@ def reference_updates_per_second(algo: str, obs_dim: int, action_dim: int, updat
             if algo == "td3":
                 polyak(qf2_t, qf2)
 
-    for i in range(20):
-        step(i)
-    start = time.perf_counter()
-    for i in range(updates):
-        step(i)
-    return updates / (time.perf_counter() - start)
+    return step
 
 
 # ----------------------------------------------------------------------------- the scripts' own update
@@ -148,40 +145,69 @@ def load_script(algo: str):
     return importlib.import_module(os.path.splitext(SCRIPTS[algo][0])[0])
 
 
-def script_updates_per_second(algo: str, env_id: str, vanilla: bool, buffer_fill: int, blocks: int) -> float:
+def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, reference_updates: int) -> dict:
+    """Updates per second of the reference and of the script's update block, vanilla and SPP, per buffer size.
+
+    Each agent trains on buffers holding each of `fills` transitions in turn, a round of 10 blocks (500
+    gradient steps, and for SPP the one CM update that 500 env steps bring) on each, interleaved with a
+    round of the reference, `rounds` times; every figure is its median round, so the machine's drift hits
+    all of them alike and the ratios between them hold.
+    """
+    import numpy as np
     import torch
 
     mod = load_script(algo)
-    args = mod.resolve_args(mod.Args(env=env_id, vanilla=vanilla, total_timesteps=buffer_fill + 1,
-                                     random_samples=min(buffer_fill, 25_000), buffer_size=buffer_fill))
-    env = mod.make_env(env_id)
-    target_dims = mod.planning_target_dims(env)
-    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    probe = mod.make_env(env_id)
+    target_dims = mod.planning_target_dims(probe)
+    obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
     device = torch.device("cpu")
-    agent = getattr(mod, SCRIPTS[algo][1])(args, obs_dim, env.action_space, target_dims, device)
-    buffer = mod.ReplayBuffer(args.buffer_size, obs_dim, 0 if vanilla else len(target_dims), action_dim,
-                              args.buffer_mode, device)
-    # Random transitions written straight into the preallocated rows (every page of them touched), as if
-    # `buffer_fill` steps of one endless episode had been stored.
-    buffer.rows.normal_(generator=torch.Generator().manual_seed(0))
-    buffer.terminations.zero_()
-    buffer.size = buffer.added = buffer.ptr = buffer_fill
-    if not vanilla:
-        agent.normalizer.update(buffer.next_states().index_select(1, agent.target_index))
-    blocks_per_cm_update = args.cm_update_every // args.update_every
+    buffers = []
+    for fill in fills:
+        buffer = mod.ReplayBuffer(fill, obs_dim, action_dim, "stop", device)
+        # Random transitions written straight into the preallocated rows (every page of them touched), as
+        # if `fill` steps of one endless episode had been stored.
+        buffer.rows.normal_(generator=torch.Generator().manual_seed(0))
+        buffer.terminations.zero_()
+        buffer.size = buffer.added = buffer.ptr = fill
+        buffers.append(buffer)
 
-    def block(i):
-        if not vanilla and i % blocks_per_cm_update == 0:
-            mod.train_cm(agent, buffer, args).item()
-        stats = mod.update_block(agent, buffer, args)
-        torch.stack(list(stats.values())).tolist()  # the loop's one host sync per block
+    def make_round(vanilla: bool):
+        args = mod.resolve_args(mod.Args(env=env_id, vanilla=vanilla, total_timesteps=max(fills) + 1,
+                                         random_samples=min(fills), buffer_size=max(fills)))
+        agent = getattr(mod, SCRIPTS[algo][1])(args, obs_dim, probe.action_space, target_dims, device)
+        if not vanilla:
+            agent.normalizer.update(buffers[0].next_states().index_select(1, agent.target_index))
+        blocks = args.cm_update_every // args.update_every
 
-    for i in range(2):
-        block(i)
-    start = time.perf_counter()
-    for i in range(blocks):
-        block(i)
-    return blocks * args.gradient_steps / (time.perf_counter() - start)
+        def one_round(buffer) -> float:
+            start = time.perf_counter()
+            for i in range(blocks):
+                if not vanilla and i == 0:
+                    mod.train_cm(agent, buffer, args).item()
+                stats = mod.update_block(agent, buffer, args)
+                torch.stack(list(stats.values())).tolist()  # the loop's one host sync per block
+            return blocks * args.gradient_steps / (time.perf_counter() - start)
+
+        return one_round
+
+    reference = reference_update(algo, obs_dim, action_dim, 100_000)
+    rounds_of = {"vanilla": make_round(True), "SPP": make_round(False)}
+    timed = {"reference": [], **{(mode, fill): [] for mode in rounds_of for fill in fills}}
+    for r in range(rounds + 1):  # the first round warms up
+        start = time.perf_counter()
+        for i in range(reference_updates):
+            reference(i)
+        if r:
+            timed["reference"].append(reference_updates / (time.perf_counter() - start))
+        for mode, one_round in rounds_of.items():
+            for fill, buffer in zip(fills, buffers):
+                rate = one_round(buffer)
+                if r:
+                    timed[(mode, fill)].append(rate)
+    result = {"reference": float(np.median(timed["reference"]))}
+    for mode in rounds_of:
+        result[mode] = [float(np.median(timed[(mode, fill)])) for fill in fills]
+    return result
 
 
 # ----------------------------------------------------------------------------- end to end, the script itself
@@ -196,16 +222,24 @@ def end_to_end(algo: str, env_id: str, vanilla: bool, random_samples: int, train
                "--buffer-size", str(total), "--eval-every", str(total), "--eval-episodes", "1",
                *(["--vanilla"] if vanilla else [])]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        _, status, usage = os.wait4(proc.pid, 0)
+        peak_kb = 0
+        # The child's own high-water mark (VmHWM starts afresh at exec; getrusage would count the parent's
+        # pages the child had before exec). It only grows, so the last reading is the peak up to the end.
+        while proc.poll() is None:
+            try:
+                with open(f"/proc/{proc.pid}/status") as f:
+                    peak_kb = max([peak_kb] + [int(line.split()[1]) for line in f if line.startswith("VmHWM:")])
+            except OSError:
+                pass
+            time.sleep(0.2)
         stderr = proc.stderr.read()
-        proc.returncode = os.waitstatus_to_exitcode(status)
         if proc.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed: {stderr.strip().splitlines()[-1:]}")
         acc = EventAccumulator(run_dir, size_guidance={"scalars": 0})
         acc.Reload()
         events = acc.Scalars("charts/SPS")
     first, last = events[0], events[-1]
-    return {"sps": (last.step - first.step) / (last.wall_time - first.wall_time), "rss_mb": usage.ru_maxrss / 1024}
+    return {"sps": (last.step - first.step) / (last.wall_time - first.wall_time), "rss_mb": peak_kb / 1024}
 
 
 def flop_ceiling(env_id: str, spp: bool) -> float | None:
@@ -222,14 +256,10 @@ def worker(spec: dict) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    kind = spec["kind"]
-    if kind == "reference":
-        value = reference_updates_per_second(spec["algo"], spec["obs_dim"], spec["action_dim"], spec["updates"], 100_000)
-    elif kind == "update":
-        value = script_updates_per_second(spec["algo"], spec["env"], spec["vanilla"], spec["fill"], spec["blocks"])
-    else:
-        raise ValueError(kind)
-    return {"value": value, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    result = updates_per_second(spec["algo"], spec["env"], spec["fills"], spec["rounds"], spec["reference_updates"])
+    with open("/proc/self/status") as f:  # VmHWM: this process's own peak since exec
+        peak_kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+    return {**result, "rss_mb": peak_kb / 1024}
 
 
 def in_subprocess(spec: dict) -> dict:
@@ -240,15 +270,27 @@ def in_subprocess(spec: dict) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def buffer_megabytes(env_id: str, capacity: int) -> float:
+    """What the replay buffer of a `capacity` run allocates: its rows, index and side table of final states."""
+    import torch
+
+    mod = load_script("td3")
+    env = mod.make_env(env_id)
+    buffer = mod.ReplayBuffer(capacity, env.observation_space.shape[0], env.action_space.shape[0], "stop",
+                              torch.device("cpu"))
+    return sum(t.nbytes for t in (buffer.rows, buffer.final_of, buffer.finals)) / 2**20 + buffer.final_host.nbytes / 2**20
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="Ant-v4")
     parser.add_argument("--algos", nargs="+", default=list(SCRIPTS), choices=list(SCRIPTS))
-    parser.add_argument("--blocks", type=int, default=20, help="update blocks (of 50 gradient steps) timed per figure")
-    parser.add_argument("--reference-updates", type=int, default=500)
+    parser.add_argument("--rounds", type=int, default=3, help="timed rounds (10 update blocks per buffer, and the reference)")
+    parser.add_argument("--reference-updates", type=int, default=500, help="reference gradient steps per round")
     parser.add_argument("--fills", type=int, nargs=2, default=[10_000, 1_000_000], help="buffer sizes compared")
     parser.add_argument("--random-samples", type=int, default=5000, help="end to end: the random phase")
     parser.add_argument("--train-steps", type=int, default=5000, help="end to end: env steps after the random phase")
+    parser.add_argument("--repeats", type=int, default=2, help="end-to-end runs per mode, vanilla and SPP in turn (median)")
     parser.add_argument("--no-end-to-end", action="store_true")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -257,50 +299,53 @@ def main():
         return
 
     import gymnasium as gym
+    import numpy as np
 
     probe = gym.make(args.env)
     obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
     ceilings = {spp: flop_ceiling(args.env, spp) for spp in (False, True)}
-    print(f"# {args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; "
-          f"FLOP ceiling (TD3-style, 1 update/step): vanilla {ceilings[False]}, SPP {ceilings[True]} env steps/s")
+    print(f"# {args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; FLOP ceiling "
+          f"(TD3-style, 1 update/step): vanilla {ceilings[False]}, SPP {ceilings[True]} env steps/s; a 1M-transition "
+          f"replay buffer allocates {buffer_megabytes(args.env, 1_000_000):.0f} MB (float32, each state once)")
     rows = []
     for algo in args.algos:
-        ref = in_subprocess({"kind": "reference", "algo": algo, "obs_dim": obs_dim, "action_dim": action_dim,
-                             "updates": args.reference_updates})
-        rows.append({"algo": algo.upper(), "mode": "reference", "ups_small": ref["value"], "rss": ref["rss_mb"]})
-        print(f"  {algo} reference: {ref['value']:.0f} updates/s", file=sys.stderr)
+        res = in_subprocess({"kind": "update", "algo": algo, "env": args.env, "fills": args.fills,
+                             "rounds": args.rounds, "reference_updates": args.reference_updates})
+        print(f"  {algo}: {res}", file=sys.stderr)
+        rows.append({"algo": algo.upper(), "mode": "reference", "ups_small": res["reference"]})
+        runs = {True: [], False: []}
+        for _ in range(0 if args.no_end_to_end else args.repeats):
+            for vanilla in (True, False):
+                runs[vanilla].append(end_to_end(algo, args.env, vanilla, args.random_samples, args.train_steps))
+                print(f"  {algo} {'vanilla' if vanilla else 'SPP'} end to end: {runs[vanilla][-1]}", file=sys.stderr)
         for vanilla in (True, False):
-            row = {"algo": algo.upper(), "mode": "vanilla" if vanilla else "SPP"}
-            for key, fill in zip(("ups_small", "ups_large"), args.fills):
-                res = in_subprocess({"kind": "update", "algo": algo, "env": args.env, "vanilla": vanilla,
-                                     "fill": fill, "blocks": args.blocks})
-                row[key] = res["value"]
-                row["rss_update"] = res["rss_mb"]  # the last one: the large buffer
-            row["ref_ratio"] = row["ups_small"] / ref["value"]
-            if not args.no_end_to_end:
-                e2e = end_to_end(algo, args.env, vanilla, args.random_samples, args.train_steps)
-                row["sps"], row["rss"] = e2e["sps"], e2e["rss_mb"]
+            mode = "vanilla" if vanilla else "SPP"
+            row = {"algo": algo.upper(), "mode": mode, "ups_small": res[mode][0], "ups_large": res[mode][1],
+                   "ref_ratio": res[mode][0] / res["reference"], "rss_update": res["rss_mb"]}
+            if runs[vanilla]:
+                row["sps"] = float(np.median([r["sps"] for r in runs[vanilla]]))
+                row["rss"] = max(r["rss_mb"] for r in runs[vanilla])
                 if algo == "td3" and ceilings[not vanilla]:
-                    row["ceiling"] = 100 * e2e["sps"] / ceilings[not vanilla]
+                    row["ceiling"] = 100 * row["sps"] / ceilings[not vanilla]
             rows.append(row)
-            print(f"  {algo} {row['mode']}: {row}", file=sys.stderr)
-        vanilla_row, spp_row = rows[-2], rows[-1]
-        if "sps" in spp_row:
-            spp_row["spp_ratio"] = spp_row["sps"] / vanilla_row["sps"]
+        if runs[False]:
+            rows[-1]["spp_ratio"] = rows[-1]["sps"] / rows[-2]["sps"]
 
     def fmt(value, spec):
         return format(value, spec) if value is not None else "-"
 
     small, large = (f"{n // 1000}k" if n < 1_000_000 else f"{n // 1_000_000}M" for n in args.fills)
     print(f"| algorithm | mode | updates/s ({small} buffer) | updates/s ({large} buffer) | {large}/{small} | "
-          f"env steps/s | x reference | SPP/vanilla | % FLOP ceiling | peak RSS MB (update {large} / run) |")
+          f"env steps/s | x reference | SPP/vanilla | % FLOP ceiling | peak RSS MB of a run |")
     print("|" + "---|" * 10)
     for r in rows:
         flat = r["ups_large"] / r["ups_small"] if "ups_large" in r else None
         print(f"| {r['algo']} | {r['mode']} | {fmt(r['ups_small'], '.0f')} | {fmt(r.get('ups_large'), '.0f')} | "
               f"{fmt(flat, '.2f')} | {fmt(r.get('sps'), '.0f')} | {fmt(r.get('ref_ratio'), '.2f')} | "
-              f"{fmt(r.get('spp_ratio'), '.2f')} | {fmt(r.get('ceiling'), '.0f')} | "
-              f"{fmt(r.get('rss_update'), '.0f')} / {fmt(r.get('rss'), '.0f')} |")
+              f"{fmt(r.get('spp_ratio'), '.2f')} | {fmt(r.get('ceiling'), '.0f')} | {fmt(r.get('rss'), '.0f')} |")
+    peaks = ", ".join(f"{r['algo']} {r['rss_update']:.0f}" for r in rows if r["mode"] == "SPP")
+    print(f"(the update measurements ran in one process per algorithm holding both modes' agents and a {small} "
+          f"and a {large} buffer: peak RSS {peaks} MB)")
 
 
 if __name__ == "__main__":
