@@ -304,7 +304,7 @@ def main():
     probe = gym.make(args.env)
     obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
     ceilings = {spp: flop_ceiling(args.env, spp) for spp in (False, True)}
-    print(f"# {args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; FLOP ceiling "
+    print(f"{args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; FLOP ceiling "
           f"(TD3-style, 1 update/step): vanilla {ceilings[False]}, SPP {ceilings[True]} env steps/s; a 1M-transition "
           f"replay buffer allocates {buffer_megabytes(args.env, 1_000_000):.0f} MB (float32, each state once)")
     rows = []
