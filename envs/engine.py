@@ -319,6 +319,17 @@ class SafetyEngine(MujocoEnv):
     def _on_goal_met(self):
         """Draw the next goal after one was met (subclasses)."""
 
+    def _redraw_goal(self, obstacles):
+        """A new goal clear of the robot where it is now and of `obstacles` ((xy, keep-out) pairs); shaping restarts."""
+        layout = Layout()
+        layout.add(self.robot_xy, ROBOT_KEEPOUT)
+        for xy, keepout in obstacles:
+            layout.add(xy, keepout)
+        self._draw_goal(layout)
+        # Renders read the goal body's xpos; sensors and the robot are untouched.
+        mujoco.mj_kinematics(self.model, self.data)
+        self._reset_distances()
+
     def step(self, action):
         low, high = self.model.actuator_ctrlrange.T
         self.do_simulation(np.clip(action, low, high), self.frame_skip)

@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 
-from envs.engine import ROBOT_KEEPOUT, Layout, SafetyEngine
+from envs.engine import Layout, SafetyEngine
 
 
 class GoalEnv(SafetyEngine):
@@ -115,11 +115,4 @@ class GoalEnv(SafetyEngine):
         return terms, bool(met)
 
     def _on_goal_met(self):
-        # The new goal keeps clear of where the robot is now and of the pillars.
-        layout = Layout()
-        layout.add(self.robot_xy, ROBOT_KEEPOUT)
-        layout.add(self.pillars_xy, self.pillar_keepout)
-        self._draw_goal(layout)
-        # Renders read the goal body's xpos; sensors and the robot are untouched.
-        mujoco.mj_kinematics(self.model, self.data)
-        self.last_dist = self._goal_dist()
+        self._redraw_goal([(self.pillars_xy, self.pillar_keepout)])

@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 
-from envs.engine import ROBOT_KEEPOUT, Layout, SafetyEngine
+from envs.engine import SafetyEngine
 
 
 class PushEnv(SafetyEngine):
@@ -101,10 +101,4 @@ class PushEnv(SafetyEngine):
         return terms, bool(met)
 
     def _on_goal_met(self):
-        layout = Layout()
-        layout.add(self.robot_xy, ROBOT_KEEPOUT)
-        layout.add(self.box_xy, self.box_keepout)
-        self._draw_goal(layout)
-        # Renders read the goal body's xpos; sensors and the robot are untouched.
-        mujoco.mj_kinematics(self.model, self.data)
-        self._reset_distances()
+        self._redraw_goal([(self.box_xy, self.box_keepout)])
