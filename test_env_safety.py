@@ -267,12 +267,18 @@ def set_box(u, xy):
     mujoco.mj_forward(u.model, u.data)
 
 
-def test_push_box_towards_goal_pays():
+def push_case(goal, box):
+    """CarPush with the car parked at (-0.8, -0.8), the goal and box placed, shaping measured from there."""
     env, u = make("CarPush-v0")
-    set_goal(u, [0.8, 0.0])
+    set_goal(u, goal)
     u.set_robot_pose([-0.8, -0.8], 0.0)
-    set_box(u, [0.0, 0.0])
+    set_box(u, box)
     settle_distances(u)
+    return env, u
+
+
+def test_push_box_towards_goal_pays():
+    env, u = push_case(goal=[0.8, 0.0], box=[0.0, 0.0])
     set_box(u, [0.2, 0.0])  # 0.2 closer to the goal, 0.2 * cos(45) ~ 0.14 further from the robot
     _, r, *_, info = env.step(np.zeros(2))
     assert info["reward_box_goal"] == pytest.approx(0.2, abs=2e-3)
@@ -284,11 +290,7 @@ def test_push_box_towards_goal_pays():
 
 
 def test_box_on_goal_pays_bonus_and_draws_new_goal():
-    env, u = make("CarPush-v0")
-    set_goal(u, [0.5, 0.5])
-    u.set_robot_pose([-0.8, -0.8], 0.0)
-    set_box(u, [0.5, 0.0])
-    settle_distances(u)
+    env, u = push_case(goal=[0.5, 0.5], box=[0.5, 0.0])
     set_box(u, [0.5, 0.3])  # 0.2 from the goal centre
     _, r, *_, info = env.step(np.zeros(2))
     assert info["goal_met"] and info["reward_goal"] == 1.0
