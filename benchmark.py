@@ -1,0 +1,554 @@
+"""Run the paper's experiment grids (Figures 3-5) or your own, on this machine or on a SLURM cluster.
+
+A grid is env x script x mode x seed; every run is one `python spp_X.py ...` process with one torch thread.
+
+    python benchmark.py --suite fig3 --dry-run                        # Figure 3's 120 commands (10 seeds)
+    python benchmark.py --suite fig3 --envs Ant-v4 --scripts spp_ddpg spp_td3 --seeds 1-3 --total-timesteps 200000
+    python benchmark.py --suite fig4 --launcher slurm --slurm-partition cpu --slurm-time 1440
+    python benchmark.py --suite custom --envs PointGoal-v0 --scripts spp_td3 -- --random-samples 5000
+    python plot.py runs/fig3
+
+Run i writes to OUT/{env}__{algo}__{seed}/ (algo: spp_td3, td3, spp_sac, ...) and logs its output to
+OUT/logs/{env}__{algo}__{seed}.log, so the same command again picks the grid up where it stopped: a finished
+run (model.pt) is never run twice, a preempted or failed one with a checkpoint resumes from it (--resume), one
+that left files but no checkpoint starts again (--overwrite), the others start. Flags after `--` go to every
+run that starts fresh; a resumed run goes on with the flags it was started with.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import fcntl
+import json
+import os
+import re
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Literal, NoReturn, Optional
+
+import tyro
+
+ROOT = os.path.dirname(os.path.abspath(__file__))
+SCRIPTS = ("spp_ddpg", "spp_td3", "spp_sac")
+MODES = ("spp", "vanilla")
+
+# The paper's grids: (envs, scripts, modes). Fig. 3: MuJoCo; Fig. 4: safety-gym level 0; Fig. 5: AntPush.
+SUITES = {
+    "fig3": (("Ant-v4", "Humanoid-v4"), ("spp_ddpg", "spp_td3", "spp_sac"), ("spp", "vanilla")),
+    "fig4": (("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0"), ("spp_td3", "spp_sac"), ("spp", "vanilla")),
+    "fig5": (("AntPush-v0",), ("spp_td3",), ("spp",)),
+}
+
+
+@dataclass
+class Args:
+    """Run a grid of SPP-RL trainings: a paper suite or a custom one, resumable by running the same command again."""
+
+    # --- the grid
+    suite: str = "fig3"
+    """fig3 (Ant-v4, Humanoid-v4; DDPG, TD3, SAC, SPP and vanilla), fig4 (DoggoGoal, DoggoButton, CarPush, DoggoColumns; SPP-TD3, TD3, SPP-SAC, SAC), fig5 (AntPush; SPP-TD3) or custom"""
+    envs: tuple[str, ...] = ()
+    """env ids; replace the suite's (custom: required)"""
+    scripts: tuple[str, ...] = ()
+    """spp_ddpg, spp_td3, spp_sac; replace the suite's (custom: required)"""
+    modes: tuple[Literal["spp", "vanilla"], ...] = ()
+    """spp and/or vanilla (--vanilla); replace the suite's (custom: default both)"""
+    seeds: tuple[str, ...] = ("1-10",)
+    """seeds, each an integer or an inclusive range like 1-10 (the paper: 10 seeds)"""
+    total_timesteps: Optional[int] = None
+    """env steps per run, for a reduced version of a suite; default: each script's own (1M)"""
+    out: Optional[str] = None
+    """root of the run directories; default runs/<suite>"""
+    dry_run: bool = False
+    """print what each run would do (its command, or why it is skipped) and run nothing"""
+
+    # --- how the runs are launched
+    launcher: Literal["local", "slurm"] = "local"
+    """local: a pool of --jobs worker processes here; slurm: one submitit job per run"""
+    jobs: Optional[int] = None
+    """runs at a time; default: this machine's cores (local, and --cluster local/debug), unlimited on SLURM"""
+    cluster: Literal["slurm", "local", "debug"] = "slurm"
+    """submitit executor for --launcher slurm: slurm submits with sbatch; local and debug run the same jobs on this machine"""
+    wait: bool = False
+    """--launcher slurm: stay, show the progress and report failures (--cluster local and debug always wait)"""
+    slurm_partition: Optional[str] = None
+    """SLURM partition"""
+    slurm_time: int = 24 * 60
+    """minutes per job; a run still going then is checkpointed and requeued, and resumes"""
+    slurm_cpus_per_task: int = 1
+    """cores per job (a run uses one torch thread and one env)"""
+    slurm_mem_gb: int = 8
+    """memory per job, GB (Humanoid-v4's 1M-step replay buffer takes 1.5 GB)"""
+    slurm_account: Optional[str] = None
+    """SLURM account to charge"""
+    slurm_qos: Optional[str] = None
+    """SLURM quality of service"""
+    slurm_setup: tuple[str, ...] = ()
+    """shell lines each job runs first, e.g. 'source .venv/bin/activate'"""
+    slurm_max_requeues: int = 20
+    """times a job may hit its time limit and be requeued before it is given up"""
+    slurm_signal_delay_s: int = 180
+    """seconds before the time limit at which a run is told to checkpoint (SIGUSR1)"""
+
+
+def fail(message: str, code: int = 2) -> NoReturn:
+    """Bad input ends the command with one line on stderr, never a traceback."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+# ----------------------------------------------------------------------------- the grid
+@dataclass(frozen=True)
+class Run:
+    """One training run of the grid; its directory is a function of (env, algo, seed) alone, so relaunches find it."""
+
+    script: str
+    env: str
+    vanilla: bool
+    seed: int
+    out: str
+    total_timesteps: Optional[int] = None
+    extra: tuple[str, ...] = ()
+
+    @property
+    def algo(self) -> str:
+        """The script's own default exp_name: spp_td3, or td3 with --vanilla."""
+        stem = self.script.removesuffix(".py")
+        return stem.removeprefix("spp_") if self.vanilla else stem
+
+    @property
+    def name(self) -> str:
+        return f"{self.env.replace('/', '_').replace(':', '_')}__{self.algo}__{self.seed}"
+
+    @property
+    def run_dir(self) -> str:
+        return os.path.join(self.out, self.name)
+
+    @property
+    def log_path(self) -> str:
+        return os.path.join(self.out, "logs", f"{self.name}.log")
+
+
+def parse_seeds(specs: tuple[str, ...]) -> list[int]:
+    seeds = []
+    for spec in specs:
+        low, sep, high = spec.partition("-")
+        try:
+            values = range(int(low), int(high) + 1) if sep else [int(spec)]
+        except ValueError:
+            fail(f"--seeds: {spec!r} is not a seed (an integer >= 0, or a range like 1-10)")
+        if sep and int(high) < int(low):
+            fail(f"--seeds: the range {spec!r} is empty")
+        seeds.extend(values)
+    if not seeds:
+        fail("--seeds names no seed")
+    if min(seeds) < 0:
+        fail(f"--seeds must be >= 0 (numpy's seeding), got {min(seeds)}")
+    repeated = sorted({s for s in seeds if seeds.count(s) > 1})
+    if repeated:
+        fail(f"--seeds names seed {repeated[0]} twice: a run directory is per seed")
+    return seeds
+
+
+def check_env_ids(env_ids: tuple[str, ...]) -> None:
+    """Refuse a misspelt env id before launching anything (the scripts would each fail on it, hours apart on SLURM)."""
+    import gymnasium as gym
+
+    try:
+        import envs  # noqa: F401  registers AntPush-v0 and the safety tasks, as the scripts do
+    except ModuleNotFoundError as error:
+        if error.name != "envs":
+            raise
+    for env_id in env_ids:
+        try:
+            gym.spec(env_id)
+        except Exception:  # gymnasium raises one of several error types, or the module's ImportError
+            close = difflib.get_close_matches(env_id, list(gym.registry), n=3)
+            fail(f"unknown env id {env_id!r}" + (f"; close ids: {', '.join(close)}" if close else ""))
+
+
+def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
+    """The runs of the suite (seed-major, so a grid cut short has whole seeds of every algorithm) and the runs root."""
+    if args.suite != "custom" and args.suite not in SUITES:
+        close = difflib.get_close_matches(args.suite, [*SUITES, "custom"], n=1)
+        fail(f"unknown suite {args.suite!r}" + (f" (did you mean {close[0]}?)" if close else "")
+             + f"; choose one of {', '.join(SUITES)} or custom")
+    if args.suite == "custom" and not (args.envs and args.scripts):
+        fail("--suite custom needs --envs and --scripts (and takes --modes, default spp vanilla)")
+    suite_envs, suite_scripts, suite_modes = SUITES.get(args.suite, ((), (), MODES))
+    env_ids, modes = args.envs or suite_envs, args.modes or suite_modes
+    scripts = [s.removesuffix(".py") for s in args.scripts] or list(suite_scripts)
+    for script in scripts:
+        if script not in SCRIPTS:
+            fail(f"unknown script {script!r}; choose from {', '.join(SCRIPTS)}")
+    seeds = parse_seeds(args.seeds)
+    if args.total_timesteps is not None and args.total_timesteps <= 0:
+        fail(f"--total-timesteps must be positive, got {args.total_timesteps}")
+    if args.jobs is not None and args.jobs <= 0:
+        fail(f"--jobs must be positive, got {args.jobs}")
+    if len(set(env_ids)) < len(env_ids) or len(set(scripts)) < len(scripts) or len(set(modes)) < len(modes):
+        fail("--envs, --scripts and --modes must not repeat an entry")
+    check_env_ids(tuple(env_ids))
+    out = os.path.abspath(args.out or os.path.join("runs", args.suite))
+    if os.path.exists(out) and not os.path.isdir(out):
+        fail(f"--out {out} is a file, not a directory")
+    runs = [Run(f"{script}.py", env, mode == "vanilla", seed, out, args.total_timesteps, extra)
+            for seed in seeds for env in env_ids for script in scripts for mode in modes]
+    return runs, out
+
+
+# ----------------------------------------------------------------------------- one run: relaunch logic and launch
+def plan(run: Run, python: str = sys.executable) -> tuple[str, Optional[list[str]]]:
+    """What launching `run` does now, from what its directory holds: (action, command or None).
+
+    finished (model.pt): skip, never run twice; checkpoint/: resume from it; other files: start afresh over them
+    (--overwrite); nothing: start.
+    """
+    script = os.path.join(ROOT, run.script)
+    if os.path.exists(os.path.join(run.run_dir, "model.pt")):
+        return "skip", None
+    if os.path.isdir(os.path.join(run.run_dir, "checkpoint")):
+        return "resume", [python, script, "--resume", run.run_dir, "--quiet"]
+    fresh = [python, script, "--env", run.env, "--seed", str(run.seed)]
+    if run.total_timesteps is not None:
+        fresh += ["--total-timesteps", str(run.total_timesteps)]
+    fresh += ["--vanilla"] * run.vanilla + ["--run-dir", run.run_dir, "--quiet", "--torch-threads", "1"]
+    if os.path.isdir(run.run_dir) and os.listdir(run.run_dir):
+        return "overwrite", fresh + ["--overwrite", *run.extra]
+    return "start", fresh + list(run.extra)  # the extra flags last, so that they win over ours
+
+
+def finished_mismatch(run: Run) -> Optional[str]:
+    """Why a finished run is not the one asked for (other total steps), or None; it is skipped all the same."""
+    try:
+        with open(os.path.join(run.run_dir, "config.json")) as f:
+            steps = json.load(f)["args"]["total_timesteps"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if run.total_timesteps is not None and steps != run.total_timesteps:
+        return f"it finished with {steps} env steps, not {run.total_timesteps}: choose another --out to run it again"
+    return None
+
+
+class RunFailed(Exception):
+    pass
+
+
+class RunBusy(Exception):
+    pass
+
+
+def last_line(path: str) -> str:
+    try:
+        with open(path, errors="replace") as f:
+            lines = [line.strip() for line in f if line.strip() and not line.startswith("# ")]
+    except OSError:
+        return ""
+    return lines[-1] if lines else ""
+
+
+class RunJob:
+    """Launches one run: called by a worker of the local pool, or as the function of a submitit job.
+
+    A lock next to the run directory, held by this process and inherited by the training process, keeps a second
+    launch (a relaunch while the first still runs, a duplicate SLURM job) from touching a run that is going on.
+    """
+
+    def __init__(self, run: Run, grace_s: float = 180.0):
+        self.run, self.grace_s = run, grace_s
+        self.proc: Optional[subprocess.Popen] = None
+        self.on_start = None  # the local pool's progress display: called with the action as the process starts
+
+    def __getstate__(self):  # submitit pickles the job: neither a live process nor the display goes with it
+        return {"run": self.run, "grace_s": self.grace_s, "proc": None, "on_start": None}
+
+    def __call__(self) -> dict:
+        run = self.run
+        os.makedirs(os.path.dirname(run.log_path), exist_ok=True)
+        lock = open(run.log_path.removesuffix(".log") + ".lock", "w")
+        try:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise RunBusy(f"{run.name} is being run by another launch (its lock is held)") from None
+            action, cmd = plan(run)  # decided under the lock: the directory cannot change meanwhile
+            if cmd is None:
+                return {"action": action, "seconds": 0.0, "note": finished_mismatch(run)}
+            start = time.time()
+            env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+            with open(run.log_path, "a") as log:
+                log.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {action}: {shlex.join(cmd)}\n")
+                log.flush()
+                # its own session: a Ctrl-C in the terminal reaches the launcher, which stops the runs with SIGTERM
+                # (they checkpoint), instead of hitting every run at once with SIGINT
+                self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                             env=env, cwd=ROOT, pass_fds=(lock.fileno(),), start_new_session=True)
+                if self.on_start is not None:
+                    self.on_start(action)
+                try:
+                    # poll, not wait(): submitit's preemption handler runs in this thread and must be able to reap it
+                    while (code := self.proc.poll()) is None:
+                        time.sleep(0.2)
+                except BaseException:  # KeyboardInterrupt from submitit's local executor cancelling this job
+                    self.stop()
+                    raise
+            if code != 0:
+                raise RunFailed(f"{run.name} ({action}) exited with {code}: {last_line(run.log_path)} [log {run.log_path}]")
+            return {"action": action, "seconds": time.time() - start, "note": None}
+        finally:
+            lock.close()
+
+    def stop(self, sig: int = signal.SIGTERM) -> None:
+        """Tell the training process to checkpoint and exit (the scripts do on SIGTERM and SIGUSR1)."""
+        if self.proc is not None and self.proc.returncode is None:
+            try:
+                self.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+    def checkpoint(self):
+        """submitit calls this when SLURM signals preemption or the time limit (SIGUSR1, see launch_submitit).
+
+        SLURM signals every process of the job, the training process too; the signal is sent again in case it was
+        not (a second one does no harm). Once the run has written its checkpoint and exited, the job is requeued
+        as a fresh RunJob, whose plan() then resumes from the checkpoint.
+        """
+        import submitit
+
+        self.stop(signal.SIGUSR1)
+        deadline = time.time() + 0.9 * self.grace_s
+        while self.proc is not None and time.time() < deadline:
+            try:
+                # os.waitpid, not Popen.poll: this handler may interrupt a poll() that holds Popen's lock
+                if os.waitpid(self.proc.pid, os.WNOHANG)[0] != 0:
+                    break
+            except ChildProcessError:  # already reaped
+                break
+            time.sleep(0.5)
+        return submitit.helpers.DelayedSubmission(RunJob(self.run, self.grace_s))
+
+
+# ----------------------------------------------------------------------------- progress and summary
+class Progress:
+    """One line per event (a run started, finished, failed) with the counts so far; the failures again at the end."""
+
+    def __init__(self, runs: list[Run], out: str):
+        self.state = {run.name: "queued" for run in runs}
+        self.out, self.start = out, time.time()
+        self.failures: list[str] = []
+        self.lock = threading.Lock()
+
+    def count(self, *states: str) -> int:
+        return sum(state in states for state in self.state.values())
+
+    def event(self, run: Run, state: str, what: str, detail: str = "") -> None:
+        with self.lock:
+            self.state[run.name] = state
+            elapsed = int(time.time() - self.start)
+            print(f"[{elapsed // 3600}:{elapsed // 60 % 60:02d}:{elapsed % 60:02d}] {what:<8} {run.name}{detail}   "
+                  f"done {self.count('done', 'skipped')}/{len(self.state)} | running {self.count('running')} | "
+                  f"failed {self.count('failed')} | queued {self.count('queued')}", flush=True)
+
+    def started(self, run: Run, action: str) -> None:
+        self.event(run, "running", "started", f" ({action})")
+
+    def finished(self, run: Run, outcome: dict) -> None:
+        if outcome["action"] == "skip":
+            note = f"; {outcome['note']}" if outcome["note"] else ""
+            self.event(run, "skipped", "skipped", f" (finished before{note})")
+        else:
+            self.event(run, "done", "finished", f" ({outcome['action']}, {outcome['seconds']:.0f} s)")
+
+    def failed(self, run: Run, error: Exception, stopping: bool = False) -> None:
+        if isinstance(error, RunBusy):
+            self.event(run, "busy", "busy", " (another launch is running it; left alone)")
+        elif stopping:
+            self.event(run, "stopped", "stopped", " (a checkpoint it wrote resumes on relaunch)")
+        else:
+            with self.lock:
+                self.failures.append(str(error))
+            self.event(run, "failed", "failed", f": {error}")
+
+    def summary(self) -> int:
+        """Print the outcome of the grid; the exit status: 0 when every run has finished."""
+        parts = [f"{self.count('done')} ran to the end", f"{self.count('skipped')} had finished before",
+                 f"{self.count('failed')} failed"]
+        for state, words in [("busy", "run by another launch"), ("stopped", "stopped"), ("queued", "not started")]:
+            if self.count(state):
+                parts.append(f"{self.count(state)} {words}")
+        print(f"{len(self.state)} runs: {', '.join(parts)}; runs in {self.out}", flush=True)
+        for failure in self.failures:
+            print(f"failed: {failure}", file=sys.stderr)
+        unfinished = len(self.state) - self.count("done", "skipped")
+        if unfinished:
+            print(f"{unfinished} runs did not finish: the same command again resumes or retries them", file=sys.stderr)
+        return 1 if unfinished else 0
+
+
+# ----------------------------------------------------------------------------- launchers
+def launch_local(runs: list[Run], jobs: int, progress: Progress) -> Optional[int]:
+    """A pool of `jobs` workers, each running one training process at a time.
+
+    SIGINT or SIGTERM stops the grid: the running trainings get SIGTERM (they checkpoint), no new one starts.
+    Returns the signal's number when that happened.
+    """
+    stopped: list[int] = []
+    running: dict[str, RunJob] = {}
+
+    def work(run: Run) -> None:
+        if stopped:
+            return
+        job = RunJob(run)
+        job.on_start = lambda action: progress.started(run, action)
+        running[run.name] = job
+        try:
+            progress.finished(run, job())
+        except (RunFailed, RunBusy) as error:
+            progress.failed(run, error, stopping=bool(stopped))
+        finally:
+            running.pop(run.name, None)
+
+    def stop(signum, frame):
+        if not stopped:
+            print(f"{signal.Signals(signum).name}: stopping the runs (each writes a checkpoint); no new run starts",
+                  flush=True)
+            stopped.append(signum)
+        for job in list(running.values()):
+            job.stop()
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with ThreadPoolExecutor(jobs) as pool:
+            futures = [pool.submit(work, run) for run in runs]
+            while not all(f.done() for f in futures):
+                time.sleep(0.2)  # the main thread stays free to take the signals
+            for future in futures:
+                future.result()  # a bug in work() surfaces here, not silently
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return stopped[0] if stopped else None
+
+
+JOB_ERROR = re.compile(r"^(?:[\w.]+\.)?(RunFailed|RunBusy): (.*)$")
+
+
+def job_error(job) -> Exception:
+    """The RunFailed or RunBusy a submitit job raised, from the traceback text submitit hands back."""
+    text = str(job.exception() or "").strip()
+    for line in reversed(text.splitlines()):
+        match = JOB_ERROR.match(line.strip())
+        if match:
+            return (RunBusy if match.group(1) == "RunBusy" else RunFailed)(match.group(2))
+    return RunFailed(text.splitlines()[-1] if text else f"job {job.job_id} ended without a result")
+
+
+def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -> bool:
+    """One submitit job per run, each calling RunJob. Returns whether it waited for the jobs to end.
+
+    --cluster slurm submits one job array (at most --jobs running at once) and returns unless --wait;
+    --cluster local and debug run the same pickled jobs on this machine, --jobs at a time.
+    """
+    # SLURM's warning signal reaches the training process as well as the job, and the scripts checkpoint on
+    # SIGUSR1 (submitit's default, SIGUSR2, would kill them); submitit reads this variable when it is imported.
+    os.environ.setdefault("SUBMITIT_PREEMPT_SIGNAL", "USR1")
+    import submitit
+
+    if args.cluster == "slurm" and shutil.which("sbatch") is None:
+        fail("sbatch is not on PATH: submit from the cluster's login node, or try the jobs here with --cluster local")
+    executor = submitit.AutoExecutor(folder=os.path.join(out, "submitit", "%j"), cluster=args.cluster,
+                                     slurm_max_num_timeout=args.slurm_max_requeues)
+    params = dict(name=f"spp-{args.suite}", timeout_min=args.slurm_time, cpus_per_task=args.slurm_cpus_per_task,
+                  mem_gb=args.slurm_mem_gb, slurm_signal_delay_s=args.slurm_signal_delay_s,
+                  slurm_partition=args.slurm_partition, slurm_account=args.slurm_account, slurm_qos=args.slurm_qos,
+                  slurm_setup=list(args.slurm_setup) or None, slurm_array_parallelism=args.jobs)
+    executor.update_parameters(**{k: v for k, v in params.items() if v is not None})
+
+    def make(run: Run) -> RunJob:
+        return RunJob(run, grace_s=args.slurm_signal_delay_s)
+
+    todo = deque()
+    for run in runs:
+        if plan(run)[0] == "skip":  # no job for a finished run (the job itself checks again when it starts)
+            progress.finished(run, {"action": "skip", "seconds": 0.0, "note": finished_mismatch(run)})
+        else:
+            todo.append(run)
+    active = {}
+    if args.cluster == "slurm":
+        active = dict(zip(executor.submit_array([make(run) for run in todo]), todo)) if todo else {}
+        for job, run in active.items():
+            progress.event(run, "queued", "queued", f" (SLURM job {job.job_id})")
+        todo.clear()
+        if not args.wait:
+            print(f"submitted {len(active)} jobs; logs in {out}/logs and {out}/submitit. "
+                  "The same command again skips the finished runs and resumes the others.")
+            return False
+    limit = len(active) if args.cluster == "slurm" else args.jobs or len(os.sched_getaffinity(0))
+    try:
+        while todo or active:
+            while todo and len(active) < limit:
+                run = todo.popleft()
+                active[executor.submit(make(run))] = run
+                progress.started(run, plan(run)[0])
+            for job in [job for job in active if job.done()]:
+                run = active.pop(job)
+                if job.exception() is None:
+                    progress.finished(run, job.result())
+                else:
+                    progress.failed(run, job_error(job))
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        if args.cluster != "slurm":  # on SLURM the jobs go on without us
+            for job in active:
+                job.cancel(check=False)
+        print("interrupted" + (": the jobs go on on the cluster" if args.cluster == "slurm" else ""), file=sys.stderr)
+        sys.exit(130)
+    return True
+
+
+# ----------------------------------------------------------------------------- main
+def main(argv: list[str]) -> int:
+    cut = argv.index("--") if "--" in argv else len(argv)
+    args = tyro.cli(Args, args=argv[:cut], description=__doc__)
+    runs, out = build_grid(args, tuple(argv[cut + 1:]))
+    if args.dry_run:
+        for run in runs:
+            action, cmd = plan(run)
+            if cmd is None:
+                note = finished_mismatch(run)
+                print(f"# {run.name}: finished, skipped{'; ' + note if note else ''}")
+            else:
+                print(f"OMP_NUM_THREADS=1 {shlex.join(cmd)}")
+        return 0
+    os.makedirs(os.path.join(out, "logs"), exist_ok=True)
+    grid = {"suite": args.suite, "envs": sorted({r.env for r in runs}), "scripts": sorted({r.script for r in runs}),
+            "seeds": sorted({r.seed for r in runs}), "total_timesteps": args.total_timesteps, "extra": list(runs[0].extra),
+            "command": shlex.join([sys.executable, os.path.basename(__file__), *argv])}
+    with open(os.path.join(out, "benchmark.json"), "w") as f:  # plot.py reads the suite's figure layout from it
+        json.dump(grid, f, indent=2)
+    progress = Progress(runs, out)
+    if args.launcher == "local":
+        signum = launch_local(runs, args.jobs or len(os.sched_getaffinity(0)), progress)
+        if signum is not None:
+            progress.summary()
+            return 128 + signum
+    elif not launch_submitit(runs, args, out, progress):
+        return 0
+    return progress.summary()
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main(sys.argv[1:]))
+    except BrokenPipeError:  # `--dry-run | head`: the reader has all it wanted
+        sys.stderr.close()
+        sys.exit(0)
