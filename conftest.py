@@ -1,5 +1,8 @@
 """Test fixtures: tiny registered envs whose behaviour the tests know exactly."""
 
+import os
+import signal
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -42,6 +45,35 @@ class ToyPointEnv(gym.Env):
 gym.register("ToyPoint-v0", entry_point=ToyPointEnv, max_episode_steps=25)
 gym.register("ToyPointTerminating-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"terminate_at": 1.0})
 gym.register("ToyPointNaN-v0", entry_point=ToyPointEnv, max_episode_steps=25, kwargs={"nan_after": 300})
+
+
+class SelfKilling(gym.Wrapper):
+    """An env that SIGKILLs its own process inside env step $SPP_KILL_AT_STEP of the first instance a process
+    makes (the scripts' training env): a kill point no code in the scripts can see coming."""
+
+    instances = 0
+
+    def __init__(self, env):
+        super().__init__(env)
+        SelfKilling.instances += 1
+        kill_at = os.environ.get("SPP_KILL_AT_STEP")
+        self.kill_at = int(kill_at) if kill_at and SelfKilling.instances == 1 else None
+        self.steps = 0
+
+    def step(self, action):
+        self.steps += 1
+        if self.steps == self.kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return self.env.step(action)
+
+
+def self_killing(env_id):
+    return SelfKilling(gym.make(env_id).unwrapped)
+
+
+# `--env conftest:KillablePendulum-v0` in a script's command line: gymnasium imports this module first
+gym.register("KillablePendulum-v0", entry_point=self_killing, kwargs={"env_id": "Pendulum-v1"}, max_episode_steps=200)
+gym.register("KillableHopper-v4", entry_point=self_killing, kwargs={"env_id": "Hopper-v4"}, max_episode_steps=1000)
 
 
 @pytest.fixture(autouse=True)

@@ -12,14 +12,19 @@ the same schedule, buffer, evaluation and logs, so the two compare run for run.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import difflib
+import glob
+import io
 import json
 import math
 import os
 import platform
 import random
+import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -65,6 +70,12 @@ class Args:
     """name in the run directory; default spp_td3, or td3 with --vanilla"""
     run_dir: Optional[str] = None
     """where the run writes; default runs/{env}__{exp_name}__{seed}__{unix time}"""
+    resume: Optional[str] = None
+    """continue the run in this directory from its last checkpoint, bit for bit; other flags may be left out, and any given must match its config.json"""
+    overwrite: bool = False
+    """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
+    checkpoint_every: int = 10_000
+    """env steps between checkpoints (networks, optimisers, lambda, normaliser, buffer, RNGs, env state) in run_dir/checkpoint/; a paper run loses at most about two minutes"""
     quiet: bool = False
     """no progress bar"""
     torch_threads: int = 1
@@ -172,7 +183,7 @@ def validate(args: Args) -> None:
     """Numbers out of range are refused before anything is built."""
     positive = ["total_timesteps", "eval_every", "eval_episodes", "batch_size", "update_every", "gradient_steps",
                 "buffer_size", "policy_delay", "cm_batch_size", "cm_update_every", "cm_update_batches",
-                "normalize_every", "torch_threads", "random_samples"]
+                "normalize_every", "torch_threads", "random_samples", "checkpoint_every"]
     for name in positive:
         if getattr(args, name) <= 0:
             fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
@@ -195,6 +206,59 @@ def validate(args: Args) -> None:
              f"{args.random_samples} transitions stored when training starts (--random-samples)")
     if args.device == "cuda" and not torch.cuda.is_available():
         fail("--device cuda asked for, but torch sees no CUDA device")
+
+
+# Flags a resumed run may change: none of them alters what the run computes.
+RESUME_MAY_CHANGE = {"resume", "run_dir", "overwrite", "quiet"}
+
+
+def parse_cli(argv: list[str], default: Optional[Args] = None) -> Args:
+    """tyro's parse, its boxed usage errors turned into one `error:` line."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(Args, args=argv, default=default)
+    except SystemExit as exit_:
+        if not exit_.code:  # --help
+            raise
+        box = [line.strip().strip("\u2502").strip() for line in captured.getvalue().splitlines()[1:]]
+        message = []
+        for line in box:  # the message runs from below the title to the box's first rule
+            if not line or set(line) <= set("\u2500\u2570\u256f"):
+                break
+            message.append(line)
+        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
+
+
+def parse_args(argv: list[str]) -> Args:
+    """The command line. With --resume DIR the defaults are DIR's config: a flag left out keeps the run's value,
+    and a flag that contradicts it is refused, so a resumed run computes what the uninterrupted one would."""
+    resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
+    resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
+    if resume is None:
+        return resolve_args(parse_cli(argv))
+    saved = load_run_args(resume)
+    args = resolve_args(parse_cli(argv, default=saved))
+    differing = [f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
+                 for f in dataclasses.fields(Args)
+                 if f.name not in RESUME_MAY_CHANGE and getattr(args, f.name) != getattr(saved, f.name)]
+    if differing:
+        fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
+    return dataclasses.replace(args, resume=resume, run_dir=resume)
+
+
+def load_run_args(run_dir: str) -> Args:
+    """The resolved Args a run recorded in its config.json."""
+    if not os.path.isdir(run_dir):
+        fail(f"--resume {run_dir}: no such run directory")
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        fail(f"--resume {run_dir}: no run there (it has no config.json)")
+    try:
+        with open(path) as f:
+            return Args(**json.load(f)["args"])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
 
 
 # ----------------------------------------------------------------------------- environment
@@ -226,6 +290,51 @@ def planning_target_dims(env: gym.Env) -> list[int]:
     if not dims or len(set(dims)) != len(dims) or not all(0 <= i < obs_dim for i in dims):
         fail(f"env declares spp_target_dims {dims}, not distinct indices into its {obs_dim} observation dims")
     return dims
+
+
+class EpisodeRecorder(gym.Wrapper):
+    """Records what brings the env back to this point of its episode: its RNG state before the episode's reset
+    and the actions taken since. A resumed run replays them, which is exact for any env that is deterministic
+    given its seed and actions (MuJoCo is) and reaches what a copy of the simulator's arrays would miss: the
+    solver's warm start, the time limit's counter, an env's own Python state.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.reset_seed, self.reset_rng = None, None
+        self.actions = np.zeros((1024, env.action_space.shape[0]), dtype=np.float64)
+        self.single = np.zeros(1024, dtype=bool)  # the action came as float32 (an env may compute in its dtype)
+        self.taken = 0
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        if options is not None:
+            raise ValueError("EpisodeRecorder replays resets without options only")
+        self.reset_seed = seed
+        self.reset_rng = None if seed is not None else self.env.unwrapped.np_random.bit_generator.state
+        self.taken = 0
+        return self.env.reset(seed=seed)
+
+    def step(self, action: np.ndarray):
+        if self.taken == len(self.actions):  # a longer episode than any before: double the record
+            self.actions = np.concatenate([self.actions, np.zeros_like(self.actions)])
+            self.single = np.concatenate([self.single, np.zeros_like(self.single)])
+        self.actions[self.taken] = action
+        self.single[self.taken] = action.dtype == np.float32
+        self.taken += 1
+        return self.env.step(action)
+
+    def state(self) -> dict:
+        return {"reset_seed": self.reset_seed, "reset_rng": self.reset_rng,
+                "actions": self.actions[:self.taken].copy(), "single": self.single[:self.taken].copy()}
+
+    def replay(self, state: dict) -> np.ndarray:
+        """Reset as the episode began and take its actions again; the observation reached."""
+        if state["reset_seed"] is None:
+            self.env.unwrapped.np_random.bit_generator.state = state["reset_rng"]
+        obs, _ = self.reset(seed=state["reset_seed"])
+        for action, single in zip(state["actions"], state["single"]):
+            obs = self.step(action.astype(np.float32) if single else action)[0]
+        return obs
 
 
 # ----------------------------------------------------------------------------- networks (App. D)
@@ -383,6 +492,35 @@ class ReplayBuffer:
         i = (self.ptr - 1 - torch.arange(self.size, device=self.device)) % self.slots
         final = self.final_of[i]
         return torch.cat([self.obs[(i[final < 0] + 1) % self.slots], self.finals[final[final >= 0]]])
+
+    def rows_since(self, added: int) -> dict[str, np.ndarray]:
+        """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
+        (and the row after the newest, which holds the newest s_{t+1}), their final-state slots and states."""
+        first = max(added, self.added + 1 - self.slots)  # rows before it were overwritten since
+        ring = np.arange(first, self.added + 1) % self.slots
+        final = self.final_host[ring]
+        ended = torch.from_numpy(final[final >= 0]).to(self.device)
+        return {"first": np.array(first), "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
+                "final_of": final, "finals": self.finals[ended].cpu().numpy()}
+
+    def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
+        """Put a checkpoint chunk of rows_since() back where it was."""
+        ring = (int(chunk["first"]) + np.arange(len(chunk["rows"]))) % self.slots
+        index = torch.from_numpy(ring).to(self.device)
+        self.rows[index] = torch.from_numpy(chunk["rows"]).to(self.device)
+        self.final_host[ring] = chunk["final_of"]
+        self.final_of[index] = torch.from_numpy(chunk["final_of"]).to(self.device)
+        ended = chunk["final_of"][chunk["final_of"] >= 0]
+        self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
+
+    def counters(self) -> dict:
+        return {"ptr": self.ptr, "size": self.size, "added": self.added, "finals_rows": len(self.finals),
+                "free_finals": list(self.free_finals)}
+
+    def load_counters(self, state: dict) -> None:
+        """Counters first, then the chunks (write_rows): the side table must have its saved size."""
+        self.ptr, self.size, self.added, self.free_finals = state["ptr"], state["size"], state["added"], state["free_finals"]
+        self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
 
 
 # ----------------------------------------------------------------------------- target normalisation (Sec. 4)
@@ -571,6 +709,26 @@ class SPPTD3:
             model["lambda_param"] = self.lambda_param.detach().cpu()
         return model
 
+    def checkpoint_state(self) -> dict:
+        """state_dict() and what training goes on from: every optimiser's moments, the policy-delay counter."""
+        optimizers = {name: value.state_dict() for name, value in vars(self).items()
+                      if isinstance(value, torch.optim.Optimizer)}
+        return {"model": self.state_dict(), "optimizers": optimizers, "critic_steps": self.critic_steps}
+
+    @torch.no_grad()
+    def load_checkpoint_state(self, state: dict) -> None:
+        for name, value in state["model"].items():
+            if name == "normalizer":
+                self.normalizer.lo, self.normalizer.hi = value["lo"].to(self.device), value["hi"].to(self.device)
+                self.normalizer.update_map()
+            elif isinstance(getattr(self, name, None), nn.Module):
+                getattr(self, name).load_state_dict(value)
+            elif isinstance(getattr(self, name, None), torch.Tensor):  # lambda's p (SAC: log alpha), in place
+                getattr(self, name).copy_(value)
+        for name, value in state["optimizers"].items():
+            getattr(self, name).load_state_dict(value)
+        self.critic_steps = state["critic_steps"]
+
 
 def update_block(agent: SPPTD3, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
     """Alg. 3, "for update steps do": gradient_steps critic steps, the actor, lambda and targets every policy_delay."""
@@ -636,48 +794,218 @@ def versions() -> dict:
 
 
 class RunLog:
-    """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation) and model.pt."""
+    """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
 
-    EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate", "wall_seconds"]
+    eval.csv holds only what the seed determines (TensorBoard's events carry the wall time), so a resumed run
+    and an uninterrupted one compare byte for byte.
+    """
+
+    EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
+    RUN_FILES = ["config.json", "eval.csv", "model.pt", "checkpoint", "events.out.tfevents.*"]
 
     def __init__(self, args: Args, extra: dict):
-        from torch.utils.tensorboard import SummaryWriter
-
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        if os.path.isdir(self.dir) and os.listdir(self.dir):
-            fail(f"run directory {self.dir} already holds files; choose another --run-dir")
+        self.eval_path = os.path.join(self.dir, "eval.csv")
+        self.resumed, self.writer, self.eval_file = args.resume is not None, None, None
+        if not self.resumed:
+            self.claim(args, extra)
+
+    def claim(self, args: Args, extra: dict) -> None:
+        """A new run's directory: refused where an earlier run left its files, unless --overwrite says replace them.
+        Other files (a launcher's log, say) are left alone."""
+        found = {pattern: glob.glob(os.path.join(glob.escape(self.dir), pattern)) for pattern in self.RUN_FILES}
+        found = {pattern: paths for pattern, paths in found.items() if paths}
+        if found and not args.overwrite:
+            fail(f"run directory {self.dir} already holds a run ({', '.join(found)}); "
+                 f"continue it with --resume {self.dir} or replace it with --overwrite")
+        earlier = [path for paths in found.values() for path in paths]
         try:
+            for path in earlier:
+                shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
             os.makedirs(self.dir, exist_ok=True)
             with open(os.path.join(self.dir, "config.json"), "w") as f:
                 json.dump({"args": dataclasses.asdict(args), **extra, "versions": versions()}, f, indent=2)
-            self.eval_file = open(os.path.join(self.dir, "eval.csv"), "w", newline="")
         except OSError as error:
             fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+
+    def open(self, step: int, elapsed: float) -> None:
+        """Start the logs, or continue them at a checkpoint's step: eval.csv keeps its rows up to `step`, and
+        TensorBoard drops the events a killed run logged after it."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        rows = []
+        if self.resumed and os.path.exists(self.eval_path):
+            with open(self.eval_path, newline="") as f:
+                rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
+        write_atomically(self.eval_path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
+        self.eval_file = open(self.eval_path, "a", newline="")
         self.eval_csv = csv.writer(self.eval_file)
-        self.eval_csv.writerow(self.EVAL_HEADER)
-        self.eval_file.flush()
-        self.writer = SummaryWriter(self.dir)
-        table = "\n".join(f"|{k}|{v}|" for k, v in dataclasses.asdict(args).items())
-        self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
-        self.start = time.time()
+        self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
+        if not self.resumed:
+            args = json.load(open(os.path.join(self.dir, "config.json")))["args"]
+            table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
+            self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
+        self.start = time.time() - elapsed
 
     def scalars(self, values: dict[str, float], step: int) -> None:
         for name, value in values.items():
             self.writer.add_scalar(name, value, step)
 
     def eval_row(self, step: int, returns: list[float], success_rate: Optional[float]) -> None:
-        row = [step, float(np.mean(returns)), float(np.std(returns)), "" if success_rate is None else success_rate,
-               round(time.time() - self.start, 3)]
-        self.eval_csv.writerow(row)
+        self.eval_csv.writerow([step, float(np.mean(returns)), float(np.std(returns)),
+                                "" if success_rate is None else success_rate])
         self.eval_file.flush()
 
     def save_model(self, model: dict) -> None:
-        torch.save(model, os.path.join(self.dir, "model.pt"))
+        write_atomically(os.path.join(self.dir, "model.pt"), lambda f: torch.save(model, f))
 
     def close(self) -> None:
-        self.writer.close()
-        self.eval_file.close()
+        with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
+            if self.writer is not None:
+                self.writer.close()
+            if self.eval_file is not None:
+                self.eval_file.close()
+
+
+def csv_text(rows: list[list]) -> str:
+    text = io.StringIO()
+    csv.writer(text).writerows(rows)
+    return text.getvalue()
+
+
+def write_atomically(path: str, write) -> None:
+    """Write to a temporary name, flush it to disk, then rename: `path` is the old file or the new, never half."""
+    temporary = path + ".tmp"
+    with open(temporary, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(temporary, path)
+
+
+# ----------------------------------------------------------------------------- checkpoints and exact resume
+class Checkpoints:
+    """run_dir/checkpoint/: state.pt (everything but the buffer's rows) and the rows in chunks, buffer/*.npz.
+
+    A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
+    state.pt names the chunks that rebuild the buffer, oldest first. Files are written atomically and state.pt
+    last, so a crash at any moment leaves the previous checkpoint whole.
+    """
+
+    def __init__(self, run_dir: str):
+        self.dir = os.path.join(run_dir, "checkpoint")
+        self.state_path, self.chunk_dir = os.path.join(self.dir, "state.pt"), os.path.join(self.dir, "buffer")
+        self.chunks: list[tuple[str, int]] = []  # (file name, transitions stored when it was written)
+        self.step, self.saved_added = 0, 0
+
+    def save(self, state: dict, buffer: ReplayBuffer) -> None:
+        os.makedirs(self.chunk_dir, exist_ok=True)
+        if buffer.added > self.saved_added or not self.chunks:
+            chunk = buffer.rows_since(self.saved_added)
+            name = f"{int(chunk['first']):012d}-{buffer.added:012d}.npz"
+            write_atomically(os.path.join(self.chunk_dir, name), lambda f: np.savez(f, **chunk))
+            self.chunks.append((name, buffer.added))
+        # a chunk whose every row has been written again since is needed no more
+        self.chunks = [(name, added) for name, added in self.chunks if buffer.added - added <= buffer.slots]
+        write_atomically(self.state_path, lambda f: torch.save({**state, "buffer_chunks": self.chunks}, f))
+        directory = os.open(self.dir, os.O_RDONLY)
+        try:  # the renames themselves reach the disk
+            os.fsync(directory)
+        finally:
+            os.close(directory)
+        self.step, self.saved_added = state["loop"]["step"], buffer.added
+        needed = {name for name, _ in self.chunks}
+        for name in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
+            os.remove(os.path.join(self.chunk_dir, name))
+
+    def load(self, buffer: ReplayBuffer) -> Optional[dict]:
+        """The last checkpoint's state, its buffer rows written into `buffer`; None where there is none yet."""
+        if not os.path.exists(self.state_path):
+            return None
+        try:
+            state = torch.load(self.state_path, map_location="cpu", weights_only=False)
+            buffer.load_counters(state["buffer"])
+            for name, _ in state["buffer_chunks"]:
+                with np.load(os.path.join(self.chunk_dir, name)) as chunk:
+                    buffer.write_rows(dict(chunk))
+        except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
+            fail(f"checkpoint {self.dir} is unreadable ({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}); "
+                 f"start the run again with --overwrite", code=1)
+        self.chunks, self.step, self.saved_added = state["buffer_chunks"], state["loop"]["step"], buffer.added
+        return state
+
+
+@dataclass
+class Loop:
+    """The main loop's counters, saved in every checkpoint."""
+
+    step: int = 0
+    episode_return: float = 0.0
+    episode_length: int = 0
+    normalized_at: int = 0  # buffer.added when the bounds were last computed: a stopped buffer needs no recompute
+    last_eval: float = float("nan")
+
+
+def rng_states(env: gym.Env, eval_env: gym.Env) -> dict:
+    """Every random stream the run draws from; the train env's own comes back with its episode's replay."""
+    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
+            "action_space": env.action_space.np_random.bit_generator.state,
+            "eval_env": eval_env.unwrapped.np_random.bit_generator.state,
+            "eval_action_space": eval_env.action_space.np_random.bit_generator.state}
+
+
+def set_rng_states(states: dict, env: gym.Env, eval_env: gym.Env) -> None:
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])
+    torch.set_rng_state(states["torch"])
+    if states["cuda"] is not None:
+        torch.cuda.set_rng_state_all(states["cuda"])
+    env.action_space.np_random.bit_generator.state = states["action_space"]
+    eval_env.unwrapped.np_random.bit_generator.state = states["eval_env"]
+    eval_env.action_space.np_random.bit_generator.state = states["eval_action_space"]
+
+
+def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent: SPPTD3, buffer: ReplayBuffer,
+                    env: EpisodeRecorder, eval_env: gym.Env, run: RunLog, finished: bool = False) -> None:
+    state = {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": time.time() - run.start,
+             "agent": agent.checkpoint_state(), "buffer": buffer.counters(), "episode": env.state(),
+             "rng": rng_states(env, eval_env)}
+    checkpoints.save(state, buffer)
+
+
+def restore(state: dict, agent: SPPTD3, env: EpisodeRecorder, eval_env: gym.Env, env_id: str) -> tuple[np.ndarray, Loop]:
+    """Bring agent, envs and random streams back to the checkpoint (the buffer is back already)."""
+    agent.load_checkpoint_state(state["agent"])
+    obs = env.replay(state["episode"])
+    if not np.array_equal(obs, state["obs"]):
+        fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "
+             f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume exactly", code=1)
+    set_rng_states(state["rng"], env, eval_env)
+    return obs, Loop(**state["loop"])
+
+
+class StopRequests:
+    """SIGTERM, SIGUSR1 (what SLURM sends before it preempts a job) and Ctrl-C ask the run to stop after the
+    current env step with a checkpoint, rather than die mid-write. A second Ctrl-C stops at once."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT)
+
+    def __init__(self):
+        self.signal: Optional[signal.Signals] = None
+        self.previous = {}
+        with contextlib.suppress(ValueError):  # signal handlers can only be set from the main thread
+            self.previous = {sig: signal.signal(sig, self.handle) for sig in self.SIGNALS}
+
+    def handle(self, signum: int, frame) -> None:
+        if signum == signal.SIGINT and self.signal == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum)
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
 
 
 # ----------------------------------------------------------------------------- main loop (Alg. 3)
@@ -709,41 +1037,51 @@ def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
 def train(args: Args) -> str:
     torch.set_num_threads(args.torch_threads)
     device = torch.device(args.device)
-    env, eval_env = make_env(args.env), make_env(args.env)
+    env, eval_env = EpisodeRecorder(make_env(args.env)), make_env(args.env)
     target_dims = planning_target_dims(env)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     seed_everything(args.seed, env, eval_env)
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     agent = SPPTD3(args, obs_dim, env.action_space, target_dims, device)
     buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
-    progress = None
-    if not args.quiet:
-        from tqdm import tqdm
-
-        progress = tqdm(total=args.total_timesteps, unit="step", dynamic_ncols=True, file=sys.stderr)
-
+    checkpoints = Checkpoints(run.dir)
     obs, _ = env.reset(seed=args.seed)
-    episode_return, episode_length, last_eval = 0.0, 0, float("nan")
-    normalized_at = 0  # buffer.added when the bounds were last computed: a stopped buffer needs no recompute
-    stopped = None  # (message, exit code) of a run that cannot go on
+    loop, elapsed = Loop(), 0.0
+    if args.resume:
+        state = checkpoints.load(buffer)
+        if state is not None and state["finished"]:
+            print(f"the run in {run.dir} finished at env step {state['loop']['step']}; nothing to resume")
+            return run.dir
+        if state is not None:
+            obs, loop = restore(state, agent, env, eval_env, args.env)
+            elapsed = state["elapsed"]
+        elif not args.quiet:
+            print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
+    progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     try:
-        for step in range(1, args.total_timesteps + 1):
+        run.open(loop.step, elapsed)
+        if not args.quiet:
+            from tqdm import tqdm
+
+            progress = tqdm(total=args.total_timesteps, initial=loop.step, unit="step", dynamic_ncols=True, file=sys.stderr)
+        for step in range(loop.step + 1, args.total_timesteps + 1):
             random_phase = step <= args.random_samples
             if random_phase or not buffer.full:
                 # Alg. 3, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
                 action = env.action_space.sample() if random_phase else agent.explore(obs)
                 obs, reward, done = env_step(env, buffer, obs, action, step)
-                episode_return += reward
-                episode_length += 1
+                loop.episode_return += reward
+                loop.episode_length += 1
                 if done:
-                    run.scalars({"charts/episodic_return": episode_return, "charts/episodic_length": episode_length}, step)
-                    episode_return, episode_length = 0.0, 0
+                    run.scalars({"charts/episodic_return": loop.episode_return,
+                                 "charts/episodic_length": loop.episode_length}, step)
+                    loop.episode_return, loop.episode_length = 0.0, 0
 
             if step == args.random_samples and not args.vanilla:
                 # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
                 cm_loss = pretrain_cm(agent, buffer, args)
                 agent.normalizer.update(buffer.next_states().index_select(1, agent.target_index))
-                normalized_at = buffer.added
+                loop.normalized_at = buffer.added
                 run.scalars({"losses/cm_loss": cm_loss.item()}, step)
             if step > args.random_samples:  # Alg. 3, second loop: "repeat ... until convergence"
                 if not args.vanilla and step % args.cm_update_every == 0:
@@ -757,29 +1095,40 @@ def train(args: Args) -> str:
                         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
                     stats["charts/SPS"] = step / (time.time() - run.start)
                     run.scalars(stats, step)
-                if not args.vanilla and step % args.normalize_every == 0 and buffer.added != normalized_at:
+                if not args.vanilla and step % args.normalize_every == 0 and buffer.added != loop.normalized_at:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
                     agent.normalizer.update(buffer.next_states().index_select(1, agent.target_index))
-                    normalized_at = buffer.added
+                    loop.normalized_at = buffer.added
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 try:
                     returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)
                 except FloatingPointError as error:
                     raise FloatingPointError(f"{error} at env step {step}") from None
                 run.eval_row(step, returns, success_rate)
-                last_eval = float(np.mean(returns))
-                run.scalars({"charts/eval_return": last_eval}, step)
+                loop.last_eval = float(np.mean(returns))
+                run.scalars({"charts/eval_return": loop.last_eval}, step)
                 if success_rate is not None:
                     run.scalars({"charts/eval_success_rate": success_rate}, step)
             if progress is not None and (step % args.update_every == 0 or step == args.total_timesteps):
                 progress.update(step - progress.n)
-                progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{last_eval:.1f}", refresh=False)
-        run.save_model(agent.state_dict())
+                progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False)
+            loop.step = step
+            if step % args.checkpoint_every == 0 or stop.signal is not None:
+                save_checkpoint(checkpoints, loop, obs, agent, buffer, env, eval_env, run)
+            if stop.signal is not None:
+                break
+        else:
+            run.save_model(agent.state_dict())
+            save_checkpoint(checkpoints, loop, obs, agent, buffer, env, eval_env, run, finished=True)
     except FloatingPointError as error:
         stopped = (f"{error}; stopped", 1)
     except KeyboardInterrupt:
-        stopped = ("interrupted", 130)
+        stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
+    except OSError as error:  # a full or read-only disk: what was written before stays
+        stopped = (f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
+                   f"step {checkpoints.step}", 1)
     finally:
+        stop.restore()
         if progress is not None:
             progress.close()
         env.close()
@@ -787,11 +1136,15 @@ def train(args: Args) -> str:
         run.close()
     if stopped:
         fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
+    if stop.signal is not None:
+        print(f"stopped by {stop.signal.name} at env step {loop.step} with a checkpoint; continue with: "
+              f"python {os.path.basename(__file__)} --resume {run.dir}", file=sys.stderr)
+        sys.exit(128 + stop.signal.value)
     return run.dir
 
 
 if __name__ == "__main__":
-    args = resolve_args(tyro.cli(Args))
+    args = parse_args(sys.argv[1:])
     validate(args)
     run_dir = train(args)
     if not args.quiet:

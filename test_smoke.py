@@ -55,12 +55,11 @@ def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, m
     assert set(config["versions"]) >= {"python", "torch", "gymnasium", "mujoco", "numpy", "git_commit"}
 
     rows = read_eval(run_dir)
-    assert rows[0] == ["env_step", "return_mean", "return_std", "success_rate", "wall_seconds"]
+    assert rows[0] == ["env_step", "return_mean", "return_std", "success_rate"]
     assert [int(r[0]) for r in rows[1:]] == [200, 400, 600]
     for r in rows[1:]:
         assert math.isfinite(float(r[1])) and float(r[1]) > 0 and math.isfinite(float(r[2]))
         assert r[3] == ""  # InvertedPendulum reports no success
-        assert float(r[4]) >= 0
 
     tags = scalar_tags(str(run_dir))
     critic_tags = {"losses/qf_loss"} if script == "spp_ddpg.py" else {"losses/qf1_loss", "losses/qf2_loss"}
@@ -99,8 +98,8 @@ def test_same_seed_gives_identical_eval_csv_and_model(tmp_path, script, mode):
     for d in dirs:
         result = run_script(script, "--env", "InvertedPendulum-v5", "--seed", "3", "--run-dir", str(d), *TINY, *mode)
         assert result.returncode == 0, result.stderr
-    a, b = ([row[:4] for row in read_eval(d)] for d in dirs)  # wall_seconds differ, the numbers may not
-    assert a == b and len(a) == 4
+    a, b = ((d / "eval.csv").read_bytes() for d in dirs)
+    assert a == b and len(read_eval(dirs[0])) == 4
     ma, mb = (torch.load(d / "model.pt", weights_only=True) for d in dirs)
     for key in ma:
         if not isinstance(ma[key], dict):
@@ -155,7 +154,7 @@ def test_cuda_without_a_gpu_is_refused(tmp_path, script):
 def test_an_occupied_run_directory_is_never_overwritten(tmp_path, script):
     (tmp_path / "eval.csv").write_text("precious\n")
     result = run_script(script, "--env", "InvertedPendulum-v5", "--run-dir", str(tmp_path), *TINY)
-    assert result.returncode == 2 and "already holds files" in result.stderr
+    assert result.returncode == 2 and "already holds a run (eval.csv)" in result.stderr
     assert (tmp_path / "eval.csv").read_text() == "precious\n"
 
 
