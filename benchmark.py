@@ -530,9 +530,9 @@ def main(argv: list[str]) -> int:
                 print(f"OMP_NUM_THREADS=1 {shlex.join(cmd)}")
         return 0
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
-    grid = {"suite": args.suite, "envs": sorted({r.env for r in runs}), "scripts": sorted({r.script for r in runs}),
-            "seeds": sorted({r.seed for r in runs}), "total_timesteps": args.total_timesteps, "extra": list(runs[0].extra),
-            "command": shlex.join([sys.executable, os.path.basename(__file__), *argv])}
+    grid = {"suite": args.suite, "envs": list(dict.fromkeys(r.env for r in runs)),
+            "scripts": list(dict.fromkeys(r.script for r in runs)), "seeds": list(dict.fromkeys(r.seed for r in runs)), "total_timesteps": args.total_timesteps, "extra": list(runs[0].extra),
+            "command": shlex.join(["python", "benchmark.py", *argv])}
     with open(os.path.join(out, "benchmark.json"), "w") as f:  # plot.py reads the suite's figure layout from it
         json.dump(grid, f, indent=2)
     progress = Progress(runs, out)

@@ -1,0 +1,350 @@
+"""Draw the paper's figures and a results table from benchmark.py's runs.
+
+    python plot.py runs/fig3                     # runs/fig3/fig3.png, fig3.pdf and fig3.md
+    python plot.py runs/fig3 runs/fig4 runs/fig5 --out results
+
+Each runs root gives one figure: evaluation return against env steps, the mean over seeds with a shaded band
+of one standard deviation, as in Figures 3-5. Runs are grouped by env and algorithm from their config.json
+(exp_name, vanilla, env, seed). Layout `pairs` (Fig. 3) draws one panel per env and base algorithm, SPP in
+blue and vanilla in orange; layout `envs` (Fig. 4) one panel per env holding every algorithm, SPP-TD3 blue,
+TD3 orange, SPP-SAC red, SAC green. An env whose runs report a success rate (AntPush-v0, Fig. 5a) gets a
+success-rate panel too. The table gives, per env and algorithm, the final evaluation's mean +- std over seeds
+and the interquartile mean with a 95% stratified-bootstrap confidence interval (Agarwal et al. 2021, rliable).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from typing import Literal, NoReturn, Optional
+
+import numpy as np
+import tyro
+
+# The paper names the colours: Fig. 3 "SPP RL algorithms in blue, corresponding vanilla RL in orange"; Fig. 4
+# "SPP-TD3 algorithm blue, vanilla TD3 orange, SPP-SAC red, vanilla SAC green". DDPG is in no Fig. 4 panel:
+# its two colours here are our choice, and neither is Fig. 4's D3G purple.
+PAIR_COLOURS = {True: "tab:blue", False: "tab:orange"}  # SPP, vanilla
+ALGO_COLOURS = {"SPP-TD3": "tab:blue", "TD3": "tab:orange", "SPP-SAC": "tab:red", "SAC": "tab:green",
+                "SPP-DDPG": "tab:pink", "DDPG": "tab:brown"}
+OTHER_COLOURS = ["tab:gray", "tab:olive", "tab:cyan", "tab:purple"]
+LABELS = {"spp_ddpg": "SPP-DDPG", "ddpg": "DDPG", "spp_td3": "SPP-TD3", "td3": "TD3", "spp_sac": "SPP-SAC", "sac": "SAC"}
+BASE_ORDER = ["ddpg", "td3", "sac"]
+
+
+@dataclass
+class Args:
+    """Figures (PNG and PDF) and a markdown table of final returns from one or more benchmark.py runs roots."""
+
+    roots: tyro.conf.Positional[tuple[str, ...]]
+    """runs roots (benchmark.py's --out), each holding one directory per run"""
+    out: Optional[str] = None
+    """where the PNG, PDF and table go; default: each runs root itself"""
+    name: Optional[str] = None
+    """file name of the figure and table; default: the paper suite that benchmark.py ran there, else the root's name"""
+    layout: Literal["auto", "pairs", "envs"] = "auto"
+    """pairs: a panel per env and algorithm, SPP vs vanilla (Fig. 3); envs: a panel per env with every algorithm (Fig. 4); auto: envs for fig4, else pairs"""
+    bootstrap_reps: int = 50_000
+    """bootstrap resamples of the IQM's confidence interval (rliable's default: 50000)"""
+    seed: int = 0
+    """seed of the bootstrap's resampling"""
+
+
+def fail(message: str) -> NoReturn:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+# ----------------------------------------------------------------------------- reading runs
+@dataclass
+class RunData:
+    env: str
+    label: str  # SPP-TD3, TD3, ... (exp_name when it is not a script's default)
+    base: str  # td3: the algorithm without SPP
+    spp: bool
+    seed: int
+    steps: np.ndarray
+    returns: np.ndarray
+    success: np.ndarray  # nan where the env reports no success
+    finished: bool
+    commit: Optional[str]
+    eval_episodes: Optional[int]
+    path: str
+
+
+def read_run(path: str) -> Optional[RunData]:
+    """A run directory's config.json and eval.csv (columns by name, unknown ones ignored); None if it has no evaluation."""
+    with open(os.path.join(path, "config.json")) as f:
+        config = json.load(f)
+    args = config["args"]
+    rows = []
+    try:
+        with open(os.path.join(path, "eval.csv"), newline="") as f:
+            for row in csv.DictReader(f):
+                if row.get("env_step") and row.get("return_mean"):
+                    success = row.get("success_rate") or ""
+                    rows.append((int(row["env_step"]), float(row["return_mean"]), float(success) if success else np.nan))
+    except FileNotFoundError:
+        pass
+    if not rows:
+        return None
+    steps, returns, success = (np.array(column) for column in zip(*rows))
+    exp_name = args.get("exp_name") or ""
+    label = LABELS.get(exp_name, exp_name)
+    return RunData(env=args["env"], label=label, base=exp_name.removeprefix("spp_"), spp=not args.get("vanilla", False),
+                   seed=int(args["seed"]), steps=steps, returns=returns, success=success,
+                   finished=os.path.exists(os.path.join(path, "model.pt")),
+                   commit=(config.get("versions") or {}).get("git_commit"), eval_episodes=args.get("eval_episodes"),
+                   path=path)
+
+
+def read_root(root: str) -> list[RunData]:
+    """Every run under root (a directory with config.json), in directory order; checkpoints are not descended into."""
+    runs = []
+    for directory, subdirs, files in os.walk(root):
+        subdirs.sort()
+        if "config.json" in files:
+            subdirs.clear()
+            run = read_run(directory)
+            if run is None:
+                print(f"note: {directory} has no evaluation yet; left out", file=sys.stderr)
+            else:
+                runs.append(run)
+    return runs
+
+
+# ----------------------------------------------------------------------------- statistics
+def iqm(scores) -> float:
+    """Interquartile mean (rliable): the mean of the middle 50% of all scores, 25% cut off at each end.
+
+    The cut is floor(n / 4) scores at each end, as scipy.stats.trim_mean(scores, 0.25) that rliable calls.
+    """
+    x = np.sort(np.asarray(scores, dtype=float).ravel())
+    cut = int(0.25 * x.size)
+    return float(x[cut:x.size - cut].mean())
+
+
+def iqm_ci(scores, reps: int = 50_000, size: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile confidence interval of the IQM from a stratified bootstrap (rliable's StratifiedBootstrap).
+
+    scores is runs x tasks (a vector: one task). Each resample draws, within every task separately, as many runs
+    as it has, with replacement, so every task keeps its weight; the IQM is taken over the whole resample.
+    """
+    scores = np.asarray(scores, dtype=float)
+    scores = scores[:, None] if scores.ndim == 1 else scores
+    runs, tasks = scores.shape
+    rng = np.random.default_rng(seed)
+    stats = np.empty(reps)
+    cut = int(0.25 * runs * tasks)
+    for start in range(0, reps, 10_000):  # in chunks: 50000 resamples of a large matrix need not sit in memory
+        n = min(10_000, reps - start)
+        index = rng.integers(0, runs, size=(n, runs, tasks))
+        resample = np.sort(np.take_along_axis(scores[None], index, axis=1).reshape(n, -1), axis=1)
+        stats[start:start + n] = resample[:, cut:runs * tasks - cut].mean(axis=1)
+    low, high = np.percentile(stats, [50 * (1 - size), 50 * (1 + size)])
+    return float(low), float(high)
+
+
+@dataclass
+class Curve:
+    """One algorithm on one env: the evaluations every seed reached, mean and std over seeds."""
+
+    env: str
+    label: str
+    base: str
+    spp: bool
+    runs: list[RunData]
+    steps: np.ndarray = field(init=False)
+    values: np.ndarray = field(init=False)  # seeds x steps
+    success: Optional[np.ndarray] = field(init=False)  # seeds x steps, or None
+
+    def __post_init__(self):
+        # a run still going has fewer evaluations: the curve stops where the slowest seed is, so every point
+        # averages the same seeds
+        common = sorted(set.intersection(*(set(r.steps.tolist()) for r in self.runs)))
+        self.steps = np.array(common, dtype=int)
+        pick = [np.searchsorted(r.steps, self.steps) for r in self.runs]
+        self.values = np.array([r.returns[i] for r, i in zip(self.runs, pick)])
+        success = np.array([r.success[i] for r, i in zip(self.runs, pick)])
+        self.success = success if self.steps.size and np.isfinite(success).all() else None
+
+    @property
+    def seeds(self) -> int:
+        return len(self.runs)
+
+
+def curves_of(runs: list[RunData]) -> list[Curve]:
+    groups: dict[tuple, list[RunData]] = {}
+    for run in runs:
+        groups.setdefault((run.env, run.label, run.base, run.spp), []).append(run)
+    curves = []
+    for (env, label, base, spp), members in groups.items():
+        seeds = [r.seed for r in members]
+        if len(set(seeds)) < len(seeds):
+            print(f"note: {env} {label} has {len(seeds)} runs for {len(set(seeds))} seeds; each run counts once",
+                  file=sys.stderr)
+        curve = Curve(env, label, base, spp, sorted(members, key=lambda r: r.seed))
+        if curve.steps.size == 0:
+            print(f"note: the runs of {env} {label} share no evaluation step; left out", file=sys.stderr)
+            continue
+        curves.append(curve)
+    return curves
+
+
+# ----------------------------------------------------------------------------- figure
+def order_key(curve: Curve, env_order: list[str]):
+    base = BASE_ORDER.index(curve.base) if curve.base in BASE_ORDER else len(BASE_ORDER)
+    env = env_order.index(curve.env) if curve.env in env_order else len(env_order)
+    return env, base, curve.base, not curve.spp, curve.label
+
+
+def panels_of(curves: list[Curve], layout: str, env_order: list[str]) -> list[list[tuple[str, str, list[Curve]]]]:
+    """Rows of panels (title, quantity, curves): one row per env; quantity is 'return' or 'success'."""
+    curves = sorted(curves, key=lambda c: order_key(c, env_order))
+    rows = []
+    for env in dict.fromkeys(c.env for c in curves):
+        mine = [c for c in curves if c.env == env]
+        if layout == "pairs":
+            groups = [[c for c in mine if c.base == base] for base in dict.fromkeys(c.base for c in mine)]
+            titles = [f"{env}: " + " vs ".join(c.label for c in group) for group in groups]
+        else:
+            groups, titles = [mine], [env]
+        row = [(title, "return", group) for title, group in zip(titles, groups)]
+        row += [(f"{env}: success rate" + (f" ({', '.join(c.label for c in group)})" if len(groups) > 1 else ""),
+                 "success", [c for c in group if c.success is not None])
+                for group in groups if any(c.success is not None for c in group)]
+        rows.append(row)
+    return rows
+
+
+def colour(curve: Curve, layout: str, others: dict[str, str]) -> str:
+    if layout == "pairs":
+        return PAIR_COLOURS[curve.spp]
+    if curve.label in ALGO_COLOURS:
+        return ALGO_COLOURS[curve.label]
+    return others.setdefault(curve.label, OTHER_COLOURS[len(others) % len(OTHER_COLOURS)])
+
+
+def draw(curves: list[Curve], layout: str, title: str, env_order: list[str]):
+    """The figure: a grid of panels (pairs: a row per env; envs: up to 4 panels a row)."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # headless: files only
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import EngFormatter
+
+    rows = panels_of(curves, layout, env_order)
+    if layout == "envs":
+        flat = [panel for row in rows for panel in row]
+        rows = [flat[i:i + 4] for i in range(0, len(flat), 4)]
+    ncols = max(len(row) for row in rows)
+    fig, axes = plt.subplots(len(rows), ncols, figsize=(4.2 * ncols, 3.3 * len(rows)), squeeze=False)
+    others: dict[str, str] = {}
+    letter = iter("abcdefghijklmnopqrstuvwxyz")
+    for r, row in enumerate(rows):
+        for c in range(ncols):
+            ax = axes[r][c]
+            if c >= len(row):
+                ax.set_visible(False)
+                continue
+            panel_title, quantity, group = row[c]
+            for curve in group:
+                values = curve.values if quantity == "return" else curve.success
+                mean, std = values.mean(axis=0), values.std(axis=0)
+                col = colour(curve, layout, others)
+                ax.plot(curve.steps, mean, color=col, lw=1.5, label=f"{curve.label} ({curve.seeds} seeds)")
+                ax.fill_between(curve.steps, mean - std, mean + std, color=col, alpha=0.2, lw=0)
+            ax.set_title(f"({next(letter)}) {panel_title}", fontsize=10)
+            ax.set_xlabel("env steps")
+            ax.set_ylabel("eval return" if quantity == "return" else "eval success rate")
+            ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+            if quantity == "success":
+                ax.set_ylim(-0.05, 1.05)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8, loc="best")
+    fig.suptitle(f"{title}: evaluation return, mean over seeds ± 1 std", fontsize=11)
+    fig.tight_layout()
+    return fig
+
+
+# ----------------------------------------------------------------------------- table
+def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps: int, seed: int) -> str:
+    """Markdown: a row per env and algorithm, then what the numbers are."""
+    curves = sorted(curves, key=lambda c: order_key(c, env_order))
+    with_success = any(c.success is not None for c in curves)
+    header = ["env", "algorithm", "seeds", "env steps", "final return, mean ± std", "IQM [95% CI]"]
+    if with_success:
+        header.append("final success rate, mean ± std")
+    lines = [f"# {name}: final evaluation return", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for curve in curves:
+        final = curve.values[:, -1]
+        low, high = iqm_ci(final, reps=reps, seed=seed)
+        unfinished = sum(not r.finished for r in curve.runs)
+        cells = [curve.env, curve.label, f"{curve.seeds}" + (f" ({unfinished} unfinished)" if unfinished else ""),
+                 f"{curve.steps[-1]}", f"{final.mean():.1f} ± {final.std():.1f}",
+                 f"{iqm(final):.1f} [{low:.1f}, {high:.1f}]"]
+        if with_success:
+            s = curve.success
+            cells.append("" if s is None else f"{s[:, -1].mean():.2f} ± {s[:, -1].std():.2f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    commits = sorted({r.commit[:7] for c in curves for r in c.runs if r.commit})
+    episodes = sorted({r.eval_episodes for c in curves for r in c.runs if r.eval_episodes})
+    lines += ["", f"- Runs: `{root}`" + (f", git commit {', '.join(commits)}" if commits else "") + ".",
+              "- Final: the last evaluation that every seed of the row reached, at the env steps given; a row's "
+              "unfinished runs (no model.pt yet) are counted there.",
+              "- mean ± std over seeds (population std) of the evaluation returns, each the mean of "
+              f"{' or '.join(str(e) for e in episodes) or 'the run\'s'} episodes of the deterministic policy.",
+              "- IQM (rliable, Agarwal et al. 2021): the mean of the middle 50% of the seeds' final returns, "
+              "floor(n/4) cut at each end; 95% CI: percentile interval of "
+              f"{reps} stratified-bootstrap resamples of the seeds."]
+    if any(c.seeds < 4 for c in curves):
+        lines.append("- With fewer than 4 seeds nothing is cut: the IQM is the mean.")
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- main
+def plot_root(root: str, args: Args) -> list[str]:
+    """Figure (PNG, PDF) and table (markdown) of one runs root; returns the paths written."""
+    if not os.path.isdir(root):
+        fail(f"{root} is not a directory")
+    grid = {}
+    if os.path.exists(os.path.join(root, "benchmark.json")):
+        with open(os.path.join(root, "benchmark.json")) as f:
+            grid = json.load(f)
+    suite = grid.get("suite")
+    name = args.name or (suite if suite and suite != "custom" else os.path.basename(os.path.abspath(root)))
+    layout = args.layout if args.layout != "auto" else ("envs" if suite == "fig4" else "pairs")
+    curves = curves_of(read_root(root))
+    if not curves:
+        fail(f"no run with an evaluation under {root} (a run is a directory with config.json and eval.csv)")
+    out = args.out or root
+    os.makedirs(out, exist_ok=True)
+    env_order = grid.get("envs", [])
+    fig = draw(curves, layout, name, env_order)
+    paths = [os.path.join(out, f"{name}.{ext}") for ext in ("png", "pdf", "md")]
+    fig.savefig(paths[0], dpi=150)
+    fig.savefig(paths[1])
+    text = table(curves, name, root, env_order, args.bootstrap_reps, args.seed)
+    with open(paths[2], "w") as f:
+        f.write(text)
+    print(text)
+    return paths
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(Args, args=argv, description=__doc__)
+    if not args.roots:
+        fail("give at least one runs root, e.g. python plot.py runs/fig3")
+    if args.bootstrap_reps <= 0:
+        fail(f"--bootstrap-reps must be positive, got {args.bootstrap_reps}")
+    for root in args.roots:
+        for path in plot_root(root, args):
+            print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
