@@ -296,7 +296,7 @@ def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps:
               "- Final: the last evaluation that every seed of the row reached, at the env steps given; a row's "
               "unfinished runs (no model.pt yet) are counted there.",
               "- mean ± std over seeds (population std) of the evaluation returns, each the mean of "
-              f"{' or '.join(str(e) for e in episodes) or 'the run\'s'} episodes of the deterministic policy.",
+              f"{' or '.join(str(e) for e in episodes) or 'its'} episodes of the deterministic policy.",
               "- IQM (rliable, Agarwal et al. 2021): the mean of the middle 50% of the seeds' final returns, "
               "floor(n/4) cut at each end; 95% CI: percentile interval of "
               f"{reps} stratified-bootstrap resamples of the seeds."]
