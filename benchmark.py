@@ -301,6 +301,10 @@ class RunJob:
                 except BaseException:  # KeyboardInterrupt from submitit's local executor cancelling this job
                     self.stop()
                     raise
+            if code == 128 + signal.SIGUSR1:
+                # SLURM's time-limit or preemption notice reached the run before it reached this job: give
+                # submitit's handler (the same signal) the moment it needs to requeue the job, which then resumes
+                time.sleep(10)
             if code != 0:
                 raise RunFailed(f"{run.name} ({action}) exited with {code}: {last_line(run.log_path)} [log {run.log_path}]")
             return {"action": action, "seconds": time.time() - start, "note": None}
@@ -465,7 +469,7 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
 
     if args.cluster == "slurm" and shutil.which("sbatch") is None:
         fail("sbatch is not on PATH: submit from the cluster's login node, or try the jobs here with --cluster local")
-    executor = submitit.AutoExecutor(folder=os.path.join(out, "submitit", "%j"), cluster=args.cluster,
+    executor = submitit.AutoExecutor(folder=os.path.join(out, "submitit"), cluster=args.cluster,
                                      slurm_max_num_timeout=args.slurm_max_requeues)
     params = dict(name=f"spp-{args.suite}", timeout_min=args.slurm_time, cpus_per_task=args.slurm_cpus_per_task,
                   mem_gb=args.slurm_mem_gb, slurm_signal_delay_s=args.slurm_signal_delay_s,

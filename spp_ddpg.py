@@ -1019,7 +1019,7 @@ def train(args: Args) -> str:
         if state is not None:
             obs, loop = restore(state, agent, env, eval_env, args.env)
             elapsed = state["elapsed"]
-        elif not args.quiet:
+        else:
             print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     try:
