@@ -1,0 +1,363 @@
+"""benchmark.py and plot.py: the grid, the relaunch logic, both launchers, resuming, the figures and the table.
+
+The runs are tiny (InvertedPendulum-v5, 400 to 4000 env steps, a few seconds each) and go one at a time
+(--jobs 1), so the file takes about two minutes on 2 cores.
+"""
+
+import csv
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import benchmark
+import plot
+
+HERE = Path(__file__).resolve().parent
+# test_smoke.py's TINY, less what benchmark.py sets itself (--total-timesteps, --quiet)
+TINY = ["--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2", "--batch-size", "32",
+        "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100", "--cm-update-batches", "5"]
+GRID = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--total-timesteps", "400",
+        "--jobs", "1"]
+NAMES = [f"InvertedPendulum-v5__{algo}__{seed}" for seed in (1, 2) for algo in ("spp_td3", "td3")]
+
+
+def bench(*flags, timeout=300):
+    return subprocess.run([sys.executable, str(HERE / "benchmark.py"), *flags], capture_output=True, text=True,
+                          cwd=HERE, timeout=timeout)
+
+
+def eval_rows(run_dir):
+    """eval.csv's numbers by column name (a wall-clock column, if any, differs between runs and is left out)."""
+    with open(Path(run_dir) / "eval.csv", newline="") as f:
+        return [(r["env_step"], r["return_mean"], r["return_std"], r["success_rate"]) for r in csv.DictReader(f)]
+
+
+def same_model(a, b):
+    def equal(x, y):
+        if isinstance(x, dict):
+            return x.keys() == y.keys() and all(equal(x[k], y[k]) for k in x)
+        return torch.equal(x, y) if torch.is_tensor(x) else x == y
+
+    return equal(*(torch.load(Path(d) / "model.pt", weights_only=True) for d in (a, b)))
+
+
+def log_actions(log_path):
+    """What each launch of a run did, from the header line it wrote to the run's log: start, resume, ..."""
+    return [line.split()[3].rstrip(":") for line in Path(log_path).read_text().splitlines() if line.startswith("# ")]
+
+
+@pytest.fixture(scope="module")
+def pool_grid(tmp_path_factory):
+    """2 seeds x SPP-TD3 and TD3 through the local pool; the runs later tests read."""
+    out = tmp_path_factory.mktemp("pool")
+    result = bench(*GRID, "--seeds", "1", "2", "--out", str(out), "--", *TINY)
+    return out, result
+
+
+# ----------------------------------------------------------------------------- the grid, without running
+def test_dry_run_prints_every_command_of_a_suite_and_runs_nothing(tmp_path):
+    out = tmp_path / "fig3"
+    result = bench("--suite", "fig3", "--seeds", "1-2", "--out", str(out), "--dry-run", "--", "--eval-episodes", "3")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert len(lines) == 2 * 3 * 2 * 2  # envs x scripts x modes x seeds
+    dirs = {line.split("--run-dir ")[1].split()[0] for line in lines}
+    assert dirs == {str(out / f"{env}__{algo}__{seed}") for env in ("Ant-v4", "Humanoid-v4") for seed in (1, 2)
+                    for algo in ("spp_ddpg", "ddpg", "spp_td3", "td3", "spp_sac", "sac")}
+    for line in lines:
+        algo = line.split("--run-dir ")[1].split("__")[1]
+        assert line.startswith(f"OMP_NUM_THREADS=1 {sys.executable} {HERE}/spp_{algo.removeprefix('spp_')}.py --env ")
+        assert ("--vanilla" in line) == (not algo.startswith("spp_"))
+        assert "--quiet --torch-threads 1 --eval-episodes 3" in line and line.endswith("--eval-episodes 3")
+    assert not out.exists()
+
+
+def test_relaunch_plan_follows_what_the_run_directory_holds(tmp_path):
+    run = benchmark.Run("spp_td3.py", "Ant-v4", False, 7, str(tmp_path), 5000, ("--eval-episodes", "3"))
+    fresh = [sys.executable, str(HERE / "spp_td3.py"), "--env", "Ant-v4", "--seed", "7", "--total-timesteps", "5000",
+             "--run-dir", run.run_dir, "--quiet", "--torch-threads", "1"]
+    assert benchmark.plan(run) == ("start", fresh + ["--eval-episodes", "3"])
+    os.makedirs(run.run_dir)
+    assert benchmark.plan(run) == ("start", fresh + ["--eval-episodes", "3"])  # an empty directory holds no run
+    Path(run.run_dir, "config.json").write_text("{}")
+    assert benchmark.plan(run) == ("overwrite", fresh + ["--overwrite", "--eval-episodes", "3"])
+    os.makedirs(Path(run.run_dir, "checkpoint"))
+    assert benchmark.plan(run) == ("resume", [sys.executable, str(HERE / "spp_td3.py"), "--resume", run.run_dir, "--quiet"])
+    Path(run.run_dir, "model.pt").write_text("")
+    assert benchmark.plan(run) == ("skip", None)
+
+    vanilla = benchmark.Run("spp_sac.py", "Ant-v4", True, 7, str(tmp_path))
+    assert vanilla.name == "Ant-v4__sac__7" and "--vanilla" in benchmark.plan(vanilla)[1]
+    result = bench("--suite", "custom", "--envs", "Ant-v4", "--scripts", "spp_td3", "spp_sac", "--seeds", "7",
+                   "--total-timesteps", "5000", "--out", str(tmp_path), "--dry-run")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0] == "# Ant-v4__spp_td3__7: finished, skipped"
+    assert lines[1].endswith(f"--vanilla --run-dir {tmp_path}/Ant-v4__td3__7 --quiet --torch-threads 1")
+
+
+# ----------------------------------------------------------------------------- the local pool
+def test_local_pool_runs_the_grid_one_process_a_job_with_a_log_each(pool_grid):
+    out, result = pool_grid
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in out.iterdir() if (p / "config.json").exists()) == sorted(NAMES)
+    for name in NAMES:
+        config = json.loads((out / name / "config.json").read_text())["args"]
+        assert (config["seed"], config["vanilla"], config["total_timesteps"]) == (int(name[-1]), "__td3" in name, 400)
+        assert config["torch_threads"] == 1 and config["eval_episodes"] == 2  # ours, then the extra flags
+        assert [row[0] for row in eval_rows(out / name)] == ["200", "400"] and (out / name / "model.pt").exists()
+        log = (out / "logs" / f"{name}.log").read_text()
+        assert log.startswith("# ") and f"start: {sys.executable} {HERE / 'spp_td3.py'}" in log.splitlines()[0]
+    assert json.loads((out / "benchmark.json").read_text())["suite"] == "custom"
+    assert "done 4/4 | running 0 | failed 0 | queued 0" in result.stdout.splitlines()[-2]
+    running = [int(line.split("| running ")[1].split()[0]) for line in result.stdout.splitlines() if "| running " in line]
+    assert max(running) == 1  # --jobs 1
+    assert result.stdout.splitlines()[-1].startswith("4 runs: 4 ran to the end, 0 had finished before, 0 failed")
+
+
+def test_a_finished_run_is_never_run_twice(pool_grid):
+    out, first = pool_grid
+    assert first.returncode == 0, first.stderr
+    before = {p: p.stat().st_mtime_ns for name in NAMES for p in (out / name).iterdir() if p.is_file()}
+    logs = {name: (out / "logs" / f"{name}.log").read_text() for name in NAMES}
+    result = bench(*GRID, "--seeds", "1", "2", "--out", str(out), "--", *TINY)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count("skipped ") == 4 and "started" not in result.stdout
+    assert result.stdout.splitlines()[-1].startswith("4 runs: 0 ran to the end, 4 had finished before, 0 failed")
+    assert {p: p.stat().st_mtime_ns for p in before} == before
+    assert {name: (out / "logs" / f"{name}.log").read_text() for name in NAMES} == logs
+
+
+# ----------------------------------------------------------------------------- submitit (its local executor)
+def test_submitit_local_executor_runs_the_same_launch(pool_grid, tmp_path):
+    pool_out, _ = pool_grid
+    result = bench(*GRID, "--seeds", "1", "2", "--modes", "spp", "--out", str(tmp_path), "--launcher", "slurm",
+                   "--cluster", "local", "--", *TINY)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines()[-1].startswith("2 runs: 2 ran to the end")
+    for seed in (1, 2):
+        name = f"InvertedPendulum-v5__spp_td3__{seed}"
+        assert eval_rows(tmp_path / name) == eval_rows(pool_out / name)  # the same command, so the same numbers
+        assert same_model(tmp_path / name, pool_out / name)
+    assert len(list((tmp_path / "submitit").glob("*_submitted.pkl"))) == 2  # went through submitit's pickles
+
+
+# ----------------------------------------------------------------------------- stopping and resuming
+RESUME_FLAGS = ["--random-samples", "200", "--eval-every", "500", "--eval-episodes", "2", "--batch-size", "32",
+                "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100", "--cm-update-batches", "5"]
+RESUME_GRID = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--modes", "spp",
+               "--seeds", "1", "--total-timesteps", "4000", "--jobs", "1"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The run the stopped ones must reproduce: the same flags, never stopped."""
+    run_dir = tmp_path_factory.mktemp("reference") / "run"
+    result = subprocess.run([sys.executable, str(HERE / "spp_td3.py"), "--env", "InvertedPendulum-v5", "--seed", "1",
+                             "--total-timesteps", "4000", "--run-dir", str(run_dir), "--quiet", *RESUME_FLAGS],
+                            capture_output=True, text=True, cwd=HERE, timeout=300)
+    assert result.returncode == 0, result.stderr
+    return run_dir
+
+
+def wait_for_first_evaluation(run_dir, proc):
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if (run_dir / "eval.csv").exists() and len((run_dir / "eval.csv").read_text().splitlines()) >= 2:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"no evaluation in {run_dir} (benchmark exit {proc.poll()})")
+
+
+def submitit_job_pid(out):
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"submitit.core._submit" in cmdline and str(out / "submitit").encode() in cmdline:
+            return int(pid)
+    raise AssertionError("no submitit job process found")
+
+
+def test_a_grid_stopped_with_sigterm_resumes_bit_for_bit_on_relaunch(tmp_path, uninterrupted):
+    run_dir = tmp_path / "InvertedPendulum-v5__spp_td3__1"
+    cmd = [sys.executable, str(HERE / "benchmark.py"), *RESUME_GRID, "--out", str(tmp_path), "--", *RESUME_FLAGS]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=HERE)
+    wait_for_first_evaluation(run_dir, proc)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert "stopped  InvertedPendulum-v5__spp_td3__1" in stdout and "1 stopped" in stdout
+    assert (run_dir / "checkpoint").is_dir() and not (run_dir / "model.pt").exists()
+    assert len(eval_rows(run_dir)) < 8  # stopped before the end
+
+    result = bench(*RESUME_GRID, "--out", str(tmp_path), "--", *RESUME_FLAGS)
+    assert result.returncode == 0, result.stderr
+    assert "finished InvertedPendulum-v5__spp_td3__1 (resume" in result.stdout
+    assert log_actions(tmp_path / "logs" / f"{run_dir.name}.log") == ["start", "resume"]
+    assert eval_rows(run_dir) == eval_rows(uninterrupted) and same_model(run_dir, uninterrupted)
+
+
+def test_a_preempted_submitit_job_requeues_itself_and_resumes_bit_for_bit(tmp_path, uninterrupted):
+    run_dir = tmp_path / "InvertedPendulum-v5__spp_td3__1"
+    cmd = [sys.executable, str(HERE / "benchmark.py"), *RESUME_GRID, "--out", str(tmp_path), "--launcher", "slurm",
+           "--cluster", "local", "--", *RESUME_FLAGS]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=HERE)
+    wait_for_first_evaluation(run_dir, proc)
+    os.kill(submitit_job_pid(tmp_path), signal.SIGUSR1)  # what SLURM sends before a time limit or preemption
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert "stopped by SIGUSR1" in (tmp_path / "logs" / f"{run_dir.name}.log").read_text()
+    assert log_actions(tmp_path / "logs" / f"{run_dir.name}.log") == ["start", "resume"]
+    assert eval_rows(run_dir) == eval_rows(uninterrupted) and same_model(run_dir, uninterrupted)
+
+
+# ----------------------------------------------------------------------------- failures and bad input
+@pytest.mark.parametrize("launcher", [[], ["--launcher", "slurm", "--cluster", "local"]], ids=["local", "submitit"])
+def test_failed_runs_are_reported_at_the_end_with_a_nonzero_exit(tmp_path, launcher):
+    result = bench(*GRID, "--seeds", "1", "--modes", "spp", "--out", str(tmp_path), *launcher, "--", "--learning-rate", "0")
+    assert result.returncode == 1
+    failures = [line for line in result.stderr.splitlines() if line.startswith("failed: ")]
+    assert len(failures) == 1 and "InvertedPendulum-v5__spp_td3__1 (start) exited with 2" in failures[0]
+    assert "error: --learning-rate must be > 0" in failures[0]
+    assert "error: --learning-rate must be > 0" in (tmp_path / "logs" / "InvertedPendulum-v5__spp_td3__1.log").read_text()
+    assert "Traceback" not in result.stderr
+
+
+def test_a_run_another_launch_holds_is_left_alone(tmp_path):
+    (tmp_path / "logs").mkdir()
+    with open(tmp_path / "logs" / "InvertedPendulum-v5__spp_td3__1.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        result = bench(*GRID, "--seeds", "1", "--modes", "spp", "--out", str(tmp_path), "--", *TINY)
+    assert result.returncode == 1
+    assert "busy     InvertedPendulum-v5__spp_td3__1" in result.stdout and "1 run by another launch" in result.stdout
+    assert not (tmp_path / "InvertedPendulum-v5__spp_td3__1").exists()
+
+
+BAD_INPUTS = [
+    (["--suite", "fig6"], "unknown suite 'fig6' (did you mean fig5?)"),
+    (["--seeds", "abc"], "--seeds: 'abc' is not a seed"),
+    (["--seeds", "5-2"], "--seeds: the range '5-2' is empty"),
+    (["--seeds", "1", "1-3"], "--seeds names seed 1 twice"),
+    (["--scripts", "spp_ppo"], "unknown script 'spp_ppo'"),
+    (["--suite", "custom", "--scripts", "spp_td3"], "--suite custom needs --envs and --scripts"),
+    (["--envs", "Antt-v4"], "unknown env id 'Antt-v4'; close ids: Ant-v4"),
+    (["--total-timesteps", "0"], "--total-timesteps must be positive"),
+    (["--jobs", "0"], "--jobs must be positive"),
+]
+
+
+@pytest.mark.parametrize("flags, message", BAD_INPUTS, ids=[" ".join(f) for f, _ in BAD_INPUTS])
+def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, flags, message):
+    result = bench(*flags, "--out", str(tmp_path / "out"))
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+# ----------------------------------------------------------------------------- plot.py
+def test_plot_draws_the_figure_and_the_table_of_a_grid(pool_grid, tmp_path):
+    out, _ = pool_grid
+    result = subprocess.run([sys.executable, str(HERE / "plot.py"), str(out), "--out", str(tmp_path)],
+                            capture_output=True, text=True, cwd=HERE, timeout=120)
+    assert result.returncode == 0, result.stderr
+    name = out.name  # a custom suite is named after its root
+    png = (tmp_path / f"{name}.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 20_000
+    assert (tmp_path / f"{name}.pdf").read_bytes().startswith(b"%PDF")
+    table = (tmp_path / f"{name}.md").read_text()
+    for label, algo in (("SPP-TD3", "spp_td3"), ("TD3", "td3")):
+        final = np.array([float(eval_rows(out / f"InvertedPendulum-v5__{algo}__{seed}")[-1][1]) for seed in (1, 2)])
+        assert (f"| InvertedPendulum-v5 | {label} | 2 | 400 | {final.mean():.1f} ± {final.std():.1f} | "
+                f"{final.mean():.1f} [{final.min():.1f}, {final.max():.1f}] |") in table
+    assert table in result.stdout
+
+
+def fake_run(root, env, exp_name, seed, returns, success=None, finished=True):
+    """A run directory as the scripts leave it, with the numbers given, every 5000 env steps."""
+    run_dir = Path(root) / f"{env}__{exp_name}__{seed}"
+    run_dir.mkdir(parents=True)
+    args = {"env": env, "exp_name": exp_name, "vanilla": not exp_name.startswith("spp_"), "seed": seed, "eval_episodes": 10}
+    (run_dir / "config.json").write_text(json.dumps({"args": args, "versions": {"git_commit": "0123456789abcdef"}}))
+    rows = ["env_step,return_mean,return_std,success_rate,some_new_column"]
+    rows += [f"{5000 * (i + 1)},{r},0.0,{'' if success is None else success[i]},x" for i, r in enumerate(returns)]
+    (run_dir / "eval.csv").write_text("\n".join(rows) + "\n")
+    if finished:
+        (run_dir / "model.pt").write_bytes(b"")
+
+
+def test_plot_pairs_spp_in_blue_with_vanilla_in_orange_per_panel_as_figure_3(tmp_path):
+    for env in ("Ant-v4", "Humanoid-v4"):
+        for algo in ("ddpg", "td3", "sac"):
+            for seed in (1, 2, 3):
+                fake_run(tmp_path, env, f"spp_{algo}", seed, [1.0, 2.0 * seed])
+                fake_run(tmp_path, env, algo, seed, [1.0, float(seed)])
+    (tmp_path / "benchmark.json").write_text(json.dumps({"suite": "fig3", "envs": ["Ant-v4", "Humanoid-v4"]}))
+    curves = plot.curves_of(plot.read_root(str(tmp_path)))
+    fig = plot.draw(curves, "pairs", "fig3", ["Ant-v4", "Humanoid-v4"])
+    axes = fig.axes
+    assert len(axes) == 6 and axes[1].get_title() == "(b) Ant-v4: SPP-TD3 vs TD3"
+    assert axes[5].get_title() == "(f) Humanoid-v4: SPP-SAC vs SAC"
+    for ax in axes:
+        assert [line.get_color() for line in ax.get_lines()] == ["tab:blue", "tab:orange"]
+        assert [t.get_text() for t in ax.get_legend().get_texts()][0].endswith("(3 seeds)")
+    spp_td3 = axes[1].get_lines()[0]
+    assert list(spp_td3.get_xdata()) == [5000, 10000] and list(spp_td3.get_ydata()) == [1.0, 4.0]  # mean over seeds
+
+    assert plot.main([str(tmp_path)]) == 0
+    table = (tmp_path / "fig3.md").read_text()
+    assert "| Ant-v4 | SPP-TD3 | 3 | 10000 | 4.0 ± 1.6 | 4.0 [2.0, 6.0] |" in table  # final 2, 4, 6
+    assert "git commit 0123456" in table and "each the mean of 10 episodes" in table
+
+
+def test_plot_gives_antpush_a_success_rate_panel_and_column(tmp_path):
+    fake_run(tmp_path, "AntPush-v0", "spp_td3", 1, [-900.0, -50.0], success=[0.0, 1.0])
+    fake_run(tmp_path, "AntPush-v0", "spp_td3", 2, [-900.0, -800.0], success=[0.0, 0.0], finished=False)
+    fig = plot.draw(plot.curves_of(plot.read_root(str(tmp_path))), "pairs", "fig5", [])
+    assert [ax.get_ylabel() for ax in fig.axes] == ["eval return", "eval success rate"]
+    assert list(fig.axes[1].get_lines()[0].get_ydata()) == [0.0, 0.5]
+    assert plot.main([str(tmp_path), "--name", "fig5"]) == 0
+    assert "| AntPush-v0 | SPP-TD3 | 2 (1 unfinished) | 10000 | -425.0 ± 375.0 | -425.0 [-800.0, -50.0] | 0.50 ± 0.50 |" \
+        in (tmp_path / "fig5.md").read_text()
+
+
+def test_plot_draws_the_curve_only_as_far_as_every_seed_reached(tmp_path):
+    fake_run(tmp_path, "Ant-v4", "spp_td3", 1, [1.0, 2.0, 3.0])
+    fake_run(tmp_path, "Ant-v4", "spp_td3", 2, [3.0, 4.0], finished=False)
+    (curve,) = plot.curves_of(plot.read_root(str(tmp_path)))
+    assert list(curve.steps) == [5000, 10000] and curve.values.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+
+
+def test_iqm_is_the_mean_of_the_middle_half_of_the_scores():
+    assert plot.iqm([8, 1, 7, 2, 6, 3, 5, 4]) == 4.5  # 1, 2 and 7, 8 cut
+    assert plot.iqm([0, 0, 0, 0, 0, 0, 0, 0, 0, 1000]) == 0.0  # floor(10 / 4) = 2 cut at each end
+    assert plot.iqm([1, 2, 9]) == 4.0  # fewer than 4: nothing cut
+    assert plot.iqm([[1, 100], [2, 200]]) == 51.0  # a runs x tasks matrix: over all its scores
+
+
+def test_iqm_bootstrap_interval_resamples_runs_within_each_task():
+    low, high = plot.iqm_ci([1.0, 2.0, 3.0, 4.0, 10.0], reps=20_000)
+    assert 1.0 <= low < plot.iqm([1.0, 2.0, 3.0, 4.0, 10.0]) < high <= 10.0
+    assert plot.iqm_ci([5.0] * 4) == (5.0, 5.0)
+    # each task column constant: a stratified resample keeps 4 scores of each task, so every resample's IQM is 50
+    # (an unstratified one would draw, say, six 0s and two 100s)
+    assert plot.iqm_ci(np.array([[0.0, 100.0]] * 4), reps=2000) == (50.0, 50.0)
+    assert plot.iqm_ci([1.0, 2.0, 3.0, 4.0, 10.0], reps=5000, seed=3) == plot.iqm_ci([1.0, 2.0, 3.0, 4.0, 10.0], reps=5000, seed=3)
+
+
+def test_plot_bad_input_gets_one_line(tmp_path):
+    for argv, message in [([str(tmp_path / "nope")], "is not a directory"), ([str(tmp_path)], "no run with an evaluation")]:
+        result = subprocess.run([sys.executable, str(HERE / "plot.py"), *argv], capture_output=True, text=True, cwd=HERE)
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
