@@ -474,7 +474,8 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
     params = dict(name=f"spp-{args.suite}", timeout_min=args.slurm_time, cpus_per_task=args.slurm_cpus_per_task,
                   mem_gb=args.slurm_mem_gb, slurm_signal_delay_s=args.slurm_signal_delay_s,
                   slurm_partition=args.slurm_partition, slurm_account=args.slurm_account, slurm_qos=args.slurm_qos,
-                  slurm_setup=list(args.slurm_setup) or None, slurm_array_parallelism=args.jobs)
+                  # the job's own environment too, where a cluster does not pass on the submitter's
+                  slurm_setup=["export SUBMITIT_PREEMPT_SIGNAL=USR1", *args.slurm_setup], slurm_array_parallelism=args.jobs)
     executor.update_parameters(**{k: v for k, v in params.items() if v is not None})
 
     def make(run: Run) -> RunJob:

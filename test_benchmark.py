@@ -151,6 +151,30 @@ def test_submitit_local_executor_runs_the_same_launch(pool_grid, tmp_path):
     assert len(list((tmp_path / "submitit").glob("*_submitted.pkl"))) == 2  # went through submitit's pickles
 
 
+def test_slurm_submits_one_job_array_with_the_cluster_flags_and_returns(tmp_path):
+    """No cluster here: stand-ins for sbatch (it keeps the script it is given) and srun (submitit looks for it)."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "sbatch").write_text(f'#!/bin/sh\ncp "$1" {tmp_path}/job.sh\necho "Submitted batch job 4242"\n')
+    (bin_dir / "srun").write_text("#!/bin/sh\nexit 1\n")
+    for tool in ("sbatch", "srun"):
+        (bin_dir / tool).chmod(0o755)
+    out = tmp_path / "out"
+    result = subprocess.run([sys.executable, str(HERE / "benchmark.py"), *GRID, "--seeds", "1", "2", "--out", str(out),
+                             "--launcher", "slurm", "--slurm-partition", "cpu", "--slurm-time", "600",
+                             "--slurm-setup", "source .venv/bin/activate", "--", *TINY],
+                            capture_output=True, text=True, cwd=HERE, timeout=60,
+                            env=dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}"))
+    assert result.returncode == 0, result.stderr
+    assert [f"4242_{i}" in result.stdout for i in range(4)] == [True] * 4 and "submitted 4 jobs" in result.stdout
+    script = (tmp_path / "job.sh").read_text().splitlines()
+    for line in ["#SBATCH --array=0-3%1", "#SBATCH --partition=cpu", "#SBATCH --time=600", "#SBATCH --cpus-per-task=1",
+                 "#SBATCH --signal=USR1@180", "export SUBMITIT_PREEMPT_SIGNAL=USR1", "source .venv/bin/activate"]:
+        assert line in script
+    assert len(list((out / "submitit").glob("4242_*_submitted.pkl"))) == 4
+    assert not any((out / name).exists() for name in NAMES)  # nothing ran here
+
+
 # ----------------------------------------------------------------------------- stopping and resuming
 RESUME_FLAGS = ["--random-samples", "200", "--eval-every", "500", "--eval-episodes", "2", "--batch-size", "32",
                 "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100", "--cm-update-batches", "5"]
