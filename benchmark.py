@@ -8,7 +8,7 @@ A grid is env x script x mode x seed; every run is one `python spp_X.py ...` pro
     python benchmark.py --suite custom --envs PointGoal-v0 --scripts spp_td3 -- --random-samples 5000
     python plot.py runs/fig3
 
-Run i writes to OUT/{env}__{algo}__{seed}/ (algo: spp_td3, td3, spp_sac, ...) and logs its output to
+Each run writes to OUT/{env}__{algo}__{seed}/ (algo: spp_td3, td3, spp_sac, ...) and logs its output to
 OUT/logs/{env}__{algo}__{seed}.log, so the same command again picks the grid up where it stopped: a finished
 run (model.pt) is never run twice, a preempted or failed one with a checkpoint resumes from it (--resume), one
 that left files but no checkpoint starts again (--overwrite), the others start. Flags after `--` go to every
@@ -17,9 +17,11 @@ run that starts fresh; a resumed run goes on with the flags it was started with.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import fcntl
+import io
 import json
 import os
 import re
@@ -44,7 +46,8 @@ MODES = ("spp", "vanilla")
 # The paper's grids: (envs, scripts, modes). Fig. 3: MuJoCo; Fig. 4: safety-gym level 0; Fig. 5: AntPush.
 SUITES = {
     "fig3": (("Ant-v4", "Humanoid-v4"), ("spp_ddpg", "spp_td3", "spp_sac"), ("spp", "vanilla")),
-    "fig4": (("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0"), ("spp_td3", "spp_sac"), ("spp", "vanilla")),
+    "fig4": (("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0"), ("spp_td3", "spp_sac"),
+             ("spp", "vanilla")),
     "fig5": (("AntPush-v0",), ("spp_td3",), ("spp",)),
 }
 
@@ -104,6 +107,24 @@ def fail(message: str, code: int = 2) -> NoReturn:
     """Bad input ends the command with one line on stderr, never a traceback."""
     print(f"error: {message}", file=sys.stderr)
     sys.exit(code)
+
+def parse_cli(argv: list[str]) -> Args:
+    """tyro's parse; a usage error, which tyro draws as a box, comes out as one `error:` line."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(Args, args=argv, description=__doc__)
+    except SystemExit as exit_:
+        if not exit_.code:  # --help
+            raise
+        message = []
+        for line in captured.getvalue().splitlines()[1:]:  # the box's title line, then the message, then a rule
+            text = line.strip().strip("\u2502").strip()
+            if not text or set(text) <= set("\u2500\u2570\u256f"):
+                break
+            message.append(text)
+        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
+
 
 
 # ----------------------------------------------------------------------------- the grid
@@ -291,7 +312,7 @@ class RunJob:
                 # its own session: a Ctrl-C in the terminal reaches the launcher, which stops the runs with SIGTERM
                 # (they checkpoint), instead of hitting every run at once with SIGINT
                 self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                             env=env, cwd=ROOT, pass_fds=(lock.fileno(),), start_new_session=True)
+                                             env=env, pass_fds=(lock.fileno(),), start_new_session=True)
                 if self.on_start is not None:
                     self.on_start(action)
                 try:
@@ -306,7 +327,8 @@ class RunJob:
                 # submitit's handler (the same signal) the moment it needs to requeue the job, which then resumes
                 time.sleep(10)
             if code != 0:
-                raise RunFailed(f"{run.name} ({action}) exited with {code}: {last_line(run.log_path)} [log {run.log_path}]")
+                raise RunFailed(f"{run.name} ({action}) exited with {code}: {last_line(run.log_path)} "
+                                f"[log {run.log_path}]")
             return {"action": action, "seconds": time.time() - start, "note": None}
         finally:
             lock.close()
@@ -475,7 +497,8 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
                   mem_gb=args.slurm_mem_gb, slurm_signal_delay_s=args.slurm_signal_delay_s,
                   slurm_partition=args.slurm_partition, slurm_account=args.slurm_account, slurm_qos=args.slurm_qos,
                   # the job's own environment too, where a cluster does not pass on the submitter's
-                  slurm_setup=["export SUBMITIT_PREEMPT_SIGNAL=USR1", *args.slurm_setup], slurm_array_parallelism=args.jobs)
+                  slurm_setup=["export SUBMITIT_PREEMPT_SIGNAL=USR1", *args.slurm_setup],
+                  slurm_array_parallelism=args.jobs)
     executor.update_parameters(**{k: v for k, v in params.items() if v is not None})
 
     def make(run: Run) -> RunJob:
@@ -523,7 +546,7 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
 # ----------------------------------------------------------------------------- main
 def main(argv: list[str]) -> int:
     cut = argv.index("--") if "--" in argv else len(argv)
-    args = tyro.cli(Args, args=argv[:cut], description=__doc__)
+    args = parse_cli(argv[:cut])
     runs, out = build_grid(args, tuple(argv[cut + 1:]))
     if args.dry_run:
         for run in runs:
@@ -536,7 +559,8 @@ def main(argv: list[str]) -> int:
         return 0
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
     grid = {"suite": args.suite, "envs": list(dict.fromkeys(r.env for r in runs)),
-            "scripts": list(dict.fromkeys(r.script for r in runs)), "seeds": list(dict.fromkeys(r.seed for r in runs)), "total_timesteps": args.total_timesteps, "extra": list(runs[0].extra),
+            "scripts": list(dict.fromkeys(r.script for r in runs)), "seeds": list(dict.fromkeys(r.seed for r in runs)),
+            "total_timesteps": args.total_timesteps, "extra": list(runs[0].extra),
             "command": shlex.join(["python", "benchmark.py", *argv])}
     with open(os.path.join(out, "benchmark.json"), "w") as f:  # plot.py reads the suite's figure layout from it
         json.dump(grid, f, indent=2)

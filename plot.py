@@ -14,7 +14,9 @@ and the interquartile mean with a 95% stratified-bootstrap confidence interval (
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import os
 import sys
@@ -31,7 +33,8 @@ PAIR_COLOURS = {True: "tab:blue", False: "tab:orange"}  # SPP, vanilla
 ALGO_COLOURS = {"SPP-TD3": "tab:blue", "TD3": "tab:orange", "SPP-SAC": "tab:red", "SAC": "tab:green",
                 "SPP-DDPG": "tab:pink", "DDPG": "tab:brown"}
 OTHER_COLOURS = ["tab:gray", "tab:olive", "tab:cyan", "tab:purple"]
-LABELS = {"spp_ddpg": "SPP-DDPG", "ddpg": "DDPG", "spp_td3": "SPP-TD3", "td3": "TD3", "spp_sac": "SPP-SAC", "sac": "SAC"}
+LABELS = {"spp_ddpg": "SPP-DDPG", "ddpg": "DDPG", "spp_td3": "SPP-TD3", "td3": "TD3", "spp_sac": "SPP-SAC",
+          "sac": "SAC"}
 BASE_ORDER = ["ddpg", "td3", "sac"]
 
 
@@ -57,6 +60,24 @@ def fail(message: str) -> NoReturn:
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
 
+def parse_cli(argv: list[str]) -> Args:
+    """tyro's parse; a usage error, which tyro draws as a box, comes out as one `error:` line."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(Args, args=argv, description=__doc__)
+    except SystemExit as exit_:
+        if not exit_.code:  # --help
+            raise
+        message = []
+        for line in captured.getvalue().splitlines()[1:]:  # the box's title line, then the message, then a rule
+            text = line.strip().strip("\u2502").strip()
+            if not text or set(text) <= set("\u2500\u2570\u256f"):
+                break
+            message.append(text)
+        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
+
+
 
 # ----------------------------------------------------------------------------- reading runs
 @dataclass
@@ -76,7 +97,7 @@ class RunData:
 
 
 def read_run(path: str) -> Optional[RunData]:
-    """A run directory's config.json and eval.csv (columns by name, unknown ones ignored); None if it has no evaluation."""
+    """A run directory's config.json and eval.csv (columns by name, unknown ones ignored); None: no evaluation yet."""
     with open(os.path.join(path, "config.json")) as f:
         config = json.load(f)
     args = config["args"]
@@ -86,7 +107,8 @@ def read_run(path: str) -> Optional[RunData]:
             for row in csv.DictReader(f):
                 if row.get("env_step") and row.get("return_mean"):
                     success = row.get("success_rate") or ""
-                    rows.append((int(row["env_step"]), float(row["return_mean"]), float(success) if success else np.nan))
+                    success = float(success) if success else np.nan
+                    rows.append((int(row["env_step"]), float(row["return_mean"]), success))
     except FileNotFoundError:
         pass
     if not rows:
@@ -335,7 +357,7 @@ def plot_root(root: str, args: Args) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    args = tyro.cli(Args, args=argv, description=__doc__)
+    args = parse_cli(argv)
     if not args.roots:
         fail("give at least one runs root, e.g. python plot.py runs/fig3")
     if args.bootstrap_reps <= 0:

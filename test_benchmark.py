@@ -278,6 +278,9 @@ BAD_INPUTS = [
     (["--envs", "Antt-v4"], "unknown env id 'Antt-v4'; close ids: Ant-v4"),
     (["--total-timesteps", "0"], "--total-timesteps must be positive"),
     (["--jobs", "0"], "--jobs must be positive"),
+    (["--launcher", "pbs"], "invalid choice 'pbs' for argument '--launcher'"),
+    (["--total-timesteps", "many"], "Error parsing --total-timesteps"),
+    (["--frob"], "Unrecognized options: --frob"),
 ]
 
 
@@ -381,7 +384,8 @@ def test_iqm_bootstrap_interval_resamples_runs_within_each_task():
 
 
 def test_plot_bad_input_gets_one_line(tmp_path):
-    for argv, message in [([str(tmp_path / "nope")], "is not a directory"), ([str(tmp_path)], "no run with an evaluation")]:
+    for argv, message in [([str(tmp_path / "nope")], "is not a directory"), ([str(tmp_path)], "no run with an evaluation"),
+                          ([str(tmp_path), "--layout", "grid"], "invalid choice 'grid' for argument '--layout'")]:
         result = subprocess.run([sys.executable, str(HERE / "plot.py"), *argv], capture_output=True, text=True, cwd=HERE)
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
