@@ -80,7 +80,7 @@ class Args:
     jobs: Optional[int] = None
     """runs at a time; default: this machine's cores (local, and --cluster local/debug), unlimited on SLURM"""
     cluster: Literal["slurm", "local", "debug"] = "slurm"
-    """submitit executor for --launcher slurm: slurm submits with sbatch; local and debug run the same jobs on this machine"""
+    """submitit executor for --launcher slurm: slurm submits with sbatch; local runs the same jobs as processes here; debug runs them in this process, one by one (submitit's debug mode: a failure opens pdb)"""
     wait: bool = False
     """--launcher slurm: stay, show the progress and report failures (--cluster local and debug always wait)"""
     slurm_partition: Optional[str] = None
@@ -527,6 +527,9 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
                 run = todo.popleft()
                 active[executor.submit(make(run))] = run
                 progress.started(run, plan(run)[0])
+            for job, run in active.items():
+                if progress.state[run.name] == "queued" and job.state == "RUNNING":  # SLURM started it
+                    progress.started(run, plan(run)[0])
             for job in [job for job in active if job.done()]:
                 run = active.pop(job)
                 if job.exception() is None:

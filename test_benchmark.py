@@ -91,7 +91,8 @@ def test_relaunch_plan_follows_what_the_run_directory_holds(tmp_path):
     Path(run.run_dir, "config.json").write_text("{}")
     assert benchmark.plan(run) == ("overwrite", fresh + ["--overwrite", "--eval-episodes", "3"])
     os.makedirs(Path(run.run_dir, "checkpoint"))
-    assert benchmark.plan(run) == ("resume", [sys.executable, str(HERE / "spp_td3.py"), "--resume", run.run_dir, "--quiet"])
+    resume = [sys.executable, str(HERE / "spp_td3.py"), "--resume", run.run_dir, "--quiet"]
+    assert benchmark.plan(run) == ("resume", resume)
     Path(run.run_dir, "model.pt").write_text("")
     assert benchmark.plan(run) == ("skip", None)
 
@@ -119,7 +120,8 @@ def test_local_pool_runs_the_grid_one_process_a_job_with_a_log_each(pool_grid):
         assert log.startswith("# ") and f"start: {sys.executable} {HERE / 'spp_td3.py'}" in log.splitlines()[0]
     assert json.loads((out / "benchmark.json").read_text())["suite"] == "custom"
     assert "done 4/4 | running 0 | failed 0 | queued 0" in result.stdout.splitlines()[-2]
-    running = [int(line.split("| running ")[1].split()[0]) for line in result.stdout.splitlines() if "| running " in line]
+    running = [int(line.split("| running ")[1].split()[0]) for line in result.stdout.splitlines()
+               if "| running " in line]
     assert max(running) == 1  # --jobs 1
     assert result.stdout.splitlines()[-1].startswith("4 runs: 4 ran to the end, 0 had finished before, 0 failed")
 
@@ -176,8 +178,7 @@ def test_slurm_submits_one_job_array_with_the_cluster_flags_and_returns(tmp_path
 
 
 # ----------------------------------------------------------------------------- stopping and resuming
-RESUME_FLAGS = ["--random-samples", "200", "--eval-every", "500", "--eval-episodes", "2", "--batch-size", "32",
-                "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100", "--cm-update-batches", "5"]
+RESUME_FLAGS = [*TINY[:2], "--eval-every", "500", *TINY[4:]]  # 8 evaluations in 4000 steps
 RESUME_GRID = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--modes", "spp",
                "--seeds", "1", "--total-timesteps", "4000", "--jobs", "1"]
 
@@ -249,12 +250,14 @@ def test_a_preempted_submitit_job_requeues_itself_and_resumes_bit_for_bit(tmp_pa
 # ----------------------------------------------------------------------------- failures and bad input
 @pytest.mark.parametrize("launcher", [[], ["--launcher", "slurm", "--cluster", "local"]], ids=["local", "submitit"])
 def test_failed_runs_are_reported_at_the_end_with_a_nonzero_exit(tmp_path, launcher):
-    result = bench(*GRID, "--seeds", "1", "--modes", "spp", "--out", str(tmp_path), *launcher, "--", "--learning-rate", "0")
+    result = bench(*GRID, "--seeds", "1", "--modes", "spp", "--out", str(tmp_path), *launcher,
+                   "--", "--learning-rate", "0")
     assert result.returncode == 1
     failures = [line for line in result.stderr.splitlines() if line.startswith("failed: ")]
     assert len(failures) == 1 and "InvertedPendulum-v5__spp_td3__1 (start) exited with 2" in failures[0]
     assert "error: --learning-rate must be > 0" in failures[0]
-    assert "error: --learning-rate must be > 0" in (tmp_path / "logs" / "InvertedPendulum-v5__spp_td3__1.log").read_text()
+    log = (tmp_path / "logs" / "InvertedPendulum-v5__spp_td3__1.log").read_text()
+    assert "error: --learning-rate must be > 0" in log
     assert "Traceback" not in result.stderr
 
 
@@ -315,7 +318,8 @@ def fake_run(root, env, exp_name, seed, returns, success=None, finished=True):
     """A run directory as the scripts leave it, with the numbers given, every 5000 env steps."""
     run_dir = Path(root) / f"{env}__{exp_name}__{seed}"
     run_dir.mkdir(parents=True)
-    args = {"env": env, "exp_name": exp_name, "vanilla": not exp_name.startswith("spp_"), "seed": seed, "eval_episodes": 10}
+    args = {"env": env, "exp_name": exp_name, "vanilla": not exp_name.startswith("spp_"), "seed": seed,
+            "eval_episodes": 10}
     (run_dir / "config.json").write_text(json.dumps({"args": args, "versions": {"git_commit": "0123456789abcdef"}}))
     rows = ["env_step,return_mean,return_std,success_rate,some_new_column"]
     rows += [f"{5000 * (i + 1)},{r},0.0,{'' if success is None else success[i]},x" for i, r in enumerate(returns)]
@@ -355,8 +359,8 @@ def test_plot_gives_antpush_a_success_rate_panel_and_column(tmp_path):
     assert [ax.get_ylabel() for ax in fig.axes] == ["eval return", "eval success rate"]
     assert list(fig.axes[1].get_lines()[0].get_ydata()) == [0.0, 0.5]
     assert plot.main([str(tmp_path), "--name", "fig5"]) == 0
-    assert "| AntPush-v0 | SPP-TD3 | 2 (1 unfinished) | 10000 | -425.0 ± 375.0 | -425.0 [-800.0, -50.0] | 0.50 ± 0.50 |" \
-        in (tmp_path / "fig5.md").read_text()
+    row = "| AntPush-v0 | SPP-TD3 | 2 (1 unfinished) | 10000 | -425.0 ± 375.0 | -425.0 [-800.0, -50.0] | 0.50 ± 0.50 |"
+    assert row in (tmp_path / "fig5.md").read_text()
 
 
 def test_plot_draws_the_curve_only_as_far_as_every_seed_reached(tmp_path):
@@ -380,12 +384,14 @@ def test_iqm_bootstrap_interval_resamples_runs_within_each_task():
     # each task column constant: a stratified resample keeps 4 scores of each task, so every resample's IQM is 50
     # (an unstratified one would draw, say, six 0s and two 100s)
     assert plot.iqm_ci(np.array([[0.0, 100.0]] * 4), reps=2000) == (50.0, 50.0)
-    assert plot.iqm_ci([1.0, 2.0, 3.0, 4.0, 10.0], reps=5000, seed=3) == plot.iqm_ci([1.0, 2.0, 3.0, 4.0, 10.0], reps=5000, seed=3)
+    assert plot.iqm_ci([1.0, 2.0, 3.0, 4.0, 10.0], reps=5000, seed=3) == plot.iqm_ci([1, 2, 3, 4, 10], reps=5000, seed=3)
 
 
 def test_plot_bad_input_gets_one_line(tmp_path):
-    for argv, message in [([str(tmp_path / "nope")], "is not a directory"), ([str(tmp_path)], "no run with an evaluation"),
-                          ([str(tmp_path), "--layout", "grid"], "invalid choice 'grid' for argument '--layout'")]:
-        result = subprocess.run([sys.executable, str(HERE / "plot.py"), *argv], capture_output=True, text=True, cwd=HERE)
+    cases = [([str(tmp_path / "nope")], "is not a directory"), ([str(tmp_path)], "no run with an evaluation"),
+             ([str(tmp_path), "--layout", "grid"], "invalid choice 'grid' for argument '--layout'")]
+    for argv, message in cases:
+        result = subprocess.run([sys.executable, str(HERE / "plot.py"), *argv], capture_output=True, text=True,
+                                cwd=HERE)
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
