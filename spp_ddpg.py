@@ -872,7 +872,8 @@ class Checkpoints:
             self.chunks.append((name, buffer.added))
         # a chunk whose every row has been written again since is needed no more
         self.chunks = [(name, added) for name, added in self.chunks if buffer.added - added <= buffer.slots]
-        write_atomically(self.state_path, lambda f: torch.save({**state, "buffer_chunks": self.chunks}, f))
+        state = {**state, "buffer": buffer.counters(), "buffer_chunks": self.chunks}
+        write_atomically(self.state_path, lambda f: torch.save(state, f))
         directory = os.open(self.dir, os.O_RDONLY)
         try:  # the renames themselves reach the disk
             os.fsync(directory)
@@ -934,7 +935,7 @@ def set_rng_states(states: dict, env: gym.Env, eval_env: gym.Env) -> None:
 def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent: SPPDDPG, buffer: ReplayBuffer,
                     env: EpisodeRecorder, eval_env: gym.Env, run: RunLog, finished: bool = False) -> None:
     state = {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": time.time() - run.start,
-             "agent": agent.checkpoint_state(), "buffer": buffer.counters(), "episode": env.state(),
+             "agent": agent.checkpoint_state(), "episode": env.state(),
              "rng": rng_states(env, eval_env)}
     checkpoints.save(state, buffer)
 

@@ -119,28 +119,54 @@ def test_another_seed_gives_other_numbers(tmp_path, script):
     assert not torch.equal(*evals)
 
 
+# Inputs tried, and the one line each gets. {tmp} is the test's own directory, {file} a regular file in it.
 BAD_INPUTS = [
-    (["--env", "Antt-v4"], "close ids: Ant-v4"),
+    (["--env", "Antt-v4"], "close ids: Ant-v4"),  # bad env ids
     (["--env", "CartPole-v1"], "needs a flat Box"),
     (["--env", "no_such_module:Thing-v0"], "cannot make env 'no_such_module:Thing-v0'"),
-    (["--total-timesteps", "-5"], "--total-timesteps must be positive"),
+    (["--env="], "cannot make env '': Malformed environment ID"),
+    (["--total-timesteps", "-5"], "--total-timesteps must be positive"),  # bad numbers
+    (["--total-timesteps", "abc"], "Error parsing --total-timesteps: invalid literal for int()"),
+    (["--seed", "1.5"], "Error parsing --seed"),
+    (["--checkpoint-every", "0"], "--checkpoint-every must be positive"),
+    (["--tau", "nan"], "--tau must be > 0, got nan"),
     (["--buffer-size", "100", "--random-samples", "200"], "smaller than the random phase"),
     (["--batch-size", "500", "--random-samples", "200", "--total-timesteps", "1000"], "cannot exceed"),
     (["--random-samples", "5000", "--total-timesteps", "1000"], "would never train"),
     (["--learning-rate", "0"], "--learning-rate must be > 0"),
     (["--gamma", "1.5"], "--gamma and --tau must lie in [0, 1]"),
+    (["--buffer-mode", "ring"], "invalid choice 'ring' for argument '--buffer-mode'"),
+    (["--no-such-flag", "3"], "Unrecognized options: --no-such-flag"),
+    (["--env", "InvertedPendulum-v5", "--run-dir", "{file}/run"], "cannot write the run directory"),  # bad paths
+    (["--env", "InvertedPendulum-v5", "--run-dir", "/proc/spp-run"], "cannot write the run directory /proc/spp-run"),
+    (["--resume", "{tmp}/no-such-run"], "no such run directory"),
+    (["--resume", "{tmp}"], "no run there (it has no config.json)"),
+    (["--resume"], "Missing value for argument '--resume'"),
 ]
 
 
 @pytest.mark.parametrize("flags, message", BAD_INPUTS, ids=[" ".join(f) for f, _ in BAD_INPUTS])
 @pytest.mark.parametrize("script", list(SCRIPTS))
 def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, script, flags, message):
-    result = run_script(script, *flags, "--run-dir", str(tmp_path / "run"), "--quiet")
+    (tmp_path / "file").write_text("")
+    flags = [f.format(tmp=tmp_path, file=tmp_path / "file") for f in flags]
+    common = ["--quiet"] if flags[0] == "--resume" else ["--run-dir", str(tmp_path / "run"), "--quiet"]
+    result = run_script(script, *common, *flags)
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode != 0
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], result.stderr
     assert "Traceback" not in result.stderr
     assert not (tmp_path / "run" / "eval.csv").exists()  # refused before any training
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_non_finite_observations_from_a_wrapped_env_are_one_line_in_a_real_process(tmp_path, script):
+    result = run_script(script, "--env", "conftest:ToyPointNaN-v0", "--total-timesteps", "1000", "--random-samples",
+                        "100", "--eval-every", "100", "--eval-episodes", "1", "--batch-size", "32", "--cm-batch-size",
+                        "32", "--gradient-steps", "5", "--run-dir", str(tmp_path / "run"), "--quiet")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 1 and len(lines) == 1 and "Traceback" not in result.stderr
+    assert lines[0].startswith("error: non-finite observation or reward from the env at env step 300")
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA device exists here")
@@ -154,7 +180,7 @@ def test_cuda_without_a_gpu_is_refused(tmp_path, script):
 def test_an_occupied_run_directory_is_never_overwritten(tmp_path, script):
     (tmp_path / "eval.csv").write_text("precious\n")
     result = run_script(script, "--env", "InvertedPendulum-v5", "--run-dir", str(tmp_path), *TINY)
-    assert result.returncode == 2 and "already holds a run (eval.csv)" in result.stderr
+    assert result.returncode == 2 and "already holds a run (eval.csv); continue it with --resume" in result.stderr
     assert (tmp_path / "eval.csv").read_text() == "precious\n"
 
 

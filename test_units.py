@@ -7,6 +7,7 @@ algorithm-specific tests follow at the end.
 import dataclasses
 import importlib
 import math
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -224,6 +225,59 @@ def test_buffer_newest_next_state_is_there_before_the_next_step(spp):
         buffer.add([k, 0], [0.0], 0.0, [k + 1, 0], False, False)
         assert buffer.get(torch.tensor([0])).next_obs[0, 0].item() == k + 1  # an update may run right now
         assert set(buffer.sample(200).obs[:, 0].tolist()) == set(range(max(0, k - 4), k + 1))
+
+
+@pytest.mark.parametrize("mode, capacity, episode_length", [("fifo", 50, 7), ("fifo", 40, 1), ("stop", 200, 3)])
+def test_checkpointed_buffer_comes_back_exactly_from_its_chunks(spp, tmp_path, mode, capacity, episode_length):
+    """Checkpoints at irregular intervals while a ring wraps (side table grown, slots freed and reused); each
+    rebuilt buffer equals the live one, row for row and in its bookkeeping, and old chunks are dropped."""
+    buffer = spp.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
+    checkpoints = spp.Checkpoints(str(tmp_path))
+    rng = np.random.default_rng(0)
+    k = 0
+    for interval in [1, 13, 40, 3, 90, 27, 5, 60]:
+        for _ in range(interval):
+            if buffer.full:
+                break
+            ended = k % episode_length == episode_length - 1
+            buffer.add([k, -k], [rng.normal()], float(k), [k + 0.5 if ended else k + 1, 0.0], ended, False)
+            k += 1
+        checkpoints.save({"loop": {"step": k}}, buffer)
+        rebuilt = spp.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
+        assert spp.Checkpoints(str(tmp_path)).load(rebuilt)["loop"]["step"] == k
+        assert rebuilt.counters() == buffer.counters()
+        assert torch.equal(rebuilt.rows, buffer.rows) and np.array_equal(rebuilt.final_host, buffer.final_host)
+        assert torch.equal(rebuilt.final_of, buffer.final_of)
+        age = torch.arange(buffer.size)
+        assert all(torch.equal(x, y) for x, y in zip(rebuilt.get(age), buffer.get(age)))
+        chunks = os.listdir(tmp_path / "checkpoint" / "buffer")
+        assert sorted(chunks) == sorted(name for name, _ in checkpoints.chunks)  # no stale file left
+        rows_on_disk = sum(len(np.load(tmp_path / "checkpoint" / "buffer" / c)["rows"]) for c in chunks)
+        assert rows_on_disk <= capacity + 1 + 2 * 90  # about one buffer's worth: replaced chunks are deleted
+
+
+def test_episode_recorder_replays_an_episode_to_the_same_state(spp):
+    """MuJoCo's warm start and the time limit's counter come back with the replay, so the steps after it agree."""
+    envs = [spp.EpisodeRecorder(gym.make("Hopper-v4")) for _ in range(2)]
+    envs[0].reset(seed=4)
+    envs[0].action_space.seed(0)
+    for _ in range(2):  # the second episode starts from the env's own RNG stream, not a seed
+        for _ in range(30):
+            if envs[0].step(envs[0].action_space.sample().astype(np.float64))[2]:
+                break
+        envs[0].reset()
+    for _ in range(17):
+        obs = envs[0].step(envs[0].action_space.sample())[0]
+    state = envs[0].state()
+    assert len(state["actions"]) == 17 and state["reset_seed"] is None
+    assert np.array_equal(envs[1].replay(state), obs)
+    assert envs[1].env._elapsed_steps == envs[0].env._elapsed_steps == 17
+    for _ in range(200):
+        action = envs[0].action_space.sample()
+        a, b = envs[0].step(action), envs[1].step(action)
+        assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]
+        if a[2] or a[3]:
+            assert np.array_equal(envs[0].reset()[0], envs[1].reset()[0])
 
 
 # ----------------------------------------------------------------------------- targets and presets
