@@ -29,6 +29,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Literal, NamedTuple, NoReturn, Optional
 
@@ -78,12 +79,10 @@ class Args:
     """env steps between checkpoints (networks, optimisers, lambda, normaliser, buffer, RNGs, env state) in run_dir/checkpoint/; a paper run loses at most about two minutes"""
     quiet: bool = False
     """no progress bar"""
-    torch_threads: int = 1
-    """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
-    device: Literal["cpu", "cuda"] = "cpu"
-    """where the networks and the replay buffer live"""
-    quiet: bool = False
-    """no progress bar"""
+    save_eval_trajectories: bool = False
+    """store each evaluation's states s_t, plans z_t and s_{t+1} in run_dir/trajectories/ (Fig. 5c, 5d: analysis/paths.py)"""
+    capture_video: bool = False
+    """record the first episode of each evaluation to run_dir/videos/ as MP4 (headless: MUJOCO_GL=egl)"""
     torch_threads: int = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     device: Literal["cpu", "cuda"] = "cpu"
@@ -149,6 +148,14 @@ class Args:
     cm_pretrain_epochs: int = 10
     """epochs over the random-phase samples before the actor starts (the authors' code: 10)"""
 
+    # --- ablations of App. E.1 (Fig. 7); "less init. sampl." is --random-samples
+    no_consistency: bool = False
+    """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0 throughout"""
+    fixed_lambda: Optional[float] = None
+    """App. E.1 "const. lambda": this lambda (the paper: 1, 0.5, 0.1) in the actor's loss, no dual ascent on it"""
+    no_target_normalization: bool = False
+    """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's bounds"""
+
 
 # Table 6; None would mean "same as total-timesteps".
 PRESETS = {
@@ -206,6 +213,13 @@ def validate(args: Args) -> None:
     if args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples:
         fail(f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
              f"{args.random_samples} transitions stored when training starts (--random-samples)")
+    ablations = [f"--{n.replace('_', '-')}" for n in ["no_consistency", "fixed_lambda", "no_target_normalization"] if getattr(args, n) not in (None, False)]
+    if args.vanilla and ablations:
+        fail(f"{', '.join(ablations)} ablate SPP (App. E.1) and cannot go with --vanilla")
+    if args.no_consistency and args.fixed_lambda is not None:
+        fail("--no-consistency already fixes lambda at 0; drop --fixed-lambda")
+    if args.fixed_lambda is not None and not args.fixed_lambda >= 0:
+        fail(f"--fixed-lambda must be >= 0, got {args.fixed_lambda}")
     if args.device == "cuda" and not torch.cuda.is_available():
         fail("--device cuda asked for, but torch sees no CUDA device")
 
@@ -264,10 +278,10 @@ def load_run_args(run_dir: str) -> Args:
 
 
 # ----------------------------------------------------------------------------- environment
-def make_env(env_id: str) -> gym.Env:
+def make_env(env_id: str, render_mode: Optional[str] = None) -> gym.Env:
     """gym.make with a one-line error for unknown ids and for spaces SPP cannot plan in."""
     try:
-        env = gym.make(env_id)
+        env = gym.make(env_id, render_mode=render_mode)
     except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
         close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
         hint = f"; close ids: {', '.join(close)}" if close else ""
@@ -544,9 +558,11 @@ class TargetNormalizer:
     the consistency distance (a constant dim, such as a goal, has nothing to plan).
     """
 
-    def __init__(self, dim: int, device: torch.device):
-        self.lo = torch.full((dim,), float("inf"), device=device)
-        self.hi = torch.full((dim,), float("-inf"), device=device)
+    def __init__(self, dim: int, device: torch.device, identity: bool = False):
+        # identity (App. E.1 "w/o state normalization"): z = u, bounds fixed at [-1, 1] and never recomputed
+        self.identity = identity
+        self.lo = torch.full((dim,), -1.0 if identity else float("inf"), device=device)
+        self.hi = torch.full((dim,), 1.0 if identity else float("-inf"), device=device)
         self.update_map()
 
     def update_map(self) -> None:
@@ -559,6 +575,8 @@ class TargetNormalizer:
 
     def update(self, states: torch.Tensor) -> None:
         """Widen the bounds to the 1st and 99th percentiles of `states` (n x K)."""
+        if self.identity:
+            return
         n = states.shape[0]
         k_lo, k_hi = 1 + round(0.01 * (n - 1)), 1 + round(0.99 * (n - 1))
         lo, hi = [], []
@@ -615,15 +633,19 @@ class SPPSAC:
         if args.autotune:
             actor_groups.append({"params": [self.log_alpha], "lr": args.alpha_learning_rate})
 
-        self.cm = self.normalizer = self.lambda_param = None
+        self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
             self.cm = ControlModel(obs_dim, len(target_dims), low, high).to(device)
             self.cm_optimizer = adam(self.cm.parameters(), args.cm_learning_rate)
-            self.normalizer = TargetNormalizer(len(target_dims), device)
+            self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization)
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
-            actor_groups.append({"params": [self.lambda_param], "lr": args.lambda_learning_rate})
+            # App. E.1 ablations: lambda fixed (at 0 without the consistency term), so no dual ascent
+            fixed = 0.0 if args.no_consistency else args.fixed_lambda
+            self.fixed_lambda = None if fixed is None else torch.tensor(float(fixed), device=device)
+            if self.fixed_lambda is None:
+                actor_groups.append({"params": [self.lambda_param], "lr": args.lambda_learning_rate})
         # theta, alpha and p step in one Adam call, one group per learning rate: see update_actor_and_lambda
         self.actor_optimizer = adam(actor_groups, args.learning_rate)
         self.actor_and_lambda_params = [p for group in actor_groups for p in group["params"]]
@@ -632,7 +654,9 @@ class SPPSAC:
 
     @property
     def lam(self) -> torch.Tensor:
-        return self.zero if self.vanilla else F.softplus(self.lambda_param)
+        if self.vanilla:
+            return self.zero
+        return F.softplus(self.lambda_param) if self.fixed_lambda is None else self.fixed_lambda
 
     @property
     def alpha(self) -> torch.Tensor:
@@ -655,6 +679,14 @@ class SPPSAC:
         """The policy of evaluation: the mean target, a = CM(s, z(tanh(mean)))."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
         return self.to_action(s, self.actor(s, deterministic=True)[0]).cpu().numpy()
+
+    @torch.inference_mode()
+    def planned_state(self, obs: np.ndarray) -> np.ndarray:
+        """The mean plan's z = mid + u * half: where it plans s_{t+1} to be (Fig. 5c, 5d); vanilla: NaN."""
+        if self.vanilla:
+            return np.full(len(self.target_index), np.nan, dtype=np.float32)
+        s = self.obs_buffer.copy_(torch.from_numpy(obs))
+        return self.normalizer.to_state(self.actor(s, deterministic=True)[0]).cpu().numpy()
 
     @torch.no_grad()
     def td_target(self, b: Batch) -> torch.Tensor:
@@ -693,7 +725,7 @@ class SPPSAC:
             dist = self.normalizer.consistency_distance(u, b.next_obs.index_select(1, self.target_index))
             actor_loss = actor_loss + self.lam.detach() * (dist - args.consistency_threshold)
             # Alg. 2: lambda += l_lambda * (dist - d): dual ascent, lambda grows while the constraint (1b) is violated
-            lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold)
+            lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold) if self.fixed_lambda is None else self.zero
         if args.autotune:
             # SAC's temperature step: alpha falls while the entropy -log pi exceeds the target, rises below it
             alpha_loss = -(self.log_alpha.exp() * (log_prob.detach() + self.target_entropy)).mean()
@@ -782,22 +814,62 @@ def pretrain_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor
 
 
 # ----------------------------------------------------------------------------- evaluation
-def evaluate(agent: SPPSAC, env: gym.Env, episodes: int) -> tuple[list[float], Optional[float]]:
-    """Deterministic actor on its own env; success rate where the env reports info["success"]."""
-    returns, successes = [], []
-    for _ in range(episodes):
+class Evaluation(NamedTuple):
+    returns: list[float]
+    success_rate: Optional[float]  # where the env reports info["success"]
+    trajectory: Optional[dict[str, np.ndarray]]  # every step's s_t, planned z_t, s_{t+1} and episode index
+
+
+def evaluate(agent: SPPSAC, env: gym.Env, episodes: int, trajectories: bool = False,
+             video: Optional[str] = None) -> Evaluation:
+    """The deterministic actor on its own env, `episodes` times; the first episode filmed to `video` (MP4)."""
+    returns, successes, steps = [], [], []
+    for episode in range(episodes):
         obs, _ = env.reset()
+        film = open_video(video, env) if video and episode == 0 else None
+        if film is not None:
+            film.append_data(env.render())
         done, total, info = False, 0.0, {}
         while not done:
-            obs, reward, terminated, truncated, info = env.step(agent.act(obs))
-            total += float(reward)
-            done = terminated or truncated
+            next_obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+            if trajectories:
+                steps.append((episode, obs, agent.planned_state(obs), next_obs))
+            if film is not None:
+                film.append_data(env.render())
+            obs, total, done = next_obs, total + float(reward), terminated or truncated
+        if film is not None:
+            film.close()
         if not np.isfinite(total):
             raise FloatingPointError("non-finite return in evaluation")
         returns.append(total)
         if "success" in info:
             successes.append(float(info["success"]))
-    return returns, (float(np.mean(successes)) if successes else None)
+    trajectory = None
+    if trajectories:
+        episode, obs, planned, next_obs = zip(*steps)
+        trajectory = {"episode": np.array(episode, dtype=np.int64), "obs": np.array(obs, dtype=np.float64),
+                      "targets": np.array(planned, dtype=np.float32), "next_obs": np.array(next_obs, dtype=np.float64)}
+    return Evaluation(returns, float(np.mean(successes)) if successes else None, trajectory)
+
+
+def open_video(path: str, env: gym.Env):
+    """An MP4 writer at the env's frame rate (imageio's ffmpeg); frames go to disk as they come, not to memory."""
+    import imageio.v2 as imageio
+
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    return imageio.get_writer(path, fps=env.metadata.get("render_fps", 30), macro_block_size=1)
+
+
+def check_rendering(env: gym.Env, env_id: str) -> None:
+    """--capture-video needs an OpenGL context: say so at the start, not at the first evaluation."""
+    try:
+        with warnings.catch_warnings():  # GLFW warns on its way to failing: the one line below says it all
+            warnings.simplefilter("ignore")
+            env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
+            env.render()
+    except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
+        fail(f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {(str(error).splitlines() or [''])[0]}); "
+             f"without a display, set MUJOCO_GL=egl (or osmesa)")
 
 
 # ----------------------------------------------------------------------------- run directory and logs
@@ -863,7 +935,8 @@ class RunLog:
         self.eval_csv = csv.writer(self.eval_file)
         self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
         if not self.resumed:
-            args = json.load(open(os.path.join(self.dir, "config.json")))["args"]
+            with open(os.path.join(self.dir, "config.json")) as f:
+                args = json.load(f)["args"]
             table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
             self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
         self.start = time.time() - elapsed
@@ -876,6 +949,14 @@ class RunLog:
         self.eval_csv.writerow([step, float(np.mean(returns)), float(np.std(returns)),
                                 "" if success_rate is None else success_rate])
         self.eval_file.flush()
+
+    def save_trajectory(self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int]) -> None:
+        os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
+        path = os.path.join(self.dir, "trajectories", f"step_{step:09d}.npz")
+        write_atomically(path, lambda f: np.savez(f, target_dims=np.array(target_dims, dtype=np.int64), **trajectory))
+
+    def video_path(self, step: int) -> str:
+        return os.path.join(self.dir, "videos", f"step_{step:09d}.mp4")
 
     def save_model(self, model: dict) -> None:
         write_atomically(os.path.join(self.dir, "model.pt"), lambda f: torch.save(model, f))
@@ -951,8 +1032,9 @@ class Checkpoints:
                 with np.load(os.path.join(self.chunk_dir, name)) as chunk:
                     buffer.write_rows(dict(chunk))
         except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
-            fail(f"checkpoint {self.dir} is unreadable ({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}); "
-                 f"start the run again with --overwrite", code=1)
+            first_line = (str(error).splitlines() or [""])[0]
+            fail(f"checkpoint {self.dir} is unreadable ({type(error).__name__}: {first_line}); start the run again "
+                 f"with --overwrite", code=1)
         self.chunks, self.step, self.saved_added = state["buffer_chunks"], state["loop"]["step"], buffer.added
         return state
 
@@ -1058,7 +1140,10 @@ def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
 def train(args: Args) -> str:
     torch.set_num_threads(args.torch_threads)
     device = torch.device(args.device)
-    env, eval_env = EpisodeRecorder(make_env(args.env)), make_env(args.env)
+    env = EpisodeRecorder(make_env(args.env))
+    eval_env = make_env(args.env, render_mode="rgb_array" if args.capture_video else None)
+    if args.capture_video:
+        check_rendering(eval_env, args.env)
     target_dims = planning_target_dims(env)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     seed_everything(args.seed, env, eval_env)
@@ -1122,14 +1207,17 @@ def train(args: Args) -> str:
                     loop.normalized_at = buffer.added
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 try:
-                    returns, success_rate = evaluate(agent, eval_env, args.eval_episodes)
+                    result = evaluate(agent, eval_env, args.eval_episodes, args.save_eval_trajectories,
+                                      run.video_path(step) if args.capture_video else None)
                 except FloatingPointError as error:
                     raise FloatingPointError(f"{error} at env step {step}") from None
-                run.eval_row(step, returns, success_rate)
-                loop.last_eval = float(np.mean(returns))
+                run.eval_row(step, result.returns, result.success_rate)
+                loop.last_eval = float(np.mean(result.returns))
                 run.scalars({"charts/eval_return": loop.last_eval}, step)
-                if success_rate is not None:
-                    run.scalars({"charts/eval_success_rate": success_rate}, step)
+                if result.success_rate is not None:
+                    run.scalars({"charts/eval_success_rate": result.success_rate}, step)
+                if args.save_eval_trajectories:
+                    run.save_trajectory(step, result.trajectory, target_dims)
             if progress is not None and (step % args.update_every == 0 or step == args.total_timesteps):
                 progress.update(step - progress.n)
                 progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False)

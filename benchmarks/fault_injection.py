@@ -86,9 +86,9 @@ def torment(args: Args, script: str, mode: str, out: str, rng: random.Random) ->
         sys.exit(f"the uninterrupted {script} {mode} run failed: {process.stderr.read().strip()}")
     duration = time.time() - began
     # a resume starts up slower than a fresh run (it loads and replays): delays from half a start-up to one and
-    # a half plus a share of the run land some kills in start-up and most in training, and a run moves on by
-    # about half a share per kill, so it is still going when the last kill comes
-    shortest, longest = 0.5 * startup, 1.5 * startup + (duration - startup) / max(args.kills, 1)
+    # a half plus half a share of the run land some kills in start-up and most in training, and a run moves
+    # on by less than a share per kill, so it is still going when the last kill comes
+    shortest, longest = 0.5 * startup, 1.5 * startup + 0.5 * (duration - startup) / max(args.kills, 1)
     kills, resumed_from, flags = 0, [], [*run_flags(args, mode), "--run-dir", faulty]
     while True:
         process = launch(script, flags)
