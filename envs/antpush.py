@@ -86,6 +86,7 @@ class AntPushEnv(MujocoEnv, utils.EzPickle):
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}
+    position_dims = (0, 1)  # obs 0-1, the torso's (x, y): the plane analysis/paths.py draws paths in
 
     def __init__(
         self,
