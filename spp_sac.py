@@ -281,7 +281,7 @@ def load_run_args(run_dir: str) -> Args:
 def make_env(env_id: str, render_mode: Optional[str] = None) -> gym.Env:
     """gym.make with a one-line error for unknown ids and for spaces SPP cannot plan in."""
     try:
-        env = gym.make(env_id, render_mode=render_mode)
+        env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))  # not every env takes it
     except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
         close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
         hint = f"; close ids: {', '.join(close)}" if close else ""
@@ -893,13 +893,12 @@ class RunLog:
     """
 
     EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
-    RUN_FILES = ["config.json", "eval.csv", "model.pt", "checkpoint", "events.out.tfevents.*"]
+    RUN_FILES = ["config.json", "eval*.csv", "model*.pt", "checkpoint", "trajectories", "videos", "events.out.tfevents.*"]
 
     def __init__(self, args: Args, extra: dict):
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        self.eval_path = os.path.join(self.dir, "eval.csv")
-        self.resumed, self.writer, self.eval_file = args.resume is not None, None, None
+        self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
         if not self.resumed:
             self.claim(args, extra)
 
@@ -921,18 +920,19 @@ class RunLog:
         except OSError as error:
             fail(f"cannot write the run directory {self.dir}: {error.strerror}")
 
-    def open(self, step: int, elapsed: float) -> None:
-        """Start the logs, or continue them at a checkpoint's step: eval.csv keeps its rows up to `step`, and
-        TensorBoard drops the events a killed run logged after it."""
+    def open(self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",)) -> None:
+        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step`,
+        and TensorBoard drops the events a killed run logged after it."""
         from torch.utils.tensorboard import SummaryWriter
 
-        rows = []
-        if self.resumed and os.path.exists(self.eval_path):
-            with open(self.eval_path, newline="") as f:
-                rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
-        write_atomically(self.eval_path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
-        self.eval_file = open(self.eval_path, "a", newline="")
-        self.eval_csv = csv.writer(self.eval_file)
+        for name in evals:
+            path, rows = os.path.join(self.dir, f"{name}.csv"), []
+            if self.resumed and os.path.exists(path):
+                with open(path, newline="") as f:
+                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
+            write_atomically(path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
+            self.eval_files[name] = open(path, "a", newline="")
+            self.eval_csvs[name] = csv.writer(self.eval_files[name])
         self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
         if not self.resumed:
             with open(os.path.join(self.dir, "config.json")) as f:
@@ -945,10 +945,10 @@ class RunLog:
         for name, value in values.items():
             self.writer.add_scalar(name, value, step)
 
-    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float]) -> None:
-        self.eval_csv.writerow([step, float(np.mean(returns)), float(np.std(returns)),
-                                "" if success_rate is None else success_rate])
-        self.eval_file.flush()
+    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float], name: str = "eval") -> None:
+        self.eval_csvs[name].writerow([step, float(np.mean(returns)), float(np.std(returns)),
+                                       "" if success_rate is None else success_rate])
+        self.eval_files[name].flush()
 
     def save_trajectory(self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int]) -> None:
         os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
@@ -965,8 +965,8 @@ class RunLog:
         with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
             if self.writer is not None:
                 self.writer.close()
-            if self.eval_file is not None:
-                self.eval_file.close()
+            for f in self.eval_files.values():
+                f.close()
 
 
 def csv_text(rows: list[list]) -> str:
@@ -987,55 +987,60 @@ def write_atomically(path: str, write) -> None:
 
 # ----------------------------------------------------------------------------- checkpoints and exact resume
 class Checkpoints:
-    """run_dir/checkpoint/: state.pt (everything but the buffer's rows) and the rows in chunks, buffer/*.npz.
+    """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
 
     A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
-    state.pt names the chunks that rebuild the buffer, oldest first. Files are written atomically and state.pt
+    state.pt names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt
     last, so a crash at any moment leaves the previous checkpoint whole.
     """
 
     def __init__(self, run_dir: str):
         self.dir = os.path.join(run_dir, "checkpoint")
         self.state_path, self.chunk_dir = os.path.join(self.dir, "state.pt"), os.path.join(self.dir, "buffer")
-        self.chunks: list[tuple[str, int]] = []  # (file name, transitions stored when it was written)
-        self.step, self.saved_added = 0, 0
+        self.chunks: dict[str, list[tuple[str, int]]] = {}  # per buffer: (file, transitions stored when written)
+        self.saved_added: dict[str, int] = {}
+        self.step = 0
 
-    def save(self, state: dict, buffer: ReplayBuffer) -> None:
+    def save(self, state: dict, buffers: dict[str, ReplayBuffer]) -> None:
         os.makedirs(self.chunk_dir, exist_ok=True)
-        if buffer.added > self.saved_added or not self.chunks:
-            chunk = buffer.rows_since(self.saved_added)
-            name = f"{int(chunk['first']):012d}-{buffer.added:012d}.npz"
-            write_atomically(os.path.join(self.chunk_dir, name), lambda f: np.savez(f, **chunk))
-            self.chunks.append((name, buffer.added))
-        # a chunk whose every row has been written again since is needed no more
-        self.chunks = [(name, added) for name, added in self.chunks if buffer.added - added <= buffer.slots]
-        state = {**state, "buffer": buffer.counters(), "buffer_chunks": self.chunks}
-        write_atomically(self.state_path, lambda f: torch.save(state, f))
+        for name, buffer in buffers.items():
+            chunks, saved = self.chunks.setdefault(name, []), self.saved_added.get(name, 0)
+            if buffer.added > saved or not chunks:
+                chunk = buffer.rows_since(saved)
+                file = f"{name}-{int(chunk['first']):012d}-{buffer.added:012d}.npz"
+                write_atomically(os.path.join(self.chunk_dir, file), lambda f: np.savez(f, **chunk))
+                chunks.append((file, buffer.added))
+            # a chunk whose every row has been written again since is needed no more
+            self.chunks[name] = [(file, added) for file, added in chunks if buffer.added - added <= buffer.slots]
+        counters = {name: buffer.counters() for name, buffer in buffers.items()}
+        write_atomically(self.state_path, lambda f: torch.save({**state, "buffers": counters, "chunks": self.chunks}, f))
         directory = os.open(self.dir, os.O_RDONLY)
         try:  # the renames themselves reach the disk
             os.fsync(directory)
         finally:
             os.close(directory)
-        self.step, self.saved_added = state["loop"]["step"], buffer.added
-        needed = {name for name, _ in self.chunks}
-        for name in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
-            os.remove(os.path.join(self.chunk_dir, name))
+        self.step, self.saved_added = state["loop"]["step"], {name: b.added for name, b in buffers.items()}
+        needed = {file for chunks in self.chunks.values() for file, _ in chunks}
+        for file in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
+            os.remove(os.path.join(self.chunk_dir, file))
 
-    def load(self, buffer: ReplayBuffer) -> Optional[dict]:
-        """The last checkpoint's state, its buffer rows written into `buffer`; None where there is none yet."""
+    def load(self, buffers: dict[str, ReplayBuffer]) -> Optional[dict]:
+        """The last checkpoint's state, its rows written into `buffers`; None where there is none yet."""
         if not os.path.exists(self.state_path):
             return None
         try:
             state = torch.load(self.state_path, map_location="cpu", weights_only=False)
-            buffer.load_counters(state["buffer"])
-            for name, _ in state["buffer_chunks"]:
-                with np.load(os.path.join(self.chunk_dir, name)) as chunk:
-                    buffer.write_rows(dict(chunk))
+            for name, buffer in buffers.items():
+                buffer.load_counters(state["buffers"][name])
+                for file, _ in state["chunks"][name]:
+                    with np.load(os.path.join(self.chunk_dir, file)) as chunk:
+                        buffer.write_rows(dict(chunk))
         except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
             first_line = (str(error).splitlines() or [""])[0]
             fail(f"checkpoint {self.dir} is unreadable ({type(error).__name__}: {first_line}); start the run again "
                  f"with --overwrite", code=1)
-        self.chunks, self.step, self.saved_added = state["buffer_chunks"], state["loop"]["step"], buffer.added
+        self.chunks, self.step = state["chunks"], state["loop"]["step"]
+        self.saved_added = {name: buffer.added for name, buffer in buffers.items()}
         return state
 
 
@@ -1050,32 +1055,32 @@ class Loop:
     last_eval: float = float("nan")
 
 
-def rng_states(env: gym.Env, eval_env: gym.Env) -> dict:
-    """Every random stream the run draws from; the train env's own comes back with its episode's replay."""
+def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
+    """Every random stream the run draws from; a training env's own comes back with its episode's replay."""
     return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
             "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
-            "action_space": env.action_space.np_random.bit_generator.state,
-            "eval_env": eval_env.unwrapped.np_random.bit_generator.state,
-            "eval_action_space": eval_env.action_space.np_random.bit_generator.state}
+            "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
+            "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs]}
 
 
-def set_rng_states(states: dict, env: gym.Env, eval_env: gym.Env) -> None:
+def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) -> None:
     random.setstate(states["python"])
     np.random.set_state(states["numpy"])
     torch.set_rng_state(states["torch"])
     if states["cuda"] is not None:
         torch.cuda.set_rng_state_all(states["cuda"])
-    env.action_space.np_random.bit_generator.state = states["action_space"]
-    eval_env.unwrapped.np_random.bit_generator.state = states["eval_env"]
-    eval_env.action_space.np_random.bit_generator.state = states["eval_action_space"]
+    for env, state in zip(envs + eval_envs, states["action_spaces"], strict=True):
+        env.action_space.np_random.bit_generator.state = state
+    for env, state in zip(eval_envs, states["eval_envs"], strict=True):
+        env.unwrapped.np_random.bit_generator.state = state
 
 
 def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent: SPPSAC, buffer: ReplayBuffer,
                     env: EpisodeRecorder, eval_env: gym.Env, run: RunLog, finished: bool = False) -> None:
     state = {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": time.time() - run.start,
              "agent": agent.checkpoint_state(), "episode": env.state(),
-             "rng": rng_states(env, eval_env)}
-    checkpoints.save(state, buffer)
+             "rng": rng_states([env], [eval_env])}
+    checkpoints.save(state, {"replay": buffer})
 
 
 def restore(state: dict, agent: SPPSAC, env: EpisodeRecorder, eval_env: gym.Env, env_id: str) -> tuple[np.ndarray, Loop]:
@@ -1085,7 +1090,7 @@ def restore(state: dict, agent: SPPSAC, env: EpisodeRecorder, eval_env: gym.Env,
     if not np.array_equal(obs, state["obs"]):
         fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "
              f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume exactly", code=1)
-    set_rng_states(state["rng"], env, eval_env)
+    set_rng_states(state["rng"], [env], [eval_env])
     return obs, Loop(**state["loop"])
 
 
@@ -1154,7 +1159,7 @@ def train(args: Args) -> str:
     obs, _ = env.reset(seed=args.seed)
     loop, elapsed = Loop(), 0.0
     if args.resume:
-        state = checkpoints.load(buffer)
+        state = checkpoints.load({"replay": buffer})
         if state is not None and state["finished"]:
             print(f"the run in {run.dir} finished at env step {state['loop']['step']}; nothing to resume")
             return run.dir

@@ -156,6 +156,10 @@ class Args:
     state_critic: bool = False
     """App. E.1 "Q(s, s') critic": the critics take (s, s') and the plan z instead of (s, a); no target action is computed"""
 
+    # --- the shadow agent (Sec. 5.4, Fig. 6)
+    shadow: bool = False
+    """train SPP-TD3 and TD3 side by side, each collecting on its own env, and a TD3 shadow that collects nothing and learns from minibatches drawn 50/50 from both buffers; eval.csv, eval_td3.csv, eval_shadow.csv"""
+
 
 # Tables 3, 4, 5: the values that differ between env families; None means "same as total-timesteps".
 PRESETS = {
@@ -223,6 +227,10 @@ def validate(args: Args) -> None:
                                                       "state_critic"] if getattr(args, n) not in (None, False)]
     if args.vanilla and ablations:
         fail(f"{', '.join(ablations)} ablate SPP (App. E.1) and cannot go with --vanilla")
+    if args.shadow and args.vanilla:
+        fail("--shadow trains SPP-TD3 and TD3 side by side itself; drop --vanilla")
+    if args.shadow and args.batch_size % 2:
+        fail(f"--shadow draws each minibatch half from each buffer: --batch-size must be even, got {args.batch_size}")
     if args.no_consistency and args.fixed_lambda is not None:
         fail("--no-consistency already fixes lambda at 0; drop --fixed-lambda")
     if args.fixed_lambda is not None and not args.fixed_lambda >= 0:
@@ -288,7 +296,7 @@ def load_run_args(run_dir: str) -> Args:
 def make_env(env_id: str, render_mode: Optional[str] = None) -> gym.Env:
     """gym.make with a one-line error for unknown ids and for spaces SPP cannot plan in."""
     try:
-        env = gym.make(env_id, render_mode=render_mode)
+        env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))  # not every env takes it
     except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
         close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
         hint = f"; close ids: {', '.join(close)}" if close else ""
@@ -892,13 +900,12 @@ class RunLog:
     """
 
     EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
-    RUN_FILES = ["config.json", "eval.csv", "model.pt", "checkpoint", "events.out.tfevents.*"]
+    RUN_FILES = ["config.json", "eval*.csv", "model*.pt", "checkpoint", "trajectories", "videos", "events.out.tfevents.*"]
 
     def __init__(self, args: Args, extra: dict):
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        self.eval_path = os.path.join(self.dir, "eval.csv")
-        self.resumed, self.writer, self.eval_file = args.resume is not None, None, None
+        self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
         if not self.resumed:
             self.claim(args, extra)
 
@@ -920,18 +927,19 @@ class RunLog:
         except OSError as error:
             fail(f"cannot write the run directory {self.dir}: {error.strerror}")
 
-    def open(self, step: int, elapsed: float) -> None:
-        """Start the logs, or continue them at a checkpoint's step: eval.csv keeps its rows up to `step`, and
-        TensorBoard drops the events a killed run logged after it."""
+    def open(self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",)) -> None:
+        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step`,
+        and TensorBoard drops the events a killed run logged after it."""
         from torch.utils.tensorboard import SummaryWriter
 
-        rows = []
-        if self.resumed and os.path.exists(self.eval_path):
-            with open(self.eval_path, newline="") as f:
-                rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
-        write_atomically(self.eval_path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
-        self.eval_file = open(self.eval_path, "a", newline="")
-        self.eval_csv = csv.writer(self.eval_file)
+        for name in evals:
+            path, rows = os.path.join(self.dir, f"{name}.csv"), []
+            if self.resumed and os.path.exists(path):
+                with open(path, newline="") as f:
+                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
+            write_atomically(path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
+            self.eval_files[name] = open(path, "a", newline="")
+            self.eval_csvs[name] = csv.writer(self.eval_files[name])
         self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
         if not self.resumed:
             with open(os.path.join(self.dir, "config.json")) as f:
@@ -944,10 +952,10 @@ class RunLog:
         for name, value in values.items():
             self.writer.add_scalar(name, value, step)
 
-    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float]) -> None:
-        self.eval_csv.writerow([step, float(np.mean(returns)), float(np.std(returns)),
-                                "" if success_rate is None else success_rate])
-        self.eval_file.flush()
+    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float], name: str = "eval") -> None:
+        self.eval_csvs[name].writerow([step, float(np.mean(returns)), float(np.std(returns)),
+                                       "" if success_rate is None else success_rate])
+        self.eval_files[name].flush()
 
     def save_trajectory(self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int]) -> None:
         os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
@@ -957,15 +965,15 @@ class RunLog:
     def video_path(self, step: int) -> str:
         return os.path.join(self.dir, "videos", f"step_{step:09d}.mp4")
 
-    def save_model(self, model: dict) -> None:
-        write_atomically(os.path.join(self.dir, "model.pt"), lambda f: torch.save(model, f))
+    def save_model(self, model: dict, name: str = "model.pt") -> None:
+        write_atomically(os.path.join(self.dir, name), lambda f: torch.save(model, f))
 
     def close(self) -> None:
         with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
             if self.writer is not None:
                 self.writer.close()
-            if self.eval_file is not None:
-                self.eval_file.close()
+            for f in self.eval_files.values():
+                f.close()
 
 
 def csv_text(rows: list[list]) -> str:
@@ -986,55 +994,60 @@ def write_atomically(path: str, write) -> None:
 
 # ----------------------------------------------------------------------------- checkpoints and exact resume
 class Checkpoints:
-    """run_dir/checkpoint/: state.pt (everything but the buffer's rows) and the rows in chunks, buffer/*.npz.
+    """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
 
     A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
-    state.pt names the chunks that rebuild the buffer, oldest first. Files are written atomically and state.pt
+    state.pt names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt
     last, so a crash at any moment leaves the previous checkpoint whole.
     """
 
     def __init__(self, run_dir: str):
         self.dir = os.path.join(run_dir, "checkpoint")
         self.state_path, self.chunk_dir = os.path.join(self.dir, "state.pt"), os.path.join(self.dir, "buffer")
-        self.chunks: list[tuple[str, int]] = []  # (file name, transitions stored when it was written)
-        self.step, self.saved_added = 0, 0
+        self.chunks: dict[str, list[tuple[str, int]]] = {}  # per buffer: (file, transitions stored when written)
+        self.saved_added: dict[str, int] = {}
+        self.step = 0
 
-    def save(self, state: dict, buffer: ReplayBuffer) -> None:
+    def save(self, state: dict, buffers: dict[str, ReplayBuffer]) -> None:
         os.makedirs(self.chunk_dir, exist_ok=True)
-        if buffer.added > self.saved_added or not self.chunks:
-            chunk = buffer.rows_since(self.saved_added)
-            name = f"{int(chunk['first']):012d}-{buffer.added:012d}.npz"
-            write_atomically(os.path.join(self.chunk_dir, name), lambda f: np.savez(f, **chunk))
-            self.chunks.append((name, buffer.added))
-        # a chunk whose every row has been written again since is needed no more
-        self.chunks = [(name, added) for name, added in self.chunks if buffer.added - added <= buffer.slots]
-        state = {**state, "buffer": buffer.counters(), "buffer_chunks": self.chunks}
-        write_atomically(self.state_path, lambda f: torch.save(state, f))
+        for name, buffer in buffers.items():
+            chunks, saved = self.chunks.setdefault(name, []), self.saved_added.get(name, 0)
+            if buffer.added > saved or not chunks:
+                chunk = buffer.rows_since(saved)
+                file = f"{name}-{int(chunk['first']):012d}-{buffer.added:012d}.npz"
+                write_atomically(os.path.join(self.chunk_dir, file), lambda f: np.savez(f, **chunk))
+                chunks.append((file, buffer.added))
+            # a chunk whose every row has been written again since is needed no more
+            self.chunks[name] = [(file, added) for file, added in chunks if buffer.added - added <= buffer.slots]
+        counters = {name: buffer.counters() for name, buffer in buffers.items()}
+        write_atomically(self.state_path, lambda f: torch.save({**state, "buffers": counters, "chunks": self.chunks}, f))
         directory = os.open(self.dir, os.O_RDONLY)
         try:  # the renames themselves reach the disk
             os.fsync(directory)
         finally:
             os.close(directory)
-        self.step, self.saved_added = state["loop"]["step"], buffer.added
-        needed = {name for name, _ in self.chunks}
-        for name in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
-            os.remove(os.path.join(self.chunk_dir, name))
+        self.step, self.saved_added = state["loop"]["step"], {name: b.added for name, b in buffers.items()}
+        needed = {file for chunks in self.chunks.values() for file, _ in chunks}
+        for file in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
+            os.remove(os.path.join(self.chunk_dir, file))
 
-    def load(self, buffer: ReplayBuffer) -> Optional[dict]:
-        """The last checkpoint's state, its buffer rows written into `buffer`; None where there is none yet."""
+    def load(self, buffers: dict[str, ReplayBuffer]) -> Optional[dict]:
+        """The last checkpoint's state, its rows written into `buffers`; None where there is none yet."""
         if not os.path.exists(self.state_path):
             return None
         try:
             state = torch.load(self.state_path, map_location="cpu", weights_only=False)
-            buffer.load_counters(state["buffer"])
-            for name, _ in state["buffer_chunks"]:
-                with np.load(os.path.join(self.chunk_dir, name)) as chunk:
-                    buffer.write_rows(dict(chunk))
+            for name, buffer in buffers.items():
+                buffer.load_counters(state["buffers"][name])
+                for file, _ in state["chunks"][name]:
+                    with np.load(os.path.join(self.chunk_dir, file)) as chunk:
+                        buffer.write_rows(dict(chunk))
         except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
             first_line = (str(error).splitlines() or [""])[0]
             fail(f"checkpoint {self.dir} is unreadable ({type(error).__name__}: {first_line}); start the run again "
                  f"with --overwrite", code=1)
-        self.chunks, self.step, self.saved_added = state["buffer_chunks"], state["loop"]["step"], buffer.added
+        self.chunks, self.step = state["chunks"], state["loop"]["step"]
+        self.saved_added = {name: buffer.added for name, buffer in buffers.items()}
         return state
 
 
@@ -1049,32 +1062,32 @@ class Loop:
     last_eval: float = float("nan")
 
 
-def rng_states(env: gym.Env, eval_env: gym.Env) -> dict:
-    """Every random stream the run draws from; the train env's own comes back with its episode's replay."""
+def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
+    """Every random stream the run draws from; a training env's own comes back with its episode's replay."""
     return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
             "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
-            "action_space": env.action_space.np_random.bit_generator.state,
-            "eval_env": eval_env.unwrapped.np_random.bit_generator.state,
-            "eval_action_space": eval_env.action_space.np_random.bit_generator.state}
+            "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
+            "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs]}
 
 
-def set_rng_states(states: dict, env: gym.Env, eval_env: gym.Env) -> None:
+def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) -> None:
     random.setstate(states["python"])
     np.random.set_state(states["numpy"])
     torch.set_rng_state(states["torch"])
     if states["cuda"] is not None:
         torch.cuda.set_rng_state_all(states["cuda"])
-    env.action_space.np_random.bit_generator.state = states["action_space"]
-    eval_env.unwrapped.np_random.bit_generator.state = states["eval_env"]
-    eval_env.action_space.np_random.bit_generator.state = states["eval_action_space"]
+    for env, state in zip(envs + eval_envs, states["action_spaces"], strict=True):
+        env.action_space.np_random.bit_generator.state = state
+    for env, state in zip(eval_envs, states["eval_envs"], strict=True):
+        env.unwrapped.np_random.bit_generator.state = state
 
 
 def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent: SPPTD3, buffer: ReplayBuffer,
                     env: EpisodeRecorder, eval_env: gym.Env, run: RunLog, finished: bool = False) -> None:
     state = {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": time.time() - run.start,
              "agent": agent.checkpoint_state(), "episode": env.state(),
-             "rng": rng_states(env, eval_env)}
-    checkpoints.save(state, buffer)
+             "rng": rng_states([env], [eval_env])}
+    checkpoints.save(state, {"replay": buffer})
 
 
 def restore(state: dict, agent: SPPTD3, env: EpisodeRecorder, eval_env: gym.Env, env_id: str) -> tuple[np.ndarray, Loop]:
@@ -1084,7 +1097,7 @@ def restore(state: dict, agent: SPPTD3, env: EpisodeRecorder, eval_env: gym.Env,
     if not np.array_equal(obs, state["obs"]):
         fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "
              f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume exactly", code=1)
-    set_rng_states(state["rng"], env, eval_env)
+    set_rng_states(state["rng"], [env], [eval_env])
     return obs, Loop(**state["loop"])
 
 
@@ -1153,7 +1166,7 @@ def train(args: Args) -> str:
     obs, _ = env.reset(seed=args.seed)
     loop, elapsed = Loop(), 0.0
     if args.resume:
-        state = checkpoints.load(buffer)
+        state = checkpoints.load({"replay": buffer})
         if state is not None and state["finished"]:
             print(f"the run in {run.dir} finished at env step {state['loop']['step']}; nothing to resume")
             return run.dir
@@ -1251,9 +1264,178 @@ def train(args: Args) -> str:
     return run.dir
 
 
+# ----------------------------------------------------------------------------- the shadow agent (Sec. 5.4, Fig. 6)
+class HalfAndHalf:
+    """The shadow's replay: every minibatch half from the SPP-TD3 agent's buffer, half from TD3's (Sec. 5.4)."""
+
+    def __init__(self, first: ReplayBuffer, second: ReplayBuffer):
+        self.first, self.second = first, second
+
+    def sample(self, n: int) -> Batch:
+        a, b = self.first.sample(n // 2), self.second.sample(n // 2)
+        # rows alternate between the two, so each even-sized minibatch split off the front holds as many of each
+        return Batch(*(torch.stack([x, y], 1).flatten(0, 1) for x, y in zip(a, b)))
+
+
+@dataclass
+class Learner:
+    """One agent of the shadow experiment: its evaluation env and eval file, and what it collects with."""
+
+    name: str  # "spp_td3", "td3" or "shadow"
+    agent: SPPTD3
+    eval_env: gym.Env
+    env: Optional[EpisodeRecorder] = None  # None for the shadow: it collects nothing
+    buffer: Optional[ReplayBuffer] = None
+    obs: Optional[np.ndarray] = None
+    loop: Loop = dataclasses.field(default_factory=Loop)
+
+    @property
+    def files(self) -> str:
+        """The suffix of its eval and model files: SPP-TD3 writes eval.csv and model.pt, TD3 eval_td3.csv, ..."""
+        return "" if self.name == "spp_td3" else f"_{self.name}"
+
+    def scalars(self, run: RunLog, values: dict[str, float], step: int) -> None:
+        prefix = "" if self.name == "spp_td3" else f"{self.name}/"
+        run.scalars({prefix + k: v for k, v in values.items()}, step)
+
+
+def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list[int]]:
+    """SPP-TD3 and TD3, each with its own env and buffer, and the TD3 shadow that learns from both buffers."""
+    plain = dataclasses.replace(args, vanilla=True, no_consistency=False, fixed_lambda=None,
+                                no_target_normalization=False, state_critic=False)
+    learners = []
+    for name in ["spp_td3", "td3", "shadow"]:
+        env = EpisodeRecorder(make_env(args.env)) if name != "shadow" else None
+        learners.append(Learner(name, None, make_env(args.env), env))
+    target_dims = planning_target_dims(learners[0].env)
+    obs_dim, action_dim = learners[0].env.observation_space.shape[0], learners[0].env.action_space.shape[0]
+    for learner in learners:
+        if learner.env is not None:
+            seed_everything(args.seed, learner.env, learner.eval_env)  # the same episodes and random phase for both
+        else:
+            learner.eval_env.reset(seed=args.seed + 1)
+    for learner, agent_args in zip(learners, [args, plain, plain]):
+        learner.agent = SPPTD3(agent_args, obs_dim, learners[0].eval_env.action_space, target_dims, device)
+        if learner.env is not None:
+            learner.buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
+            learner.obs, _ = learner.env.reset(seed=args.seed)
+    learners[2].buffer = HalfAndHalf(learners[0].buffer, learners[1].buffer)
+    return learners, target_dims
+
+
+def save_shadow_checkpoint(checkpoints: Checkpoints, step: int, learners: list[Learner], run: RunLog,
+                           finished: bool = False) -> None:
+    collectors = [l for l in learners if l.env is not None]
+    state = {"loop": {"step": step}, "finished": finished, "elapsed": time.time() - run.start,
+             "learners": {l.name: {"agent": l.agent.checkpoint_state(), "loop": dataclasses.asdict(l.loop), "obs": l.obs,
+                                   "episode": l.env.state() if l.env is not None else None} for l in learners},
+             "rng": rng_states([l.env for l in collectors], [l.eval_env for l in learners])}
+    checkpoints.save(state, {l.name: l.buffer for l in collectors})
+
+
+def restore_shadow(state: dict, learners: list[Learner], env_id: str) -> int:
+    for learner in learners:
+        saved = state["learners"][learner.name]
+        learner.agent.load_checkpoint_state(saved["agent"])
+        learner.loop = Loop(**saved["loop"])
+        if learner.env is not None:
+            learner.obs = learner.env.replay(saved["episode"])
+            if not np.array_equal(learner.obs, saved["obs"]):
+                fail(f"replaying the episode did not bring {env_id} back to its checkpointed state: the env is not "
+                     f"deterministic given its seed and actions, so it cannot resume exactly", code=1)
+    collectors = [l for l in learners if l.env is not None]
+    set_rng_states(state["rng"], [l.env for l in collectors], [l.eval_env for l in learners])
+    return state["loop"]["step"]
+
+
+def train_shadow(args: Args) -> str:
+    """Alg. 3 for SPP-TD3 and TD3 side by side on one schedule, plus the shadow's updates and evaluations."""
+    torch.set_num_threads(args.torch_threads)
+    learners, target_dims = make_learners(args, torch.device(args.device))
+    spp, collectors = learners[0], learners[:2]
+    obs_dim, action_dim = spp.env.observation_space.shape[0], spp.env.action_space.shape[0]
+    run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
+    checkpoints = Checkpoints(run.dir)
+    start, elapsed = 0, 0.0
+    if args.resume:
+        state = checkpoints.load({l.name: l.buffer for l in collectors})
+        if state is not None and state["finished"]:
+            print(f"the run in {run.dir} finished at env step {state['loop']['step']}; nothing to resume")
+            return run.dir
+        if state is not None:
+            start, elapsed = restore_shadow(state, learners, args.env), state["elapsed"]
+    stop, stopped, step = StopRequests(), None, start
+    try:
+        run.open(start, elapsed, evals=tuple(f"eval{l.files}" for l in learners))
+        for step in range(start + 1, args.total_timesteps + 1):
+            random_phase = step <= args.random_samples
+            for c in collectors:  # each collects its own experience, on its own env
+                if random_phase or not c.buffer.full:
+                    action = c.env.action_space.sample() if random_phase else c.agent.explore(c.obs)
+                    c.obs, reward, done = env_step(c.env, c.buffer, c.obs, action, step)
+                    c.loop.episode_return += reward
+                    c.loop.episode_length += 1
+                    if done:
+                        c.scalars(run, {"charts/episodic_return": c.loop.episode_return,
+                                        "charts/episodic_length": c.loop.episode_length}, step)
+                        c.loop.episode_return, c.loop.episode_length = 0.0, 0
+            if step == args.random_samples:  # SPP-TD3's CM pre-training and first bounds
+                spp.scalars(run, {"losses/cm_loss": pretrain_cm(spp.agent, spp.buffer, args).item()}, step)
+                spp.agent.normalizer.update(spp.buffer.next_states().index_select(1, spp.agent.target_index))
+                spp.loop.normalized_at = spp.buffer.added
+            if step > args.random_samples:
+                if step % args.cm_update_every == 0:
+                    spp.scalars(run, {"losses/cm_loss": train_cm(spp.agent, spp.buffer, args).item()}, step)
+                if step % args.update_every == 0:
+                    for learner in learners:  # the shadow's buffer is HalfAndHalf of the other two
+                        stats = update_block(learner.agent, learner.buffer, args)
+                        stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))
+                        if not all(np.isfinite(v) for v in stats.values()):
+                            raise FloatingPointError(f"non-finite loss of {learner.name} at env step {step}: {stats}")
+                        learner.scalars(run, {k: v for k, v in stats.items()
+                                              if learner is spp or not k.startswith("spp/")}, step)
+                if step % args.normalize_every == 0 and spp.buffer.added != spp.loop.normalized_at:
+                    spp.agent.normalizer.update(spp.buffer.next_states().index_select(1, spp.agent.target_index))
+                    spp.loop.normalized_at = spp.buffer.added
+            if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
+                for learner in learners:
+                    result = evaluate(learner.agent, learner.eval_env, args.eval_episodes)
+                    run.eval_row(step, result.returns, result.success_rate, name=f"eval{learner.files}")
+                    learner.scalars(run, {"charts/eval_return": float(np.mean(result.returns))}, step)
+            if step % args.checkpoint_every == 0 or stop.signal is not None:
+                save_shadow_checkpoint(checkpoints, step, learners, run)
+            if stop.signal is not None:
+                break
+        else:
+            for learner in learners:
+                run.save_model(learner.agent.state_dict(), f"model{learner.files}.pt")
+            save_shadow_checkpoint(checkpoints, step, learners, run, finished=True)
+    except FloatingPointError as error:
+        stopped = (f"{error}; stopped", 1)
+    except KeyboardInterrupt:
+        stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
+    except OSError as error:
+        stopped = (f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
+                   f"step {checkpoints.step}", 1)
+    finally:
+        stop.restore()
+        for learner in learners:
+            learner.eval_env.close()
+            if learner.env is not None:
+                learner.env.close()
+        run.close()
+    if stopped:
+        fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
+    if stop.signal is not None:
+        print(f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
+              f"python {os.path.basename(__file__)} --resume {run.dir}", file=sys.stderr)
+        sys.exit(128 + stop.signal.value)
+    return run.dir
+
+
 if __name__ == "__main__":
     args = parse_args(sys.argv[1:])
     validate(args)
-    run_dir = train(args)
+    run_dir = train_shadow(args) if args.shadow else train(args)
     if not args.quiet:
         print(f"run written to {run_dir}")

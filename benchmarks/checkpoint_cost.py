@@ -71,15 +71,15 @@ def main(args: Args) -> None:
         began = time.perf_counter()
         state = {"loop": {"step": buffer.added}, "agent": agent.checkpoint_state(),
                  "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}}
-        checkpoints.save(state, buffer)
+        checkpoints.save(state, {"replay": buffer})
         seconds = time.perf_counter() - began
         if buffer.added in report:
-            chunk = os.path.join(checkpoints.chunk_dir, checkpoints.chunks[-1][0])
+            chunk = os.path.join(checkpoints.chunk_dir, checkpoints.chunks["replay"][-1][0])
             written = os.path.getsize(checkpoints.state_path) + os.path.getsize(chunk)
             print(f"{buffer.added:>9}  {seconds:>12.3f}  {written / 1e6:>10.1f}  {du(checkpoints.dir) / 1e6:>17.1f}", flush=True)
     began = time.perf_counter()
     rebuilt = spp.ReplayBuffer(args.capacity, obs_dim, action_dim, "stop", torch.device("cpu"))
-    spp.Checkpoints(out).load(rebuilt)
+    spp.Checkpoints(out).load({"replay": rebuilt})
     print(f"loading it all back (a resume, once): {time.perf_counter() - began:.2f} s; "
           f"buffer rows in memory {buffer.rows.numel() * 4 / 1e6:.0f} MB; rebuilt identical: "
           f"{torch.equal(rebuilt.rows, buffer.rows)}")
