@@ -34,7 +34,7 @@ import math
 import os
 import sys
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Annotated, Any, Optional
 
 import numpy as np
 import torch
@@ -56,7 +56,7 @@ class Args:
     """Figure 8 of the paper for two runs of one env: density histograms of their replay buffers' states under a
     random 2D encoder, and the cross-entropy of the two against the amount of experience."""
 
-    runs: tyro.conf.Positional[tuple[str, str]]
+    runs: tyro.conf.Positional[Annotated[tuple[str, str], tyro.conf.arg(metavar="SPP_RUN VANILLA_RUN")]]
     """two run directories of the same env, each with config.json and checkpoint/: the SPP run first, the vanilla run second (the cross-entropy is H(first, second))"""
     out: Optional[str] = None
     """directory for the PNG, CSV and markdown; default: the directory holding the first run"""
@@ -238,9 +238,14 @@ def entropy(p: np.ndarray) -> float:
     return cross_entropy(p, p)
 
 
+def count_of(fraction: float, compared: int) -> int:
+    """How many transitions a fraction of the compared ones is (at least one)."""
+    return max(1, math.ceil(fraction * compared))
+
+
 def amounts(compared: int, points: int) -> list[int]:
     """`points` evenly spaced amounts of experience, the last one all `compared` transitions."""
-    return sorted({max(1, math.ceil(compared * k / points)) for k in range(1, points + 1)})
+    return sorted({count_of(k / points, compared) for k in range(1, points + 1)})
 
 
 def curve(cells_a: np.ndarray, cells_b: np.ndarray, n_cells: int, ns: list[int], epsilon: float) -> list[dict]:
@@ -262,7 +267,8 @@ def out_paths(args: Args) -> dict[str, str]:
     return {ext: f"{stem}.{ext}" for ext in ("png", "csv", "md")}
 
 
-def plot(path: str, runs: list[Run], encodings: list[np.ndarray], edges, rows: list[dict], fractions, common: int):
+def plot(path: str, title: str, runs: list[Run], encodings: list[np.ndarray], edges, rows: list[dict], fractions,
+         common: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -272,19 +278,22 @@ def plot(path: str, runs: list[Run], encodings: list[np.ndarray], edges, rows: l
     columns = len(fractions)
     figure = plt.figure(figsize=(3.2 * columns + 4.5, 6.4), layout="constrained")
     panels = figure.add_gridspec(2, columns + 1, width_ratios=[1] * columns + [1.5])
-    counts = [[np.histogram2d(*points[: max(1, round(f * common))].T, bins=edges)[0] for f in fractions]
+    counts = [[np.histogram2d(*points[:count_of(f, common)].T, bins=edges)[0] for f in fractions]
               for points in encodings]
     cell_area = np.diff(edges[0])[0] * np.diff(edges[1])[0]
     densities = [[c / c.sum() / cell_area for c in run_counts] for run_counts in counts]
     positive = np.concatenate([d[d > 0] for run_d in densities for d in run_d])
     norm = LogNorm(vmin=positive.min(), vmax=positive.max())  # one scale for every panel: they compare
+    histograms = []
     for r, (run, run_densities) in enumerate(zip(runs, densities)):
         for c, (fraction, density) in enumerate(zip(fractions, run_densities)):
             axis = figure.add_subplot(panels[r, c])
             image = axis.pcolormesh(edges[0], edges[1], np.ma.masked_equal(density, 0).T, norm=norm, cmap="viridis")
-            axis.set_title(f"{run.label}: first {max(1, round(fraction * common))}", fontsize=9)
+            axis.set_title(f"{run.label}: first {count_of(fraction, common)}", fontsize=9)
             axis.tick_params(labelsize=7)
-    figure.colorbar(image, ax=figure.axes, location="left", shrink=0.8, label="density (encoded states)")
+            histograms.append(axis)
+    figure.colorbar(image, ax=histograms, location="right", shrink=0.8, label="density of encoded states (log)")
+    figure.suptitle(title, fontsize=11)
     axis = figure.add_subplot(panels[:, columns])
     ns = [row["transitions"] for row in rows]
     a, b = runs[0].label, runs[1].label
@@ -365,7 +374,9 @@ def main(argv: Optional[list[str]] = None) -> dict[str, str]:
     edges = grid(encodings, args.bins)
     cell_a, cell_b = (cells(points, edges) for points in encodings)
     rows = curve(cell_a, cell_b, args.bins ** 2, amounts(common, args.curve_points), args.epsilon)
-    plot(paths["png"], runs, encodings, edges, rows, args.fractions, common)
+    title = (f"{runs[0].config['args']['env']}: replay-buffer states s_t after the random phase, random encoder "
+             f"(seed {args.seed}){', standardised' if args.standardize else ''}")
+    plot(paths["png"], title, runs, encodings, edges, rows, args.fractions, common)
     write_csv(paths["csv"], rows)
     text = markdown(args, runs, rows)
     with open(paths["md"], "w") as f:

@@ -22,7 +22,7 @@ import re
 import sys
 import warnings
 from dataclasses import dataclass
-from typing import Optional
+from typing import Annotated, Optional
 
 import numpy as np
 import tyro
@@ -41,7 +41,7 @@ STEP_FILE = re.compile(r"step_(\d+)\.npz$")
 class Args:
     """Planned (z_t) and actual (s_t) paths in the plane of evaluation episodes saved with --save-eval-trajectories."""
 
-    run: tyro.conf.Positional[str]
+    run: tyro.conf.Positional[Annotated[str, tyro.conf.arg(metavar="RUN")]]
     """a run directory (its trajectories/ and config.json), or one trajectories/step_*.npz file"""
     step: Optional[int] = None
     """the evaluation's env step; default: the last one saved"""
@@ -51,6 +51,8 @@ class Args:
     """observation dims of x and y; default: the env's position_dims"""
     out: Optional[str] = None
     """the PNG; default: RUN/paths_step_{N:09d}.png (next to the .npz when one is given)"""
+    maze: bool = True
+    """draw AntPush's walls, block and goal; --no-maze fits the view to the paths (an ant that hardly moves)"""
 
 
 # ----------------------------------------------------------------------------- input
@@ -201,7 +203,8 @@ def is_antpush(env) -> bool:
     return isinstance(env, AntPushEnv)
 
 
-def plot(path: str, title: str, eps: list[Episode], env, dims: tuple[int, int]) -> None:
+def plot(path: str, title: str, eps: list[Episode], maze, dims: tuple[int, int]) -> None:
+    """One panel per episode; `maze` the AntPush env whose walls to draw, or None."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -212,8 +215,8 @@ def plot(path: str, title: str, eps: list[Episode], env, dims: tuple[int, int]) 
     figure, axes = plt.subplots(rows, columns, figsize=(4 * columns, 4 * rows + 0.4), squeeze=False,
                                 layout="constrained")
     for axis, ep in zip(axes.flat, eps):
-        if env is not None and is_antpush(env):
-            draw_antpush(axis, env)
+        if maze is not None:
+            draw_antpush(axis, maze)
         axis.plot(*ep.actual.T, "--", color="tab:blue", lw=1.2, label="actual s_t")
         if ep.planned is not None:
             axis.plot(*ep.planned.T, "-", color="tab:orange", lw=1.0, label="planned z_t")
@@ -228,7 +231,8 @@ def plot(path: str, title: str, eps: list[Episode], env, dims: tuple[int, int]) 
         axis.autoscale_view()
     for axis in axes.flat[len(eps):]:
         axis.set_axis_off()
-    axes.flat[0].legend(fontsize=7, loc="best")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
     figure.suptitle(title, fontsize=11)
     figure.savefig(path, dpi=110)
     plt.close(figure)
@@ -252,7 +256,8 @@ def main(argv: Optional[list[str]] = None) -> str:
     if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
         fail(f"--out {out}: its directory does not exist")
     where = f" at env step {step}" if step is not None else ""
-    plot(out, f"{env_id or 'unknown env'}: evaluation{where}, planned vs actual path", eps, env, dims)
+    maze = env if args.maze and env is not None and is_antpush(env) else None
+    plot(out, f"{env_id or 'unknown env'}: evaluation{where}, planned vs actual path", eps, maze, dims)
     for ep in eps:
         error = ep.plan_error()
         print(f"episode {ep.index}: {len(ep.actual) - 1} steps, from ({ep.actual[0][0]:.2f}, {ep.actual[0][1]:.2f}) "
