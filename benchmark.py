@@ -50,6 +50,18 @@ SUITES = {
              ("spp", "vanilla")),
     "fig5": (("AntPush-v0",), ("spp_td3",), ("spp",)),
 }
+# The analyses of SPP-TD3: (envs, {variant: its flags}); each variant is one more algorithm of the grid, with
+# its own exp_name (so its run directories and plot.py's curves are its own). Fig. 6: one --shadow run holds
+# SPP-TD3, TD3 and the shadow (eval.csv, eval_td3.csv, eval_shadow.csv). Fig. 7 (App. E.1): the ablations
+# next to SPP-TD3 and TD3; "less init. sampl." takes Spinning Up's TD3 start of 10000 random steps.
+VARIANT_SUITES = {
+    "fig6": (("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0"), {"shadow": ("--shadow",)}),
+    "fig7": (("Ant-v4", "DoggoGoal-v0"), {
+        "": (), "vanilla": ("--vanilla",), "less_init_samples": ("--random-samples", "10000"),
+        "no_consistency": ("--no-consistency",), "state_critic": ("--state-critic",),
+        "no_normalization": ("--no-target-normalization",), "lambda_1": ("--fixed-lambda", "1"),
+        "lambda_0.5": ("--fixed-lambda", "0.5"), "lambda_0.1": ("--fixed-lambda", "0.1")}),
+}
 
 
 @dataclass
@@ -139,11 +151,14 @@ class Run:
     out: str
     total_timesteps: Optional[int] = None
     extra: tuple[str, ...] = ()
+    variant: str = ""  # fig6, fig7: the analysis it runs (its flags lead `extra`, with --exp-name set to algo)
 
     @property
     def algo(self) -> str:
-        """The script's own default exp_name: spp_td3, or td3 with --vanilla."""
+        """The script's own default exp_name (spp_td3, or td3 with --vanilla), or spp_td3_<variant>."""
         stem = self.script.removesuffix(".py")
+        if self.variant and not self.vanilla:
+            return f"{stem}_{self.variant}"
         return stem.removeprefix("spp_") if self.vanilla else stem
 
     @property
@@ -199,10 +214,12 @@ def check_env_ids(env_ids: tuple[str, ...]) -> None:
 
 def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
     """The runs of the suite (seed-major, so a grid cut short has whole seeds of every algorithm) and the runs root."""
-    if args.suite != "custom" and args.suite not in SUITES:
-        close = difflib.get_close_matches(args.suite, [*SUITES, "custom"], n=1)
+    if args.suite != "custom" and args.suite not in SUITES and args.suite not in VARIANT_SUITES:
+        close = difflib.get_close_matches(args.suite, [*SUITES, *VARIANT_SUITES, "custom"], n=1)
         fail(f"unknown suite {args.suite!r}" + (f" (did you mean {close[0]}?)" if close else "")
-             + f"; choose one of {', '.join(SUITES)} or custom")
+             + f"; choose one of {', '.join([*SUITES, *VARIANT_SUITES])} or custom")
+    if args.suite in VARIANT_SUITES:
+        return build_variant_grid(args, extra)
     if args.suite == "custom" and not (args.envs and args.scripts):
         fail("--suite custom needs --envs and --scripts (and takes --modes, default spp vanilla)")
     suite_envs, suite_scripts, suite_modes = SUITES.get(args.suite, ((), (), MODES))
@@ -224,6 +241,31 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
         fail(f"--out {out} is a file, not a directory")
     runs = [Run(f"{script}.py", env, mode == "vanilla", seed, out, args.total_timesteps, extra)
             for seed in seeds for env in env_ids for script in scripts for mode in modes]
+    return runs, out
+
+
+def build_variant_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
+    """fig6 and fig7: SPP-TD3's variants (the shadow, the ablations) on the suite's envs, or --envs."""
+    suite_envs, variants = VARIANT_SUITES[args.suite]
+    if args.scripts or args.modes:
+        fail(f"--suite {args.suite} runs SPP-TD3's variants; --scripts and --modes do not apply")
+    env_ids, seeds = args.envs or suite_envs, parse_seeds(args.seeds)
+    if args.total_timesteps is not None and args.total_timesteps <= 0:
+        fail(f"--total-timesteps must be positive, got {args.total_timesteps}")
+    if args.jobs is not None and args.jobs <= 0:
+        fail(f"--jobs must be positive, got {args.jobs}")
+    check_env_ids(tuple(env_ids))
+    out = os.path.abspath(args.out or os.path.join("runs", args.suite))
+    if os.path.exists(out) and not os.path.isdir(out):
+        fail(f"--out {out} is a file, not a directory")
+    runs = []
+    for seed in seeds:
+        for env in env_ids:
+            for variant, flags in variants.items():
+                vanilla = "--vanilla" in flags
+                run = Run("spp_td3.py", env, vanilla, seed, out, args.total_timesteps, (), "" if vanilla else variant)
+                named = () if vanilla or not variant else ("--exp-name", run.algo)
+                runs.append(dataclasses.replace(run, extra=(*[f for f in flags if f != "--vanilla"], *named, *extra)))
     return runs, out
 
 

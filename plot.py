@@ -31,7 +31,7 @@ import tyro
 # its two colours here are our choice, and neither is Fig. 4's D3G purple.
 PAIR_COLOURS = {True: "tab:blue", False: "tab:orange"}  # SPP, vanilla
 ALGO_COLOURS = {"SPP-TD3": "tab:blue", "TD3": "tab:orange", "SPP-SAC": "tab:red", "SAC": "tab:green",
-                "SPP-DDPG": "tab:pink", "DDPG": "tab:brown"}
+                "SPP-DDPG": "tab:pink", "DDPG": "tab:brown", "TD3 shadow": "black"}
 OTHER_COLOURS = ["tab:gray", "tab:olive", "tab:cyan", "tab:purple"]
 LABELS = {"spp_ddpg": "SPP-DDPG", "ddpg": "DDPG", "spp_td3": "SPP-TD3", "td3": "TD3", "spp_sac": "SPP-SAC",
           "sac": "SAC"}
@@ -49,7 +49,7 @@ class Args:
     name: Optional[str] = None
     """file name of the figure and table; default: the paper suite that benchmark.py ran there, else the root's name"""
     layout: Literal["auto", "pairs", "envs"] = "auto"
-    """pairs: a panel per env and algorithm, SPP vs vanilla (Fig. 3); envs: a panel per env with every algorithm (Fig. 4); auto: envs for fig4, else pairs"""
+    """pairs: a panel per env and algorithm, SPP vs vanilla (Fig. 3); envs: a panel per env with every algorithm (Fig. 4); auto: envs for fig4, fig6 and fig7, else pairs"""
     bootstrap_reps: int = 50_000
     """bootstrap resamples of the IQM's confidence interval (rliable's default: 50000)"""
     seed: int = 0
@@ -96,14 +96,20 @@ class RunData:
     path: str
 
 
-def read_run(path: str) -> Optional[RunData]:
+# A --shadow run (Fig. 6) holds three agents: SPP-TD3 in eval.csv, TD3 and the shadow in these ("the darkest
+# colour" for the shadow, Fig. 6's caption).
+SHADOW_FILES = {"eval.csv": ("SPP-TD3", "td3", True), "eval_td3.csv": ("TD3", "td3", False),
+                "eval_shadow.csv": ("TD3 shadow", "td3", False)}
+
+
+def read_run(path: str, file: str = "eval.csv") -> Optional[RunData]:
     """A run directory's config.json and eval.csv (columns by name, unknown ones ignored); None: no evaluation yet."""
     with open(os.path.join(path, "config.json")) as f:
         config = json.load(f)
     args = config["args"]
     rows = []
     try:
-        with open(os.path.join(path, "eval.csv"), newline="") as f:
+        with open(os.path.join(path, file), newline="") as f:
             for row in csv.DictReader(f):
                 if row.get("env_step") and row.get("return_mean"):
                     success = row.get("success_rate") or ""
@@ -115,8 +121,10 @@ def read_run(path: str) -> Optional[RunData]:
         return None
     steps, returns, success = (np.array(column) for column in zip(*rows))
     exp_name = args.get("exp_name") or ""
-    label = LABELS.get(exp_name, exp_name)
-    return RunData(env=args["env"], label=label, base=exp_name.removeprefix("spp_"), spp=not args.get("vanilla", False),
+    label, base, spp = LABELS.get(exp_name, exp_name), exp_name.removeprefix("spp_"), not args.get("vanilla", False)
+    if args.get("shadow"):
+        label, base, spp = SHADOW_FILES[file]
+    return RunData(env=args["env"], label=label, base=base, spp=spp,
                    seed=int(args["seed"]), steps=steps, returns=returns, success=success,
                    finished=os.path.exists(os.path.join(path, "model.pt")),
                    commit=(config.get("versions") or {}).get("git_commit"), eval_episodes=args.get("eval_episodes"),
@@ -130,11 +138,14 @@ def read_root(root: str) -> list[RunData]:
         subdirs.sort()
         if "config.json" in files:
             subdirs.clear()
-            run = read_run(directory)
-            if run is None:
-                print(f"note: {directory} has no evaluation yet; left out", file=sys.stderr)
-            else:
-                runs.append(run)
+            with open(os.path.join(directory, "config.json")) as f:
+                shadow = json.load(f).get("args", {}).get("shadow", False)
+            for file in SHADOW_FILES if shadow else ["eval.csv"]:
+                run = read_run(directory, file)
+                if run is None:
+                    print(f"note: {directory} has no evaluation in {file} yet; left out", file=sys.stderr)
+                else:
+                    runs.append(run)
     return runs
 
 
@@ -338,7 +349,7 @@ def plot_root(root: str, args: Args) -> list[str]:
             grid = json.load(f)
     suite = grid.get("suite")
     name = args.name or (suite if suite and suite != "custom" else os.path.basename(os.path.abspath(root)))
-    layout = args.layout if args.layout != "auto" else ("envs" if suite == "fig4" else "pairs")
+    layout = args.layout if args.layout != "auto" else ("envs" if suite in ("fig4", "fig6", "fig7") else "pairs")
     curves = curves_of(read_root(root))
     if not curves:
         fail(f"no run with an evaluation under {root} (a run is a directory with config.json and eval.csv)")

@@ -112,6 +112,28 @@ def test_a_shadow_run_evaluates_three_agents_and_resumes_exactly(tmp_path):
     for name in ["model_td3.pt", "model_shadow.pt"]:
         a, b = (torch.load(d / name, weights_only=True) for d in (reference, killed))
         assert all(torch.equal(t, b["actor"][k]) for k, t in a["actor"].items())
+    import plot  # Fig. 6's three curves come out of the one run
+
+    runs = {r.label: r for r in plot.read_root(str(reference))}
+    assert sorted(runs) == ["SPP-TD3", "TD3", "TD3 shadow"]
+    last = {label: float(text.splitlines()[-1].split(",")[1]) for label, text in
+            zip(["SPP-TD3", "TD3", "TD3 shadow"], [evals["eval"], evals["eval_td3"], evals["eval_shadow"]])}
+    assert all(runs[label].returns[-1] == value for label, value in last.items())
+
+
+def test_benchmark_suites_fig6_and_fig7_name_each_variant_and_its_flags(tmp_path):
+    result = subprocess.run([sys.executable, "benchmark.py", "--suite", "fig7", "--seeds", "1", "--envs", "Ant-v4",
+                             "--out", str(tmp_path), "--dry-run"], cwd=HERE, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    lines = [line for line in result.stdout.splitlines() if "spp_td3.py" in line]
+    assert len(lines) == 9  # SPP-TD3, TD3 and the seven ablations of Fig. 7
+    assert any("--vanilla" in line and "Ant-v4__td3__1" in line for line in lines)
+    assert any("--fixed-lambda 0.1 --exp-name spp_td3_lambda_0.1" in line for line in lines)
+    assert any("--state-critic --exp-name spp_td3_state_critic" in line for line in lines)
+    result = subprocess.run([sys.executable, "benchmark.py", "--suite", "fig6", "--seeds", "1", "--out", str(tmp_path),
+                             "--dry-run"], cwd=HERE, capture_output=True, text=True)
+    lines = [line for line in result.stdout.splitlines() if "spp_td3.py" in line]
+    assert len(lines) == 4 and all("--shadow" in line for line in lines)
 
 
 # ----------------------------------------------------------------------------- trajectories and videos
