@@ -82,7 +82,8 @@ def test_cross_entropy_with_another_distribution_exceeds_the_entropy_by_the_kl_d
     # a cell q never visited costs about log(1/epsilon)
     point, elsewhere = np.zeros(100), np.zeros(100)
     point[0], elsewhere[1] = 1, 1
-    assert bd.cross_entropy(bd.smoothed(point, 1e-6), bd.smoothed(elsewhere, 1e-6)) == pytest.approx(np.log(1e6), rel=1e-3)
+    unseen = bd.cross_entropy(bd.smoothed(point, 1e-6), bd.smoothed(elsewhere, 1e-6))
+    assert unseen == pytest.approx(np.log(1e6), rel=1e-3)
 
 
 def test_cells_agree_with_numpys_2d_histogram():
@@ -185,15 +186,29 @@ def test_buffer_distribution_of_a_run_with_itself_is_its_entropy(tiny_runs, tmp_
     assert all(r["cross_entropy_ab"] == pytest.approx(r["entropy_a"], rel=1e-5) for r in rows)
 
 
+def test_buffer_distribution_of_a_shadow_run_compares_its_two_buffers(tmp_path, capsys):
+    run = str(tmp_path / "shadow")
+    subprocess.run([sys.executable, "spp_td3.py", *TINY, "--total-timesteps", "300", "--eval-episodes", "1", "--shadow",
+                    "--run-dir", run], cwd=ROOT, check=True, timeout=120)
+    out = bd.main([run, "--curve-points", "2", "--fractions", "1"])
+    assert out["png"] == str(tmp_path / "buffer_distribution_shadow.png") and is_png(out["png"])
+    printed = capsys.readouterr().out
+    assert "SPP-TD3 (" + run + ", buffer spp_td3" in printed and "TD3 (" + run + ", buffer td3" in printed
+    spp, vanilla = (bd.load_run(run, True, name) for name, _ in bd.SHADOW_BUFFERS)
+    assert spp.buffer.size == vanilla.buffer.size == 300
+    first, second = (torch.cat(list(bd.chunks(r))) for r in (spp, vanilla))
+    assert torch.equal(first[:200], second[:200]) and not torch.equal(first[200:], second[200:])
+
+
 @pytest.mark.parametrize("case", ["missing", "no_config", "no_checkpoint", "damaged", "other_env", "bad_fraction",
-                                  "only_random"])
+                                  "only_random", "one_run"])
 def test_buffer_distribution_bad_input_is_one_line(tiny_runs, tmp_path, capsys, case):
     spp, vanilla = tiny_runs["spp"], tiny_runs["vanilla"]
     copy = str(tmp_path / "copy")
     flags, phrase = [], {"missing": "no such run directory", "no_config": "no config.json",
                          "no_checkpoint": "no checkpoint", "damaged": "cannot read its replay buffer",
                          "other_env": "different envs", "bad_fraction": "--fractions",
-                         "only_random": "after the random phase"}[case]
+                         "only_random": "after the random phase", "one_run": "not a --shadow run"}[case]
     if case == "missing":
         vanilla = str(tmp_path / "nowhere")
     elif case == "no_config":
@@ -217,15 +232,16 @@ def test_buffer_distribution_bad_input_is_one_line(tiny_runs, tmp_path, capsys, 
             json.dump(config, f)
     elif case == "bad_fraction":
         flags = ["--fractions", "0.5", "1.5"]
+    runs = [spp] if case == "one_run" else [spp, vanilla]
     with pytest.raises(SystemExit) as exit_info:
-        bd.main([spp, vanilla, "--out", str(tmp_path), *flags])
+        bd.main([*runs, "--out", str(tmp_path), *flags])
     assert_one_error_line(capsys, exit_info, phrase)
 
 
 def test_scripts_run_from_the_command_line_and_fail_in_one_line(tmp_path):
     for script in ("analysis/buffer_distribution.py", "analysis/paths.py"):
-        result = subprocess.run([sys.executable, script, str(tmp_path / "nowhere"), *(["x"] if "buffer" in script else [])],
-                                cwd=ROOT, capture_output=True, text=True, timeout=60)
+        runs = [str(tmp_path / "nowhere")] * (2 if "buffer" in script else 1)
+        result = subprocess.run([sys.executable, script, *runs], cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert result.returncode == 2
         assert result.stderr.startswith("error: ") and len(result.stderr.strip().splitlines()) == 1, result.stderr
 
@@ -296,7 +312,8 @@ def test_paths_draws_antpushs_walls_block_and_goal():
     rectangles = [p for p in axis.patches if type(p).__name__ == "Rectangle"]
     assert len(rectangles) == 8  # the 7 merged wall boxes and the block
     block = [p for p in rectangles if p.get_label() == "block at the start"][0]
-    assert block.get_x() + block.get_width() / 2 == pytest.approx(0) and block.get_y() + block.get_height() / 2 == pytest.approx(8)
+    centre = (block.get_x() + block.get_width() / 2, block.get_y() + block.get_height() / 2)
+    assert centre == pytest.approx((0, 8))
     goal = [p for p in axis.patches if p.get_label() == "goal"][0]
     assert tuple(goal.center) == pytest.approx((0, 19)) and goal.radius == pytest.approx(5)
     plt.close(figure)
@@ -331,7 +348,8 @@ def test_paths_takes_position_dims_for_an_env_that_declares_none(tmp_path, capsy
 def test_paths_bad_input_is_one_line(tmp_path, capsys, case, phrase):
     run = str(tmp_path / "run")
     path = trajectory_fixture(run)
-    flags = {"step": ["--step", "7"], "episode": ["--episodes", "9"], "dims": ["--position-dims", "0", "32"]}.get(case, [])
+    flags = {"step": ["--step", "7"], "episode": ["--episodes", "9"],
+             "dims": ["--position-dims", "0", "32"]}.get(case, [])
     if case == "empty":
         os.remove(path)
     elif case == "fields":

@@ -2,6 +2,8 @@
 
     python analysis/buffer_distribution.py runs/x/spp_td3_1 runs/x/spp_td3_vanilla_1
     # -> runs/x/buffer_distribution_spp_td3_1_vs_spp_td3_vanilla_1.png, .csv and .md
+    python analysis/buffer_distribution.py runs/x/shadow_1     # a --shadow run: its SPP-TD3 and TD3 buffers
+    # -> runs/x/buffer_distribution_shadow_1.png, .csv and .md
 
 Each run's replay buffer is read from its last checkpoint with the training script's own ReplayBuffer and
 Checkpoints code. The states s_t of both buffers go through one untrained random encoder, state dim -> 20 tanh
@@ -49,6 +51,7 @@ from analysis import fail, parse_cli  # noqa: E402
 SCRIPTS = ("spp_ddpg", "spp_td3", "spp_sac")  # their ReplayBuffer and Checkpoints are the same code
 NAME = "buffer_distribution"
 BUFFER = "replay"  # the name a run's own replay buffer has in its checkpoint
+SHADOW_BUFFERS = (("spp_td3", "SPP-TD3"), ("td3", "TD3"))  # a --shadow run's two collectors, as spp_td3.py names them
 
 
 @dataclass
@@ -56,8 +59,8 @@ class Args:
     """Figure 8 of the paper for two runs of one env: density histograms of their replay buffers' states under a
     random 2D encoder, and the cross-entropy of the two against the amount of experience."""
 
-    runs: tyro.conf.Positional[Annotated[tuple[str, str], tyro.conf.arg(metavar="SPP_RUN VANILLA_RUN")]]
-    """two run directories of the same env, each with config.json and checkpoint/: the SPP run first, the vanilla run second (the cross-entropy is H(first, second))"""
+    runs: tyro.conf.Positional[Annotated[tuple[str, ...], tyro.conf.arg(metavar="SPP_RUN VANILLA_RUN | SHADOW_RUN")]]
+    """two run directories of the same env, each with config.json and checkpoint/: the SPP run first, the vanilla run second (the cross-entropy is H(first, second)); or one --shadow run of spp_td3.py, whose SPP-TD3 and TD3 buffers are compared"""
     out: Optional[str] = None
     """directory for the PNG, CSV and markdown; default: the directory holding the first run"""
     seed: int = 0
@@ -81,6 +84,7 @@ class Args:
 class Run:
     dir: str
     config: dict
+    buffer_name: str  # its name in the checkpoint
     buffer: Any  # the training script's ReplayBuffer
     label: str
     start: int  # the first stored transition (0 = oldest kept) that the comparison uses
@@ -128,8 +132,8 @@ def script_of(config: dict):
     return importlib.import_module(name if name in SCRIPTS else "spp_td3")
 
 
-def load_buffer(run_dir: str, config: dict):
-    """The replay buffer of the run's last checkpoint, on the CPU."""
+def load_buffer(run_dir: str, config: dict, name: str):
+    """The replay buffer `name` of the run's last checkpoint, on the CPU."""
     script, args = script_of(config), config["args"]
     buffer = script.ReplayBuffer(args["buffer_size"], config["obs_dim"], config["action_dim"], args["buffer_mode"],
                                  torch.device("cpu"))
@@ -137,7 +141,7 @@ def load_buffer(run_dir: str, config: dict):
     try:
         # the script reports a damaged checkpoint with its own `error:` line, which tells a trainer to start over
         with contextlib.redirect_stderr(captured):
-            state = script.Checkpoints(run_dir).load({BUFFER: buffer})
+            state = script.Checkpoints(run_dir).load({name: buffer})
     except SystemExit:
         reason = captured.getvalue().strip().removeprefix("error: ").split("; start the run again")[0]
         fail(f"{run_dir}: cannot read its replay buffer: {reason}")
@@ -147,13 +151,13 @@ def load_buffer(run_dir: str, config: dict):
     return buffer
 
 
-def load_run(run_dir: str, include_random_phase: bool) -> Run:
+def load_run(run_dir: str, include_random_phase: bool, buffer_name: str = BUFFER, label: Optional[str] = None) -> Run:
     config = read_config(run_dir)
-    buffer = load_buffer(run_dir, config)
+    buffer = load_buffer(run_dir, config, buffer_name)
     first_kept = buffer.added - buffer.size  # how many transitions were collected before the oldest one kept
     random_left = 0 if include_random_phase else max(0, config["args"]["random_samples"] - first_kept)
     start = min(random_left, buffer.size)
-    run = Run(run_dir, config, buffer, label_of(config["args"]), start)
+    run = Run(run_dir, config, buffer_name, buffer, label or label_of(config["args"]), start)
     if run.compared == 0:
         fail(f"{run_dir}: no stored transitions after the random phase ({buffer.size} stored, random_samples "
              f"{config['args']['random_samples']}); --include-random-phase compares them all")
@@ -261,9 +265,9 @@ def curve(cells_a: np.ndarray, cells_b: np.ndarray, n_cells: int, ns: list[int],
 
 # ----------------------------------------------------------------------------- outputs
 def out_paths(args: Args) -> dict[str, str]:
-    first, second = (os.path.basename(os.path.normpath(run)) for run in args.runs)
+    names = [os.path.basename(os.path.normpath(run)) for run in args.runs]
     out = args.out or os.path.dirname(os.path.abspath(args.runs[0]))
-    stem = os.path.join(out, f"{NAME}_{first}_vs_{second}")
+    stem = os.path.join(out, f"{NAME}_{'_vs_'.join(names)}")
     return {ext: f"{stem}.{ext}" for ext in ("png", "csv", "md")}
 
 
@@ -319,7 +323,8 @@ def write_csv(path: str, rows: list[dict]) -> None:
 def describe(run: Run) -> str:
     b, args = run.buffer, run.config["args"]
     lost = f", {run.overwritten} older ones overwritten" if run.overwritten else ""
-    return (f"{run.label} ({run.dir}, seed {args.get('seed')}): {b.size} transitions stored ({args['buffer_mode']} "
+    where = run.dir if run.buffer_name == BUFFER else f"{run.dir}, buffer {run.buffer_name}"
+    return (f"{run.label} ({where}, seed {args.get('seed')}): {b.size} transitions stored ({args['buffer_mode']} "
             f"buffer of {args['buffer_size']}{lost}), {run.compared} compared from stored transition {run.start}")
 
 
@@ -338,6 +343,8 @@ def markdown(args: Args, runs: list[Run], rows: list[dict]) -> str:
 
 # ----------------------------------------------------------------------------- main
 def check(args: Args) -> None:
+    if len(args.runs) not in (1, 2):
+        fail(f"{len(args.runs)} runs given: give two (SPP, then vanilla) or one --shadow run")
     if args.bins < 1:
         fail(f"--bins {args.bins}: must be at least 1")
     if not 0 < args.epsilon < 1:
@@ -346,6 +353,22 @@ def check(args: Args) -> None:
         fail(f"--fractions {' '.join(map(str, args.fractions))}: each must lie in (0, 1]")
     if args.curve_points < 1:
         fail(f"--curve-points {args.curve_points}: must be at least 1")
+
+
+def sources(runs: tuple[str, ...], configs: list[dict]) -> list[tuple[str, str, Optional[str]]]:
+    """(run directory, buffer name, label) of the two buffers to compare."""
+    shadow = [run for run, config in zip(runs, configs) if config["args"].get("shadow")]
+    if len(runs) == 1:
+        if not shadow:
+            fail(f"one run given ({runs[0]}), not a --shadow run: give an SPP run and a vanilla run, or one --shadow "
+                 f"run")
+        return [(runs[0], name, label) for name, label in SHADOW_BUFFERS]
+    if shadow:
+        fail(f"{shadow[0]} is a --shadow run, which holds both buffers: give it alone")
+    if configs[0]["args"]["env"] != configs[1]["args"]["env"]:
+        fail(f"the runs are of different envs ({configs[0]['args']['env']} in {runs[0]}, "
+             f"{configs[1]['args']['env']} in {runs[1]})")
+    return [(run, BUFFER, None) for run in runs]
 
 
 def check_pair(runs: list[Run]) -> None:
@@ -357,11 +380,8 @@ def check_pair(runs: list[Run]) -> None:
 def main(argv: Optional[list[str]] = None) -> dict[str, str]:
     args = parse_cli(Args, sys.argv[1:] if argv is None else argv, __doc__)
     check(args)
-    configs = [read_config(run) for run in args.runs]  # both configs before the slower buffer reads
-    if configs[0]["args"]["env"] != configs[1]["args"]["env"]:
-        fail(f"the runs are of different envs ({configs[0]['args']['env']} in {args.runs[0]}, "
-             f"{configs[1]['args']['env']} in {args.runs[1]})")
-    runs = [load_run(run, args.include_random_phase) for run in args.runs]
+    configs = [read_config(run) for run in args.runs]  # every config before the slower buffer reads
+    runs = [load_run(run, args.include_random_phase, name, label) for run, name, label in sources(args.runs, configs)]
     check_pair(runs)
     paths = out_paths(args)
     if not os.path.isdir(os.path.dirname(paths["png"])):

@@ -121,7 +121,8 @@ def make_env(env_id: Optional[str]):
             env.reset(seed=0)  # places the bodies where an episode starts
         return env
     except Exception as error:  # an id or its module gone since the run: the plot can do without the env
-        print(f"cannot make env {env_id!r} ({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})")
+        first_line = (str(error).splitlines() or [""])[0]
+        print(f"cannot make env {env_id!r} ({type(error).__name__}: {first_line}): drawn without it")
         return None
 
 
