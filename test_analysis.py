@@ -133,6 +133,16 @@ def test_loader_gives_the_states_in_collection_order_after_the_random_phase(
     assert bd.load_run(str(tmp_path / "run"), include_random_phase=True).start == 0
 
 
+def test_runs_are_labelled_and_read_by_the_script_that_wrote_them():
+    cases = {("spp_td3", False): ("SPP-TD3", "spp_td3"), ("td3", True): ("TD3", "spp_td3"),
+             ("ddpg", True): ("DDPG", "spp_ddpg"), ("spp_sac", False): ("SPP-SAC", "spp_sac"),
+             ("spp_td3_no_consistency", False): ("spp_td3_no_consistency", "spp_td3"),
+             ("my_experiment", False): ("my_experiment", "spp_td3")}
+    for (exp_name, vanilla), (label, script) in cases.items():
+        args = {"exp_name": exp_name, "vanilla": vanilla}
+        assert (bd.label_of(args), bd.script_of({"args": args}).__name__) == (label, script)
+
+
 @pytest.fixture(scope="module")
 def tiny_runs(tmp_path_factory):
     """A real SPP-TD3 run and its vanilla twin, one at a time (the machine is shared)."""

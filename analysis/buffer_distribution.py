@@ -121,15 +121,20 @@ def read_config(run_dir: str) -> dict:
 
 
 def label_of(args: dict) -> str:
-    """SPP-TD3, TD3, ... as plot.py names them."""
-    base = str(args.get("exp_name", "spp_td3")).removeprefix("spp_").upper()
-    return base if args.get("vanilla") else f"SPP-{base}"
+    """SPP-TD3, TD3, ... for a script's default exp_name; a variant's own name (fig7's spp_td3_no_consistency, ...)
+    as it is, as plot.py shows them."""
+    name = str(args.get("exp_name") or "spp_td3")
+    base = name.removeprefix("spp_")
+    if base not in ("ddpg", "td3", "sac"):
+        return name
+    return base.upper() if args.get("vanilla") else f"SPP-{base.upper()}"
 
 
 def script_of(config: dict):
-    """The module of the script that wrote the run, so that its own code reads its buffer."""
-    name = config["args"].get("exp_name")
-    return importlib.import_module(name if name in SCRIPTS else "spp_td3")
+    """The module of the script that wrote the run (exp_name td3, spp_td3 or spp_td3_<variant>: spp_td3), so that
+    its own code reads its buffer; spp_td3 for a name of no script (the three share that code)."""
+    base = str(config["args"].get("exp_name") or "").removeprefix("spp_").split("_")[0]
+    return importlib.import_module(f"spp_{base}" if f"spp_{base}" in SCRIPTS else "spp_td3")
 
 
 def load_buffer(run_dir: str, config: dict, name: str):
