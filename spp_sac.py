@@ -725,7 +725,9 @@ class SPPSAC:
             dist = self.normalizer.consistency_distance(u, b.next_obs.index_select(1, self.target_index))
             actor_loss = actor_loss + self.lam.detach() * (dist - args.consistency_threshold)
             # Alg. 2: lambda += l_lambda * (dist - d): dual ascent, lambda grows while the constraint (1b) is violated
-            lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold) if self.fixed_lambda is None else self.zero
+            lambda_loss = self.zero
+            if self.fixed_lambda is None:
+                lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold)
         if args.autotune:
             # SAC's temperature step: alpha falls while the entropy -log pi exceeds the target, rises below it
             alpha_loss = -(self.log_alpha.exp() * (log_prob.detach() + self.target_entropy)).mean()
@@ -868,8 +870,9 @@ def check_rendering(env: gym.Env, env_id: str) -> None:
             env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
             env.render()
     except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
-        fail(f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {(str(error).splitlines() or [''])[0]}); "
-             f"without a display, set MUJOCO_GL=egl (or osmesa)")
+        first_line = (str(error).splitlines() or [""])[0]
+        fail(f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
+             f"set MUJOCO_GL=egl (or osmesa)")
 
 
 # ----------------------------------------------------------------------------- run directory and logs
@@ -1089,7 +1092,8 @@ def restore(state: dict, agent: SPPSAC, env: EpisodeRecorder, eval_env: gym.Env,
     obs = env.replay(state["episode"])
     if not np.array_equal(obs, state["obs"]):
         fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "
-             f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume exactly", code=1)
+             f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume "
+             f"exactly", code=1)
     set_rng_states(state["rng"], [env], [eval_env])
     return obs, Loop(**state["loop"])
 

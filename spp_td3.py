@@ -736,7 +736,9 @@ class SPPTD3:
             # Alg. 3: theta += l_theta * grad[(1/|B|) sum Q(s_t, CM(s_t, pi(s_t))) - lambda (dist - d)]  (eq. 6)
             actor_loss = -q.mean() + self.lam.detach() * (dist - args.consistency_threshold)
             # Alg. 3: lambda += l_lambda * (dist - d): dual ascent, lambda grows while the constraint (1b) is violated
-            lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold) if self.fixed_lambda is None else self.zero
+            lambda_loss = self.zero
+            if self.fixed_lambda is None:
+                lambda_loss = -self.lam * (dist.detach() - args.consistency_threshold)
         self.actor_optimizer.zero_grad()
         # One backward and one Adam call move theta and p, each on its own loss: the actor's loss sees lambda
         # detached, lambda's loss sees dist detached. The gradient flows through Q and the CM, whose
@@ -875,8 +877,9 @@ def check_rendering(env: gym.Env, env_id: str) -> None:
             env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
             env.render()
     except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
-        fail(f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {(str(error).splitlines() or [''])[0]}); "
-             f"without a display, set MUJOCO_GL=egl (or osmesa)")
+        first_line = (str(error).splitlines() or [""])[0]
+        fail(f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
+             f"set MUJOCO_GL=egl (or osmesa)")
 
 
 # ----------------------------------------------------------------------------- run directory and logs
@@ -1096,7 +1099,8 @@ def restore(state: dict, agent: SPPTD3, env: EpisodeRecorder, eval_env: gym.Env,
     obs = env.replay(state["episode"])
     if not np.array_equal(obs, state["obs"]):
         fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "
-             f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume exactly", code=1)
+             f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume "
+             f"exactly", code=1)
     set_rng_states(state["rng"], [env], [eval_env])
     return obs, Loop(**state["loop"])
 
@@ -1326,9 +1330,9 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
 def save_shadow_checkpoint(checkpoints: Checkpoints, step: int, learners: list[Learner], run: RunLog,
                            finished: bool = False) -> None:
     collectors = [l for l in learners if l.env is not None]
-    state = {"loop": {"step": step}, "finished": finished, "elapsed": time.time() - run.start,
-             "learners": {l.name: {"agent": l.agent.checkpoint_state(), "loop": dataclasses.asdict(l.loop), "obs": l.obs,
-                                   "episode": l.env.state() if l.env is not None else None} for l in learners},
+    saved = {l.name: {"agent": l.agent.checkpoint_state(), "loop": dataclasses.asdict(l.loop), "obs": l.obs,
+                      "episode": l.env.state() if l.env is not None else None} for l in learners}
+    state = {"loop": {"step": step}, "finished": finished, "elapsed": time.time() - run.start, "learners": saved,
              "rng": rng_states([l.env for l in collectors], [l.eval_env for l in learners])}
     checkpoints.save(state, {l.name: l.buffer for l in collectors})
 

@@ -1,5 +1,6 @@
 """Issue 8's flags: the ablations of App. E.1, the shadow agent of Sec. 5.4, saved evaluation trajectories, videos."""
 
+import json
 import os
 import signal
 import subprocess
@@ -65,6 +66,25 @@ def test_the_state_critic_takes_the_plan_and_never_the_cm():
     assert target.shape == (100,) and torch.isfinite(target).all() and q_next.shape == (2, 100)
     agent.update_critics(b)
     agent.update_actor_and_lambda(b)
+
+
+ABLATIONS = [["--no-consistency"], ["--fixed-lambda", "0.5"], ["--no-target-normalization"], ["--state-critic"],
+             ["--random-samples", "100"]]
+
+
+@pytest.mark.parametrize("flags", ABLATIONS, ids=[" ".join(f) for f in ABLATIONS])
+def test_each_ablation_runs_end_to_end_and_records_its_flag(tmp_path, flags):
+    d = tmp_path / "run"
+    code, _, err = run("spp_td3.py", "--env", "InvertedPendulum-v5", *TINY, *flags, "--run-dir", str(d))
+    assert code == 0, err
+    config = json.loads((d / "config.json").read_text())["args"]
+    name = flags[0].removeprefix("--").replace("-", "_")
+    assert config[name] == (True if len(flags) == 1 else type(config[name])(flags[1]))
+    rows = (d / "eval.csv").read_text().splitlines()[1:]
+    assert [row.split(",")[0] for row in rows] == ["200", "400", "600"]
+    lam = torch.load(d / "model.pt", weights_only=True)["lambda_param"]
+    lam = torch.nn.functional.softplus(lam).item()
+    assert lam == pytest.approx(0.01, rel=1e-5) if name in ("no_consistency", "fixed_lambda") else lam != 0.01
 
 
 @pytest.mark.parametrize("flags, message", [
