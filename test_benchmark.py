@@ -272,7 +272,7 @@ def test_a_run_another_launch_holds_is_left_alone(tmp_path):
 
 
 BAD_INPUTS = [
-    (["--suite", "fig6"], "unknown suite 'fig6' (did you mean fig5?)"),
+    (["--suite", "fig9"], "unknown suite 'fig9' (did you mean fig7?)"),
     (["--seeds", "abc"], "--seeds: 'abc' is not a seed"),
     (["--seeds", "5-2"], "--seeds: the range '5-2' is empty"),
     (["--seeds", "1", "1-3"], "--seeds names seed 1 twice"),
