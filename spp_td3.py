@@ -915,12 +915,12 @@ class RunLog:
     def claim(self, args: Args, extra: dict) -> None:
         """A new run's directory: refused where an earlier run left its files, unless --overwrite says replace them.
         Other files (a launcher's log, say) are left alone."""
-        found = {pattern: glob.glob(os.path.join(glob.escape(self.dir), pattern)) for pattern in self.RUN_FILES}
-        found = {pattern: paths for pattern, paths in found.items() if paths}
-        if found and not args.overwrite:
-            fail(f"run directory {self.dir} already holds a run ({', '.join(found)}); "
+        here = glob.escape(self.dir)
+        earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
+        if earlier and not args.overwrite:
+            names = dict.fromkeys("events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier)
+            fail(f"run directory {self.dir} already holds a run ({', '.join(names)}); "
                  f"continue it with --resume {self.dir} or replace it with --overwrite")
-        earlier = [path for paths in found.values() for path in paths]
         try:
             for path in earlier:
                 shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)

@@ -183,7 +183,7 @@ def test_a_full_disk_stops_with_one_line_and_the_last_checkpoint_resumes(tmp_pat
 
     def fsync_fills_up(fd):  # the disk fills during the third checkpoint (at env step 750)
         calls.append(fd)
-        if os.path.realpath(f"/proc/self/fd/{fd}").startswith(str(d / "checkpoint" / "buffer" / "000000000500")):
+        if os.path.realpath(f"/proc/self/fd/{fd}").startswith(str(d / "checkpoint" / "buffer" / "replay-000000000500")):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real_fsync(fd)
 
