@@ -17,11 +17,9 @@ run that starts fresh; a resumed run goes on with the flags it was started with.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import difflib
 import fcntl
-import io
 import json
 import os
 import re
@@ -35,9 +33,12 @@ import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Literal, NoReturn, Optional
+from typing import Literal, Optional
 
 import tyro
+
+import analysis
+from analysis import fail
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
 SCRIPTS = ("spp_ddpg", "spp_td3", "spp_sac")
@@ -115,27 +116,9 @@ class Args:
     """seconds before the time limit at which a run is told to checkpoint (SIGUSR1)"""
 
 
-def fail(message: str, code: int = 2) -> NoReturn:
-    """Bad input ends the command with one line on stderr, never a traceback."""
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(code)
-
 def parse_cli(argv: list[str]) -> Args:
-    """tyro's parse; a usage error, which tyro draws as a box, comes out as one `error:` line."""
-    captured = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(captured):
-            return tyro.cli(Args, args=argv, description=__doc__)
-    except SystemExit as exit_:
-        if not exit_.code:  # --help
-            raise
-        message = []
-        for line in captured.getvalue().splitlines()[1:]:  # the box's title line, then the message, then a rule
-            text = line.strip().strip("\u2502").strip()
-            if not text or set(text) <= set("\u2500\u2570\u256f"):
-                break
-            message.append(text)
-        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
+    """tyro's parse, a usage error as one `error:` line (analysis/ holds the one copy of that)."""
+    return analysis.parse_cli(Args, argv, __doc__)
 
 
 

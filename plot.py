@@ -14,17 +14,18 @@ and the interquartile mean with a 95% stratified-bootstrap confidence interval (
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import io
 import json
 import os
 import sys
 from dataclasses import dataclass, field
-from typing import Literal, NoReturn, Optional
+from typing import Literal, Optional
 
 import numpy as np
 import tyro
+
+import analysis
+from analysis import fail
 
 # The paper names the colours: Fig. 3 "SPP RL algorithms in blue, corresponding vanilla RL in orange"; Fig. 4
 # "SPP-TD3 algorithm blue, vanilla TD3 orange, SPP-SAC red, vanilla SAC green". DDPG is in no Fig. 4 panel:
@@ -56,26 +57,9 @@ class Args:
     """seed of the bootstrap's resampling"""
 
 
-def fail(message: str) -> NoReturn:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
-
 def parse_cli(argv: list[str]) -> Args:
-    """tyro's parse; a usage error, which tyro draws as a box, comes out as one `error:` line."""
-    captured = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(captured):
-            return tyro.cli(Args, args=argv, description=__doc__)
-    except SystemExit as exit_:
-        if not exit_.code:  # --help
-            raise
-        message = []
-        for line in captured.getvalue().splitlines()[1:]:  # the box's title line, then the message, then a rule
-            text = line.strip().strip("\u2502").strip()
-            if not text or set(text) <= set("\u2500\u2570\u256f"):
-                break
-            message.append(text)
-        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
+    """tyro's parse, a usage error as one `error:` line (analysis/ holds the one copy of that)."""
+    return analysis.parse_cli(Args, argv, __doc__)
 
 
 
