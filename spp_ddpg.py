@@ -563,6 +563,34 @@ class TargetNormalizer:
 
 
 # ----------------------------------------------------------------------------- the agent and its updates
+class FusedAdam(torch.optim.Adam):
+    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself.
+
+    The same kernel with the same arguments and the same state (checkpoints are torch.optim.Adam's), but
+    without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
+    at these network sizes costs about as much as the kernel: 6% of an update block, 17% of a CM update here.
+    """
+
+    def __init__(self, params, lr: float):
+        super().__init__(params, lr=lr, fused=True)
+
+    @torch.no_grad()
+    def step(self) -> None:
+        groups = [[p for p in group["params"] if p.grad is not None] for group in self.param_groups]
+        if any(not self.state[p] for params in groups for p in params):
+            return super().step()  # the first step creates the moments
+        for group, params in zip(self.param_groups, groups):
+            if not params:
+                continue
+            states = [self.state[p] for p in params]
+            steps = [state["step"] for state in states]
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(params, [p.grad for p in params], [state["exp_avg"] for state in states],
+                               [state["exp_avg_sq"] for state in states], [], steps, amsgrad=False, lr=group["lr"],
+                               beta1=group["betas"][0], beta2=group["betas"][1],
+                               weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
+
+
 class SPPDDPG:
     """Actor pi_theta, critic Q_phi, CM_psi, the actor's and critic's targets and optimisers, and lambda = softplus(p).
 
@@ -580,23 +608,20 @@ class SPPDDPG:
         self.target_index = torch.tensor(target_dims, dtype=torch.long, device=device)
         plan_dim = action_dim if self.vanilla else len(target_dims)
 
-        def adam(params, lr):
-            return torch.optim.Adam(params, lr=lr, fused=True)
-
         self.actor, self.actor_target = Actor(obs_dim, plan_dim).to(device), Actor(obs_dim, plan_dim).to(device)
         self.qf, self.qf_target = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
         for target, online in [(self.actor_target, self.actor), (self.qf_target, self.qf)]:
             target.load_state_dict(online.state_dict())
         self.online_params = [*self.actor.parameters(), *self.qf.parameters()]
         self.target_params = [*self.actor_target.parameters(), *self.qf_target.parameters()]
-        self.q_optimizer = adam(self.qf.parameters(), args.learning_rate)
+        self.q_optimizer = FusedAdam(self.qf.parameters(), args.learning_rate)
         self.actor_params = list(self.actor.parameters())
         actor_groups = [{"params": self.actor_params, "lr": args.learning_rate}]
 
         self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
             self.cm = ControlModel(obs_dim, len(target_dims), low, high).to(device)
-            self.cm_optimizer = adam(self.cm.parameters(), args.cm_learning_rate)
+            self.cm_optimizer = FusedAdam(self.cm.parameters(), args.cm_learning_rate)
             self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization)
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
@@ -607,7 +632,7 @@ class SPPDDPG:
             if self.fixed_lambda is None:
                 actor_groups.append({"params": [self.lambda_param], "lr": args.lambda_learning_rate})
         # theta and p step in one Adam call, one group per learning rate: see update_actor_and_lambda
-        self.actor_optimizer = adam(actor_groups, args.learning_rate)
+        self.actor_optimizer = FusedAdam(actor_groups, args.learning_rate)
         self.actor_and_lambda_params = [p for group in actor_groups for p in group["params"]]
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)

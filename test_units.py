@@ -112,6 +112,40 @@ def test_actor_step_moves_only_the_actor(spp):
     assert not all(torch.equal(a, b) for a, b in zip(actor_before, agent.actor.parameters()))
 
 
+# ----------------------------------------------------------------------------- optimiser
+def test_fused_adam_steps_exactly_as_torch_fused_adam_and_shares_its_checkpoints(spp):
+    """Two groups with their own learning rates, a parameter without a gradient, a state_dict round trip."""
+    g = torch.Generator().manual_seed(0)
+    shapes = [(2, 5, 7), (2, 1, 7), (3,), ()]
+
+    def params():
+        return [torch.nn.Parameter(torch.randn(s, generator=torch.Generator().manual_seed(i))) for i, s in enumerate(shapes)]
+
+    ours, theirs = params(), params()
+
+    def groups(p):
+        return [{"params": p[:3], "lr": 1e-3}, {"params": p[3:], "lr": 0.1}]
+
+    ours_opt = spp.FusedAdam(groups(ours), 1e-3)
+    theirs_opt = torch.optim.Adam(groups(theirs), lr=1e-3, fused=True)
+    for step in range(6):
+        grads = [torch.randn(s, generator=g) for s in shapes]
+        for p, q, grad in zip(ours, theirs, grads):
+            no_grad = step == 2 and p.dim() == 1  # a parameter left out of one step keeps its moments and step
+            p.grad = None if no_grad else grad.clone()
+            q.grad = None if no_grad else grad.clone()
+        ours_opt.step()
+        theirs_opt.step()
+        assert all(torch.equal(p, q) for p, q in zip(ours, theirs)), step
+        if step == 3:  # a checkpoint of ours goes on in torch's optimiser and the other way round
+            ours_state, theirs_state = ours_opt.state_dict(), theirs_opt.state_dict()
+            ours_opt.load_state_dict(theirs_state)
+            theirs_opt.load_state_dict(ours_state)
+    assert all(torch.equal(ours_opt.state[p]["exp_avg_sq"], theirs_opt.state[q]["exp_avg_sq"])
+               and torch.equal(ours_opt.state[p]["step"], theirs_opt.state[q]["step"]) for p, q in zip(ours, theirs))
+    assert ours_opt.state[ours[2]]["step"].item() == 5
+
+
 # ----------------------------------------------------------------------------- control model
 def test_control_model_learns_a_known_inverse_model(spp):
     torch.manual_seed(0)
