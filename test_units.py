@@ -70,6 +70,15 @@ def test_normalizer_bounds_are_buffer_percentiles_and_only_widen(spp):
     assert norm.lo.item() == -198.0 and norm.hi.item() == 99.0
 
 
+def test_normalizer_bounds_are_the_sorted_values_at_the_1st_and_99th_percentile_ranks(spp):
+    g = torch.Generator().manual_seed(0)
+    states = torch.randn(10_007, 3, generator=g) * torch.tensor([1.0, 5.0, 0.1])
+    norm = spp.TargetNormalizer(3, torch.device("cpu"))
+    norm.update(states)
+    ranked = states.sort(0).values
+    assert torch.equal(norm.lo, ranked[round(0.01 * 10_006)]) and torch.equal(norm.hi, ranked[round(0.99 * 10_006)])
+
+
 def test_consistency_distance_masks_constant_dims(spp):
     norm = spp.TargetNormalizer(3, torch.device("cpu"))
     norm.update(torch.tensor([[0.0, 0.0, 7.0], [2.0, 4.0, 7.0]]).repeat(50, 1))  # dim 2 constant: hi == lo
@@ -327,6 +336,18 @@ def test_declared_target_dims_are_what_the_actor_plans(spp):
     assert agent.cm.net[0].in_features == 3 + 2
     vanilla, _ = make_agent(spp, make_args(spp, vanilla=True))
     assert plan_width(vanilla) == 1 and vanilla.cm is None
+
+
+def test_targets_of_a_batch_are_its_planned_dims_and_no_copy_where_every_dim_is_planned(spp):
+    agent, _ = make_agent(spp, make_args(spp, env="InvertedPendulum-v5"), "InvertedPendulum-v5")  # every dim planned
+    states = torch.randn(5, 4)
+    assert agent.targets_of(states) is states
+    env = gym.make("AntPush-v0")
+    dims = spp.planning_target_dims(env)
+    agent = getattr(spp, SCRIPTS[spp.__name__][1])(make_args(spp, env="AntPush-v0"), env.observation_space.shape[0],
+                                                      env.action_space, dims, torch.device("cpu"))
+    states = torch.randn(5, env.observation_space.shape[0])
+    assert len(dims) < states.shape[1] and torch.equal(agent.targets_of(states), states[:, dims])
 
 
 def test_full_observation_is_the_target_by_default(spp):

@@ -13,7 +13,8 @@ alternate vanilla and SPP. Three kinds of measurement:
   step, `.item()` on every loss). It lives in this file, for comparison only.
 - update: the script's own agent and `update_block` (50 gradient steps on batch 100, one host sync per
   block, as the training loop does), on replay buffers filled with random transitions; a round is 10
-  blocks, and SPP also does the CM update (200 batches) that those 500 env steps bring.
+  blocks, and SPP also does the CM update (200 batches) that those 500 env steps bring and its share (a tenth)
+  of one recomputation of the normaliser's percentiles over the whole buffer (every 5000 env steps).
 - end-to-end: the script itself as a subprocess, `--total-timesteps random + train`, with the env stepping,
   acting, storing and updating; env steps per second of the training phase from its charts/SPS events,
   evaluation left out (one 1-episode evaluation at the very end, after the last SPS point); its peak RSS.
@@ -178,6 +179,7 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
         if not vanilla:
             agent.normalizer.update(buffers[0].next_states().index_select(1, agent.target_index))
         blocks = args.cm_update_every // args.update_every
+        normalizer_share = blocks * args.update_every / args.normalize_every  # of one normaliser update per round
 
         def one_round(buffer) -> float:
             start = time.perf_counter()
@@ -186,7 +188,12 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
                     mod.train_cm(agent, buffer, args).item()
                 stats = mod.update_block(agent, buffer, args)
                 torch.stack(list(stats.values())).tolist()  # the loop's one host sync per block
-            return blocks * args.gradient_steps / (time.perf_counter() - start)
+            elapsed = time.perf_counter() - start
+            if not vanilla:  # the percentiles over the whole buffer, once per normalize_every steps: its share
+                start = time.perf_counter()
+                agent.normalizer.update(agent.targets_of(buffer.next_states()))
+                elapsed += (time.perf_counter() - start) * normalizer_share
+            return blocks * args.gradient_steps / elapsed
 
         return one_round
 
