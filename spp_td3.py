@@ -30,7 +30,7 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass
-from typing import Literal, NamedTuple, NoReturn, Optional
+from typing import Iterable, Iterator, Literal, NamedTuple, NoReturn, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -521,11 +521,15 @@ class ReplayBuffer:
         """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
         return self.get(torch.randint(0, self.size, (n,), device=self.device))
 
-    def next_states(self) -> torch.Tensor:
-        """s_{t+1} of every stored transition (size x S, in no particular order), for the target normaliser."""
-        i = (self.ptr - 1 - torch.arange(self.size, device=self.device)) % self.slots
-        final = self.final_of[i]
-        return torch.cat([self.obs[(i[final < 0] + 1) % self.slots], self.finals[final[final >= 0]]])
+    def next_states(self, rows: int = 16384) -> Iterator[torch.Tensor]:
+        """s_{t+1} of every stored transition (in no particular order), `rows` transitions at a time: the target
+        normaliser reads all of D without a copy of it (1.5 GB for a 1M Humanoid buffer)."""
+        for start in range(0, self.size, rows):
+            i = (self.ptr - 1 - torch.arange(start, min(start + rows, self.size), device=self.device)) % self.slots
+            final = self.final_of[i]
+            yield self.obs[(i[final < 0] + 1) % self.slots]
+            if (final >= 0).any():
+                yield self.finals[final[final >= 0]]
 
     def rows_since(self, added: int) -> dict[str, np.ndarray]:
         """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
@@ -581,18 +585,38 @@ class TargetNormalizer:
         self.safe_half = torch.where(self.half > 0, self.half, 1.0)
         self.dim_weights = self.mask / self.mask.sum().clamp(min=1.0)  # a mean over the unmasked dims
 
-    def update(self, states: torch.Tensor) -> None:
-        """Widen the bounds to the 1st and 99th percentiles of `states` (n x K)."""
+    def update(self, states: torch.Tensor | Iterable[torch.Tensor]) -> None:
+        """Widen the bounds to the 1st and 99th percentiles of `states` (n x K), or of the rows of its chunks.
+
+        Exact, and without all n states at hand: as the bounds only widen, only the values outside them matter.
+        Sorted, a dim's n values start with the c that lie below lo; its 1st percentile (0-based rank k) is the
+        k-th of those where c > k, and lo stays where c <= k. Likewise at the top with hi. After the first
+        update c is about 1% of n, so a recomputation costs a pass over D and a selection among a few values.
+        """
         if self.identity:
             return
-        n = states.shape[0]
-        ranks = (round(0.01 * (n - 1)), round(0.99 * (n - 1)))  # 0-based: the values a sort would put there
-        columns = states.cpu().numpy()
-        # a column at a time, both ranks in one selection (no sort): 1.7x faster than two torch.kthvalue
-        lo, hi = np.stack([np.partition(columns[:, d], ranks)[list(ranks)] for d in range(columns.shape[1])], 1)
-        self.lo = torch.minimum(self.lo, torch.from_numpy(lo).to(self.lo.device))
-        self.hi = torch.maximum(self.hi, torch.from_numpy(hi).to(self.hi.device))
+        n, below, above = 0, [], []
+        for chunk in [states] if isinstance(states, torch.Tensor) else states:
+            n += len(chunk)
+            for outside, mask in ((below, chunk < self.lo), (above, chunk > self.hi)):
+                outside.append((chunk[mask], mask.nonzero()[:, 1]))  # the values and the dim of each
+        k_lo, k_hi = round(0.01 * (n - 1)), round(0.99 * (n - 1))  # the ranks a sort would put them at
+        self.lo = self.rank_among(below, self.lo, lambda c: k_lo)
+        self.hi = self.rank_among(above, self.hi, lambda c: k_hi - (n - c))  # the c above hi are the top c
         self.update_map()
+
+    @staticmethod
+    def rank_among(outside: list[tuple[torch.Tensor, torch.Tensor]], bound: torch.Tensor, rank) -> torch.Tensor:
+        """Per dim, the value at 0-based `rank(c)` among its c values outside `bound`, where there is one."""
+        values, dims = (torch.cat(parts).cpu() for parts in zip(*outside))
+        counts = torch.bincount(dims, minlength=len(bound))
+        order = torch.argsort(dims, stable=True)
+        groups = values[order].split(counts.tolist())  # each dim's values
+        new = bound.cpu().clone()
+        for d, group in enumerate(groups):
+            if 0 <= rank(len(group)) < len(group):
+                new[d] = float(np.partition(group.numpy(), rank(len(group)))[rank(len(group))])
+        return new.to(bound.device)
 
     def to_state(self, u: torch.Tensor) -> torch.Tensor:
         return self.mid + u * self.half
@@ -1234,7 +1258,7 @@ def train(args: Args) -> str:
             if step == args.random_samples and not args.vanilla:
                 # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
                 cm_loss = pretrain_cm(agent, buffer, args)
-                agent.normalizer.update(agent.targets_of(buffer.next_states()))
+                agent.normalizer.update(agent.targets_of(states) for states in buffer.next_states())
                 loop.normalized_at = buffer.added
                 run.scalars({"losses/cm_loss": cm_loss.item()}, step)
             if step > args.random_samples:  # Alg. 3, second loop: "repeat ... until convergence"
@@ -1251,7 +1275,7 @@ def train(args: Args) -> str:
                     run.scalars(stats, step)
                 if not args.vanilla and step % args.normalize_every == 0 and buffer.added != loop.normalized_at:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                    agent.normalizer.update(agent.targets_of(buffer.next_states()))
+                    agent.normalizer.update(agent.targets_of(states) for states in buffer.next_states())
                     loop.normalized_at = buffer.added
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 try:
@@ -1417,7 +1441,7 @@ def train_shadow(args: Args) -> str:
                         c.loop.episode_return, c.loop.episode_length = 0.0, 0
             if step == args.random_samples:  # SPP-TD3's CM pre-training and first bounds
                 spp.scalars(run, {"losses/cm_loss": pretrain_cm(spp.agent, spp.buffer, args).item()}, step)
-                spp.agent.normalizer.update(spp.agent.targets_of(spp.buffer.next_states()))
+                spp.agent.normalizer.update(spp.agent.targets_of(states) for states in spp.buffer.next_states())
                 spp.loop.normalized_at = spp.buffer.added
             if step > args.random_samples:
                 if step % args.cm_update_every == 0:
@@ -1431,7 +1455,7 @@ def train_shadow(args: Args) -> str:
                         learner.scalars(run, {k: v for k, v in stats.items()
                                               if learner is spp or not k.startswith("spp/")}, step)
                 if step % args.normalize_every == 0 and spp.buffer.added != spp.loop.normalized_at:
-                    spp.agent.normalizer.update(spp.agent.targets_of(spp.buffer.next_states()))
+                    spp.agent.normalizer.update(spp.agent.targets_of(states) for states in spp.buffer.next_states())
                     spp.loop.normalized_at = spp.buffer.added
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 for learner in learners:

@@ -79,6 +79,31 @@ def test_normalizer_bounds_are_the_sorted_values_at_the_1st_and_99th_percentile_
     assert torch.equal(norm.lo, ranked[round(0.01 * 10_006)]) and torch.equal(norm.hi, ranked[round(0.99 * 10_006)])
 
 
+def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_would(spp):
+    """Seven recomputations while a fifo buffer fills, wraps and drifts, each read 500 transitions at a time."""
+    buffer = spp.ReplayBuffer(3000, 4, 1, "fifo", torch.device("cpu"))
+    norm = spp.TargetNormalizer(4, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    obs, lo, hi, moved = rng.standard_normal(4), None, None, []
+    for t in range(7000):
+        next_obs = rng.standard_normal(4) * (1 + t / 2000) + t / 1000 * np.array([1, -1, 0, 0])  # drifts, widens
+        ended = t % 97 == 96
+        buffer.add(obs, [0.0], 0.0, next_obs, ended, False)
+        obs = rng.standard_normal(4) if ended else next_obs
+        if t % 1000 == 999:
+            before = (norm.lo.clone(), norm.hi.clone())
+            norm.update(buffer.next_states(rows=500))
+            ranked = buffer.get(torch.arange(buffer.size)).next_obs.sort(0).values
+            n = len(ranked)
+            p_lo, p_hi = ranked[round(0.01 * (n - 1))], ranked[round(0.99 * (n - 1))]
+            lo = p_lo if lo is None else torch.minimum(lo, p_lo)
+            hi = p_hi if hi is None else torch.maximum(hi, p_hi)
+            assert torch.equal(norm.lo, lo) and torch.equal(norm.hi, hi), t
+            if t > 999:
+                moved += [torch.equal(a[d], b[d]) for a, b in zip(before, (norm.lo, norm.hi)) for d in range(4)]
+    assert any(moved) and not all(moved)  # after the first, some recomputations widened a bound and some kept it
+
+
 def test_consistency_distance_masks_constant_dims(spp):
     norm = spp.TargetNormalizer(3, torch.device("cpu"))
     norm.update(torch.tensor([[0.0, 0.0, 7.0], [2.0, 4.0, 7.0]]).repeat(50, 1))  # dim 2 constant: hi == lo
@@ -259,7 +284,7 @@ def test_buffer_stores_each_state_once_and_gives_every_transition_its_own_next_s
     assert torch.equal(stored.next_obs[:, 0], torch.where(ended, k + 0.5, k + 1))
     assert torch.equal(stored.terminations, (ended & (k % 2 == 0)).float())
     assert buffer.rows.shape[0] == capacity + 1  # s and s' share the rows: one state per transition, plus one
-    assert sorted(buffer.next_states()[:, 0].tolist()) == sorted(stored.next_obs[:, 0].tolist())
+    assert sorted(torch.cat(list(buffer.next_states(rows=7)))[:, 0].tolist()) == sorted(stored.next_obs[:, 0].tolist())
 
 
 def test_buffer_newest_next_state_is_there_before_the_next_step(spp):

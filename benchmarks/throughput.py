@@ -177,7 +177,7 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
                                          random_samples=min(fills), buffer_size=max(fills)))
         agent = getattr(mod, SCRIPTS[algo][1])(args, obs_dim, probe.action_space, target_dims, device)
         if not vanilla:
-            agent.normalizer.update(buffers[0].next_states().index_select(1, agent.target_index))
+            agent.normalizer.update(agent.targets_of(states) for states in buffers[0].next_states())
         blocks = args.cm_update_every // args.update_every
         normalizer_share = blocks * args.update_every / args.normalize_every  # of one normaliser update per round
 
@@ -191,7 +191,7 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
             elapsed = time.perf_counter() - start
             if not vanilla:  # the percentiles over the whole buffer, once per normalize_every steps: its share
                 start = time.perf_counter()
-                agent.normalizer.update(agent.targets_of(buffer.next_states()))
+                agent.normalizer.update(agent.targets_of(states) for states in buffer.next_states())
                 elapsed += (time.perf_counter() - start) * normalizer_share
             return blocks * args.gradient_steps / elapsed
 
