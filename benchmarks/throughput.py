@@ -18,6 +18,8 @@ alternate vanilla and SPP. Three kinds of measurement:
 - end-to-end: the script itself as a subprocess, `--total-timesteps random + train`, with the env stepping,
   acting, storing and updating; env steps per second of the training phase from its charts/SPS events,
   evaluation left out (one 1-episode evaluation at the very end, after the last SPS point); its peak RSS.
+  Vanilla and SPP runs alternate; "SPP/vanilla" is the median over the pairs of an SPP run's rate over the
+  rate of the vanilla run just before it.
 
 The FLOP ceiling comes from ../shared/flop_ceiling.py where that file exists (TD3-style update, 1 update
 per env step); "% ceiling" is end-to-end env steps/s over that ceiling, for TD3 and SPP-TD3.
@@ -336,7 +338,8 @@ def main():
                     row["ceiling"] = 100 * row["sps"] / ceilings[not vanilla]
             rows.append(row)
         if runs[False]:
-            rows[-1]["spp_ratio"] = rows[-1]["sps"] / rows[-2]["sps"]
+            # each SPP run over the vanilla run just before it: the machine's drift between pairs cancels
+            rows[-1]["spp_ratio"] = float(np.median([spp["sps"] / van["sps"] for van, spp in zip(runs[True], runs[False])]))
 
     def fmt(value, spec):
         return format(value, spec) if value is not None else "-"
