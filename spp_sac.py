@@ -609,8 +609,9 @@ class TargetNormalizer:
         groups = values[order].split(counts.tolist())  # each dim's values
         new = bound.cpu().clone()
         for d, group in enumerate(groups):
-            if 0 <= rank(len(group)) < len(group):
-                new[d] = float(np.partition(group.numpy(), rank(len(group)))[rank(len(group))])
+            r = rank(len(group))
+            if 0 <= r < len(group):
+                new[d] = float(np.partition(group.numpy(), r)[r])
         return new.to(bound.device)
 
     def to_state(self, u: torch.Tensor) -> torch.Tensor:
