@@ -476,15 +476,12 @@ class ReplayBuffer:
         """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
         return self.get(torch.randint(0, self.size, (n,), device=self.device))
 
-    def next_states(self, rows: int = 16384) -> Iterator[torch.Tensor]:
-        """s_{t+1} of every stored transition (in no particular order), `rows` transitions at a time: the target
-        normaliser reads all of D without a copy of it (1.5 GB for a 1M Humanoid buffer)."""
-        for start in range(0, self.size, rows):
-            i = (self.ptr - 1 - torch.arange(start, min(start + rows, self.size), device=self.device)) % self.slots
-            final = self.final_of[i]
-            yield self.obs[(i[final < 0] + 1) % self.slots]
-            if (final >= 0).any():
-                yield self.finals[final[final >= 0]]
+    def next_states(self, since: int = 0, rows: int = 16384) -> Iterator[tuple[int, torch.Tensor]]:
+        """s_{t+1} of the stored transitions t >= since, oldest first, `rows` at a time, each chunk with its first t:
+        the target normaliser reads what D gained, never a copy of D (1.5 GB for a 1M Humanoid buffer)."""
+        for first in range(max(since, self.added - self.size), self.added, rows):
+            t = torch.arange(first, min(first + rows, self.added), device=self.device)
+            yield first, self.get(self.added - 1 - t).next_obs
 
     def rows_since(self, added: int) -> dict[str, np.ndarray]:
         """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
@@ -531,6 +528,14 @@ class TargetNormalizer:
         self.lo = torch.full((dim,), -1.0 if identity else float("inf"), device=device)
         self.hi = torch.full((dim,), 1.0 if identity else float("-inf"), device=device)
         self.update_map()
+        self.forget()
+
+    def forget(self) -> None:
+        """Drop what was seen of D (on a resume: the next update reads all of the restored buffer once)."""
+        # per dim, D's values below lo and above hi, with the transition t each belongs to, oldest first
+        self.below = [[(np.zeros(0, np.int64), np.zeros(0, np.float32))] for _ in range(len(self.lo))]
+        self.above = [[(np.zeros(0, np.int64), np.zeros(0, np.float32))] for _ in range(len(self.lo))]
+        self.seen = 0  # transitions t < seen have been read
 
     def update_map(self) -> None:
         bounded = torch.isfinite(self.lo) & torch.isfinite(self.hi)
@@ -540,39 +545,56 @@ class TargetNormalizer:
         self.safe_half = torch.where(self.half > 0, self.half, 1.0)
         self.dim_weights = self.mask / self.mask.sum().clamp(min=1.0)  # a mean over the unmasked dims
 
-    def update(self, states: torch.Tensor | Iterable[torch.Tensor]) -> None:
-        """Widen the bounds to the 1st and 99th percentiles of `states` (n x K), or of the rows of its chunks.
+    def update(self, new: torch.Tensor | Iterable[tuple[int, torch.Tensor]], oldest: Optional[int] = None) -> None:
+        """Widen the bounds to the 1st and 99th percentiles of D's target states, per dim.
 
-        Exact, and without all n states at hand: as the bounds only widen, only the values outside them matter.
+        new: the states D gained since the last update, as (t, chunk) pairs (chunk: n x K, the s_{t+1} of
+        transitions t, t + 1, ...; ReplayBuffer.next_states(since=self.seen)); oldest: the first transition D
+        still holds. A tensor instead is all of D.
+        Exact, and without a pass over D: as the bounds only widen, only the values outside them matter.
         Sorted, a dim's n values start with the c that lie below lo; its 1st percentile (0-based rank k) is the
-        k-th of those where c > k, and lo stays where c <= k. Likewise at the top with hi. After the first
-        update c is about 1% of n, so a recomputation costs a pass over D and a selection among a few values.
+        k-th of those where c > k, and lo stays where c <= k. Likewise at the top with hi. So each dim keeps
+        its values outside the bounds (about 1% of D at each end after an update), adds those of new
+        transitions and drops those of transitions a fifo ring overwrote.
         """
         if self.identity:
             return
-        n, below, above = 0, [], []
-        for chunk in [states] if isinstance(states, torch.Tensor) else states:
-            n += len(chunk)
-            for outside, mask in ((below, chunk < self.lo), (above, chunk > self.hi)):
-                outside.append((chunk[mask], mask.nonzero()[:, 1]))  # the values and the dim of each
+        if isinstance(new, torch.Tensor):
+            new, oldest = [(self.seen, new)], self.seen
+        for first, chunk in new:
+            self.read(first, chunk)
+        n = self.seen - oldest
         k_lo, k_hi = round(0.01 * (n - 1)), round(0.99 * (n - 1))  # the ranks a sort would put them at
-        self.lo = self.rank_among(below, self.lo, lambda c: k_lo)
-        self.hi = self.rank_among(above, self.hi, lambda c: k_hi - (n - c))  # the c above hi are the top c
+        self.lo = self.select(self.below, oldest, self.lo, lambda c: k_lo, np.less)
+        self.hi = self.select(self.above, oldest, self.hi, lambda c: k_hi - (n - c), np.greater)  # the top c
         self.update_map()
 
+    def read(self, first: int, chunk: torch.Tensor) -> None:
+        """Keep the values of the s_{t+1} of transitions first, first + 1, ... that lie outside the bounds."""
+        for kept, outside in ((self.below, chunk.T < self.lo[:, None]), (self.above, chunk.T > self.hi[:, None])):
+            counts = outside.sum(1).cumsum(0)[:-1].cpu().numpy()
+            rows = np.split(first + outside.nonzero()[:, 1].cpu().numpy(), counts)  # dim by dim, oldest first
+            values = np.split(chunk.T[outside].cpu().numpy(), counts)
+            for parts, t, v in zip(kept, rows, values):
+                parts.append((t, v))
+        self.seen = first + len(chunk)
+
     @staticmethod
-    def rank_among(outside: list[tuple[torch.Tensor, torch.Tensor]], bound: torch.Tensor, rank) -> torch.Tensor:
-        """Per dim, the value at 0-based `rank(c)` among its c values outside `bound`, where there is one."""
-        values, dims = (torch.cat(parts).cpu() for parts in zip(*outside))
-        counts = torch.bincount(dims, minlength=len(bound))
-        order = torch.argsort(dims, stable=True)
-        groups = values[order].split(counts.tolist())  # each dim's values
-        new = bound.cpu().clone()
-        for d, group in enumerate(groups):
-            r = rank(len(group))
-            if 0 <= r < len(group):
-                new[d] = float(np.partition(group.numpy(), r)[r])
-        return new.to(bound.device)
+    def select(kept: list, oldest: int, bound: torch.Tensor, rank, outside) -> torch.Tensor:
+        """Per dim, the value at 0-based `rank(c)` among its c values of D outside `bound`, where there is one;
+        the values the new bound takes in are dropped."""
+        new = bound.cpu().numpy().copy()
+        for d, parts in enumerate(kept):
+            t, v = (np.concatenate(column) for column in zip(*parts))
+            live = np.searchsorted(t, oldest)  # earlier transitions were overwritten
+            t, v = t[live:], v[live:]
+            r = rank(len(v))
+            if 0 <= r < len(v):
+                new[d] = np.partition(v, r)[r]
+                still = outside(v, new[d])
+                t, v = t[still], v[still]
+            kept[d] = [(t, v)]
+        return torch.from_numpy(new).to(bound.device)
 
     def to_state(self, u: torch.Tensor) -> torch.Tensor:
         return self.mid + u * self.half
@@ -776,6 +798,7 @@ class SPPDDPG:
             if name == "normalizer":
                 self.normalizer.lo, self.normalizer.hi = value["lo"].to(self.device), value["hi"].to(self.device)
                 self.normalizer.update_map()
+                self.normalizer.forget()  # its next update reads the restored buffer whole
             elif isinstance(getattr(self, name, None), nn.Module):
                 getattr(self, name).load_state_dict(value)
             elif isinstance(getattr(self, name, None), torch.Tensor):  # lambda's p (SAC: log alpha), in place
@@ -802,6 +825,12 @@ def train_cm(agent: SPPDDPG, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
         for batch in buffer.sample(args.cm_update_batches * args.cm_batch_size).split(args.cm_batch_size):
             loss = agent.update_cm(batch)
     return loss
+
+
+def update_normalizer(agent: SPPDDPG, buffer: ReplayBuffer) -> None:
+    """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time."""
+    new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
+    agent.normalizer.update(new, oldest=buffer.added - buffer.size)
 
 
 def pretrain_cm(agent: SPPDDPG, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
@@ -1193,7 +1222,7 @@ def train(args: Args) -> str:
             if step == args.random_samples and not args.vanilla:
                 # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
                 cm_loss = pretrain_cm(agent, buffer, args)
-                agent.normalizer.update(agent.targets_of(states) for states in buffer.next_states())
+                update_normalizer(agent, buffer)
                 loop.normalized_at = buffer.added
                 run.scalars({"losses/cm_loss": cm_loss.item()}, step)
             if step > args.random_samples:  # Alg. 1, second loop: "repeat ... until convergence"
@@ -1210,7 +1239,7 @@ def train(args: Args) -> str:
                     run.scalars(stats, step)
                 if not args.vanilla and step % args.normalize_every == 0 and buffer.added != loop.normalized_at:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                    agent.normalizer.update(agent.targets_of(states) for states in buffer.next_states())
+                    update_normalizer(agent, buffer)
                     loop.normalized_at = buffer.added
             if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
                 try:

@@ -80,7 +80,8 @@ def test_normalizer_bounds_are_the_sorted_values_at_the_1st_and_99th_percentile_
 
 
 def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_would(spp):
-    """Seven recomputations while a fifo buffer fills, wraps and drifts, each read 500 transitions at a time."""
+    """Seven recomputations while a fifo buffer fills, wraps and drifts, each reading only the transitions stored
+    since the one before, 500 at a time; and each what a normaliser holding only the bounds gets from all of D."""
     buffer = spp.ReplayBuffer(3000, 4, 1, "fifo", torch.device("cpu"))
     norm = spp.TargetNormalizer(4, torch.device("cpu"))
     rng = np.random.default_rng(0)
@@ -92,7 +93,13 @@ def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_woul
         obs = rng.standard_normal(4) if ended else next_obs
         if t % 1000 == 999:
             before = (norm.lo.clone(), norm.hi.clone())
-            norm.update(buffer.next_states(rows=500))
+            norm.update(buffer.next_states(since=norm.seen, rows=500), oldest=buffer.added - buffer.size)
+            rebuilt = spp.TargetNormalizer(4, torch.device("cpu"))  # a resume: the bounds, none of what was seen
+            rebuilt.lo, rebuilt.hi = before
+            rebuilt.update(buffer.next_states(rows=777), oldest=buffer.added - buffer.size)
+            assert torch.equal(rebuilt.lo, norm.lo) and torch.equal(rebuilt.hi, norm.hi), t
+            kept = sum(len(v) for side in (norm.below, norm.above) for ((_, v),) in side)
+            assert kept <= 4 * 2 * (0.01 * buffer.size + 1), t  # about 1% of D per dim and end, not D
             ranked = buffer.get(torch.arange(buffer.size)).next_obs.sort(0).values
             n = len(ranked)
             p_lo, p_hi = ranked[round(0.01 * (n - 1))], ranked[round(0.99 * (n - 1))]
@@ -284,7 +291,10 @@ def test_buffer_stores_each_state_once_and_gives_every_transition_its_own_next_s
     assert torch.equal(stored.next_obs[:, 0], torch.where(ended, k + 0.5, k + 1))
     assert torch.equal(stored.terminations, (ended & (k % 2 == 0)).float())
     assert buffer.rows.shape[0] == capacity + 1  # s and s' share the rows: one state per transition, plus one
-    assert sorted(torch.cat(list(buffer.next_states(rows=7)))[:, 0].tolist()) == sorted(stored.next_obs[:, 0].tolist())
+    chunks = list(buffer.next_states(rows=7))
+    assert [first for first, _ in chunks] == list(range(buffer.added - buffer.size, buffer.added, 7))
+    assert torch.equal(torch.cat([states for _, states in chunks]), stored.next_obs.flip(0))  # oldest first
+    assert torch.equal(torch.cat([states for _, states in buffer.next_states(since=n - 3)]), stored.next_obs[:3].flip(0))
 
 
 def test_buffer_newest_next_state_is_there_before_the_next_step(spp):

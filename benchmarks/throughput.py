@@ -13,8 +13,10 @@ alternate vanilla and SPP. Three kinds of measurement:
   step, `.item()` on every loss). It lives in this file, for comparison only.
 - update: the script's own agent and `update_block` (50 gradient steps on batch 100, one host sync per
   block, as the training loop does), on replay buffers filled with random transitions; a round is 10
-  blocks, and SPP also does the CM update (200 batches) that those 500 env steps bring and its share (a tenth)
-  of one recomputation of the normaliser's percentiles over the whole buffer (every 5000 env steps).
+  blocks, and SPP also does the CM update (200 batches) that those 500 env steps bring and its share (a tenth
+  for TD3 and DDPG, a half for SAC) of one update of the normaliser's percentiles (every 5000 / 1000 env
+  steps), which reads the transitions stored since the one before: each round moves the buffer's ring on by
+  that many (random) rows.
 - end-to-end: the script itself as a subprocess, `--total-timesteps random + train`, with the env stepping,
   acting, storing and updating; env steps per second of the training phase from its charts/SPS events,
   evaluation left out (one 1-episode evaluation at the very end, after the last SPS point); its peak RSS.
@@ -148,6 +150,13 @@ def load_script(algo: str):
     return importlib.import_module(os.path.splitext(SCRIPTS[algo][0])[0])
 
 
+def advance(buffer, steps: int) -> None:
+    """As if `steps` more transitions had been stored: the ring moves on over rows already holding random ones,
+    and the oldest drop out (what the normaliser reads between two updates)."""
+    buffer.ptr = (buffer.ptr + steps) % buffer.slots
+    buffer.added += steps
+
+
 def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, reference_updates: int) -> dict:
     """Updates per second of the reference and of the script's update block, vanilla and SPP, per buffer size.
 
@@ -178,12 +187,15 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
         args = mod.resolve_args(mod.Args(env=env_id, vanilla=vanilla, total_timesteps=max(fills) + 1,
                                          random_samples=min(fills), buffer_size=max(fills)))
         agent = getattr(mod, SCRIPTS[algo][1])(args, obs_dim, probe.action_space, target_dims, device)
-        if not vanilla:
-            agent.normalizer.update(agent.targets_of(states) for states in buffers[0].next_states())
+        normalizers = {}
+        for buffer in [] if vanilla else buffers:  # a normaliser for each buffer, with its first bounds (untimed)
+            agent.normalizer = normalizers[id(buffer)] = mod.TargetNormalizer(len(target_dims), device)
+            mod.update_normalizer(agent, buffer)
         blocks = args.cm_update_every // args.update_every
         normalizer_share = blocks * args.update_every / args.normalize_every  # of one normaliser update per round
 
         def one_round(buffer) -> float:
+            agent.normalizer = normalizers.get(id(buffer))
             start = time.perf_counter()
             for i in range(blocks):
                 if not vanilla and i == 0:
@@ -191,9 +203,10 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
                 stats = mod.update_block(agent, buffer, args)
                 torch.stack(list(stats.values())).tolist()  # the loop's one host sync per block
             elapsed = time.perf_counter() - start
-            if not vanilla:  # the percentiles over the whole buffer, once per normalize_every steps: its share
+            if not vanilla:  # the bounds' update once per normalize_every env steps, its share of it
+                advance(buffer, args.normalize_every)
                 start = time.perf_counter()
-                agent.normalizer.update(agent.targets_of(states) for states in buffer.next_states())
+                mod.update_normalizer(agent, buffer)
                 elapsed += (time.perf_counter() - start) * normalizer_share
             return blocks * args.gradient_steps / elapsed
 
