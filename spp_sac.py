@@ -571,10 +571,10 @@ class TargetNormalizer:
         self.forget()
 
     def forget(self) -> None:
-        """Drop what was seen of D (on a resume: the next update reads all of the restored buffer once)."""
-        # per dim, D's values below lo and above hi, with the transition t each belongs to, oldest first
-        self.below = [[(np.zeros(0, np.int64), np.zeros(0, np.float32))] for _ in range(len(self.lo))]
-        self.above = [[(np.zeros(0, np.int64), np.zeros(0, np.float32))] for _ in range(len(self.lo))]
+        """Drop what was read of D (after a resume: the next update reads all of the restored buffer once)."""
+        # per end and dim, D's values beyond the bound with the transition t of each, oldest first; the top
+        # end's values negated, so that both ends count from below
+        self.beyond = [[[(np.zeros(0, np.int64), np.zeros(0, np.float32))] for _ in self.lo] for _ in range(2)]
         self.seen = 0  # transitions t < seen have been read
 
     def update_map(self) -> None:
@@ -585,56 +585,66 @@ class TargetNormalizer:
         self.safe_half = torch.where(self.half > 0, self.half, 1.0)
         self.dim_weights = self.mask / self.mask.sum().clamp(min=1.0)  # a mean over the unmasked dims
 
-    def update(self, new: torch.Tensor | Iterable[tuple[int, torch.Tensor]], oldest: Optional[int] = None) -> None:
+    def update(self, new: torch.Tensor | Iterable[tuple[int, torch.Tensor]], stored: Optional[range] = None) -> None:
         """Widen the bounds to the 1st and 99th percentiles of D's target states, per dim.
 
-        new: the states D gained since the last update, as (t, chunk) pairs (chunk: n x K, the s_{t+1} of
-        transitions t, t + 1, ...; ReplayBuffer.next_states(since=self.seen)); oldest: the first transition D
-        still holds. A tensor instead is all of D.
-        Exact, and without a pass over D: as the bounds only widen, only the values outside them matter.
-        Sorted, a dim's n values start with the c that lie below lo; its 1st percentile (0-based rank k) is the
-        k-th of those where c > k, and lo stays where c <= k. Likewise at the top with hi. So each dim keeps
-        its values outside the bounds (about 1% of D at each end after an update), adds those of new
-        transitions and drops those of transitions a fifo ring overwrote.
+        new: what D gained since the last update, as (t, chunk) pairs (chunk: the target states s_{t+1} of
+        transitions t, t + 1, ..., from ReplayBuffer.next_states(since=self.seen)); stored: the transitions D
+        holds now. A tensor instead is all of D.
+        Exact, and without a pass over D: the bounds only widen, so only the values beyond them matter. Sorted,
+        a dim's n values start with the c that lie below lo; its 1st percentile (0-based rank k) is the k-th of
+        those where c > k, and lo stays where c <= k; likewise from the top with hi. So each dim keeps its
+        values beyond the bounds (about 1% of D at each end after an update), adds those of new transitions
+        and drops those of transitions a fifo ring overwrote.
         """
         if self.identity:
             return
         if isinstance(new, torch.Tensor):
-            new, oldest = [(self.seen, new)], self.seen
+            new, stored = [(self.seen, new)], range(self.seen, self.seen + len(new))
+        n = len(stored)
+        ranks = (round(0.01 * (n - 1)), n - 1 - round(0.99 * (n - 1)))  # where a sort puts them, from each end
+        for beyond in self.beyond:
+            for parts in beyond:  # the values of transitions that were overwritten since
+                parts[:] = [(t[i:], v[i:]) for t, v in parts for i in [np.searchsorted(t, stored.start)]]
+        edges = (self.lo, -self.hi)
+        limits = [edge.cpu().numpy().copy() for edge in edges]
         for first, chunk in new:
-            self.read(first, chunk)
-        n = self.seen - oldest
-        k_lo, k_hi = round(0.01 * (n - 1)), round(0.99 * (n - 1))  # the ranks a sort would put them at
-        self.lo = self.select(self.below, oldest, self.lo, lambda c: k_lo, np.less)
-        self.hi = self.select(self.above, oldest, self.hi, lambda c: k_hi - (n - c), np.greater)  # the top c
+            for beyond, limit, values, rank in zip(self.beyond, limits, (chunk, -chunk), ranks):
+                self.read(beyond, limit, first, values, rank)
+            self.seen = first + len(chunk)
+        self.lo, top = (self.select(beyond, edge, rank) for beyond, edge, rank in zip(self.beyond, edges, ranks))
+        self.hi = -top
         self.update_map()
 
-    def read(self, first: int, chunk: torch.Tensor) -> None:
-        """Keep the values of the s_{t+1} of transitions first, first + 1, ... that lie outside the bounds."""
-        for kept, outside in ((self.below, chunk.T < self.lo[:, None]), (self.above, chunk.T > self.hi[:, None])):
-            counts = outside.sum(1).cumsum(0)[:-1].cpu().numpy()
-            rows = np.split(first + outside.nonzero()[:, 1].cpu().numpy(), counts)  # dim by dim, oldest first
-            values = np.split(chunk.T[outside].cpu().numpy(), counts)
-            for parts, t, v in zip(kept, rows, values):
-                parts.append((t, v))
-        self.seen = first + len(chunk)
+    @staticmethod
+    def read(beyond: list, limit: np.ndarray, first: int, values: torch.Tensor, rank: int) -> None:
+        """Keep each dim's values (of transitions first, first + 1, ...) below its limit. A dim holding more
+        than 2 (rank + 1) keeps its rank + 1 smallest: the rest can be neither the percentile nor below it,
+        and from then on its limit is the largest of them (this keeps a first update on a large D small)."""
+        below = values.T < torch.from_numpy(limit).to(values.device)[:, None]
+        dim, row = below.nonzero().T.cpu().numpy()  # dim by dim, oldest first
+        counts = np.bincount(dim, minlength=len(limit)).cumsum()[:-1]
+        rows, kept = np.split(first + row, counts), np.split(values.T[below].cpu().numpy(), counts)
+        for d, (parts, t, v) in enumerate(zip(beyond, rows, kept)):
+            parts.append((t, v))
+            if sum(len(v) for _, v in parts) > 2 * (rank + 1):
+                t, v = (np.concatenate(column) for column in zip(*parts))
+                smallest = np.sort(np.argpartition(v, rank)[:rank + 1])  # in t order
+                parts[:] = [(t[smallest], v[smallest])]
+                limit[d] = v[smallest].max()
 
     @staticmethod
-    def select(kept: list, oldest: int, bound: torch.Tensor, rank, outside) -> torch.Tensor:
-        """Per dim, the value at 0-based `rank(c)` among its c values of D outside `bound`, where there is one;
-        the values the new bound takes in are dropped."""
-        new = bound.cpu().numpy().copy()
-        for d, parts in enumerate(kept):
+    def select(beyond: list, edge: torch.Tensor, rank: int) -> torch.Tensor:
+        """Per dim, the value at 0-based `rank` among its values below `edge`, where there are more than rank;
+        the values the new edge takes in are dropped."""
+        new = edge.cpu().numpy().copy()
+        for d, parts in enumerate(beyond):
             t, v = (np.concatenate(column) for column in zip(*parts))
-            live = np.searchsorted(t, oldest)  # earlier transitions were overwritten
-            t, v = t[live:], v[live:]
-            r = rank(len(v))
-            if 0 <= r < len(v):
-                new[d] = np.partition(v, r)[r]
-                still = outside(v, new[d])
-                t, v = t[still], v[still]
-            kept[d] = [(t, v)]
-        return torch.from_numpy(new).to(bound.device)
+            if rank < len(v):
+                new[d] = np.partition(v, rank)[rank]
+                t, v = t[v < new[d]], v[v < new[d]]
+            beyond[d] = [(t, v)]
+        return torch.from_numpy(new).to(edge.device)
 
     def to_state(self, u: torch.Tensor) -> torch.Tensor:
         return self.mid + u * self.half
@@ -889,7 +899,7 @@ def train_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
 def update_normalizer(agent: SPPSAC, buffer: ReplayBuffer) -> None:
     """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time."""
     new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
-    agent.normalizer.update(new, oldest=buffer.added - buffer.size)
+    agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
 
 
 def pretrain_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:

@@ -93,12 +93,12 @@ def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_woul
         obs = rng.standard_normal(4) if ended else next_obs
         if t % 1000 == 999:
             before = (norm.lo.clone(), norm.hi.clone())
-            norm.update(buffer.next_states(since=norm.seen, rows=500), oldest=buffer.added - buffer.size)
+            norm.update(buffer.next_states(since=norm.seen, rows=500), stored=range(buffer.added - buffer.size, buffer.added))
             rebuilt = spp.TargetNormalizer(4, torch.device("cpu"))  # a resume: the bounds, none of what was seen
             rebuilt.lo, rebuilt.hi = before
-            rebuilt.update(buffer.next_states(rows=777), oldest=buffer.added - buffer.size)
+            rebuilt.update(buffer.next_states(rows=777), stored=range(buffer.added - buffer.size, buffer.added))
             assert torch.equal(rebuilt.lo, norm.lo) and torch.equal(rebuilt.hi, norm.hi), t
-            kept = sum(len(v) for side in (norm.below, norm.above) for ((_, v),) in side)
+            kept = sum(len(v) for end in norm.beyond for ((_, v),) in end)
             assert kept <= 4 * 2 * (0.01 * buffer.size + 1), t  # about 1% of D per dim and end, not D
             ranked = buffer.get(torch.arange(buffer.size)).next_obs.sort(0).values
             n = len(ranked)
