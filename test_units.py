@@ -111,6 +111,26 @@ def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_woul
     assert any(moved) and not all(moved)  # after the first, some recomputations widened a bound and some kept it
 
 
+def test_normalizer_with_many_ties_matches_the_sort_update_after_update(spp):
+    """Values from a handful of levels (a contact force: mostly 0), read 64 rows at a time into a fifo ring:
+    ties at the percentile and at a pruned dim's limit give the bounds the sort gives."""
+    buffer = spp.ReplayBuffer(900, 3, 1, "fifo", torch.device("cpu"))
+    norm = spp.TargetNormalizer(3, torch.device("cpu"))
+    rng = np.random.default_rng(1)
+    lo = hi = None
+    for t in range(2500):
+        next_obs = [rng.choice([0.0, 0.0, 0.0, 1.0, -2.0]), float(rng.integers(-3, 4)), float(t // 500)]
+        buffer.add([0.0, 0.0, 0.0], [0.0], 0.0, next_obs, t % 50 == 49, False)
+        if t % 300 == 299:
+            norm.update(buffer.next_states(since=norm.seen, rows=64), stored=range(buffer.added - buffer.size, buffer.added))
+            ranked = buffer.get(torch.arange(buffer.size)).next_obs.sort(0).values
+            n = len(ranked)
+            p_lo, p_hi = ranked[round(0.01 * (n - 1))], ranked[round(0.99 * (n - 1))]
+            lo = p_lo if lo is None else torch.minimum(lo, p_lo)
+            hi = p_hi if hi is None else torch.maximum(hi, p_hi)
+            assert torch.equal(norm.lo, lo) and torch.equal(norm.hi, hi), t
+
+
 def test_consistency_distance_masks_constant_dims(spp):
     norm = spp.TargetNormalizer(3, torch.device("cpu"))
     norm.update(torch.tensor([[0.0, 0.0, 7.0], [2.0, 4.0, 7.0]]).repeat(50, 1))  # dim 2 constant: hi == lo
