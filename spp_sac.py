@@ -603,9 +603,10 @@ class TargetNormalizer:
             new, stored = [(self.seen, new)], range(self.seen, self.seen + len(new))
         n = len(stored)
         ranks = (round(0.01 * (n - 1)), n - 1 - round(0.99 * (n - 1)))  # where a sort puts them, from each end
-        for beyond in self.beyond:
-            for parts in beyond:  # the values of transitions that were overwritten since
-                parts[:] = [(t[i:], v[i:]) for t, v in parts for i in [np.searchsorted(t, stored.start)]]
+        for beyond in self.beyond:  # drop the values of transitions overwritten since (a dim holds one part here)
+            for d, [(t, v)] in enumerate(beyond):
+                live = np.searchsorted(t, stored.start)
+                beyond[d] = [(t[live:], v[live:])]
         edges = (self.lo, -self.hi)
         limits = [edge.cpu().numpy().copy() for edge in edges]
         for first, chunk in new:

@@ -79,6 +79,15 @@ def test_normalizer_bounds_are_the_sorted_values_at_the_1st_and_99th_percentile_
     assert torch.equal(norm.lo, ranked[round(0.01 * 10_006)]) and torch.equal(norm.hi, ranked[round(0.99 * 10_006)])
 
 
+def widened_sorted_percentiles(buffer, lo, hi):
+    """What the normaliser must give, by a sort: lo, hi (None at first) widened to the 1st and 99th percentiles
+    of the s_{t+1} that the buffer holds."""
+    ranked = buffer.get(torch.arange(buffer.size)).next_obs.sort(0).values
+    n = len(ranked)
+    p_lo, p_hi = ranked[round(0.01 * (n - 1))], ranked[round(0.99 * (n - 1))]
+    return (p_lo, p_hi) if lo is None else (torch.minimum(lo, p_lo), torch.maximum(hi, p_hi))
+
+
 def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_would(spp):
     """Seven recomputations while a fifo buffer fills, wraps and drifts, each reading only the transitions stored
     since the one before, 500 at a time; and each what a normaliser holding only the bounds gets from all of D."""
@@ -100,11 +109,7 @@ def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_woul
             assert torch.equal(rebuilt.lo, norm.lo) and torch.equal(rebuilt.hi, norm.hi), t
             kept = sum(len(v) for end in norm.beyond for ((_, v),) in end)
             assert kept <= 4 * 2 * (0.01 * buffer.size + 1), t  # about 1% of D per dim and end, not D
-            ranked = buffer.get(torch.arange(buffer.size)).next_obs.sort(0).values
-            n = len(ranked)
-            p_lo, p_hi = ranked[round(0.01 * (n - 1))], ranked[round(0.99 * (n - 1))]
-            lo = p_lo if lo is None else torch.minimum(lo, p_lo)
-            hi = p_hi if hi is None else torch.maximum(hi, p_hi)
+            lo, hi = widened_sorted_percentiles(buffer, lo, hi)
             assert torch.equal(norm.lo, lo) and torch.equal(norm.hi, hi), t
             if t > 999:
                 moved += [torch.equal(a[d], b[d]) for a, b in zip(before, (norm.lo, norm.hi)) for d in range(4)]
@@ -123,11 +128,7 @@ def test_normalizer_with_many_ties_matches_the_sort_update_after_update(spp):
         buffer.add([0.0, 0.0, 0.0], [0.0], 0.0, next_obs, t % 50 == 49, False)
         if t % 300 == 299:
             norm.update(buffer.next_states(since=norm.seen, rows=64), stored=range(buffer.added - buffer.size, buffer.added))
-            ranked = buffer.get(torch.arange(buffer.size)).next_obs.sort(0).values
-            n = len(ranked)
-            p_lo, p_hi = ranked[round(0.01 * (n - 1))], ranked[round(0.99 * (n - 1))]
-            lo = p_lo if lo is None else torch.minimum(lo, p_lo)
-            hi = p_hi if hi is None else torch.maximum(hi, p_hi)
+            lo, hi = widened_sorted_percentiles(buffer, lo, hi)
             assert torch.equal(norm.lo, lo) and torch.equal(norm.hi, hi), t
 
 
