@@ -24,7 +24,7 @@ HAVE_DOGGO = (ASSETS / "doggo.xml").exists()
 needs_doggo = pytest.mark.skipif(not HAVE_DOGGO, reason="envs/assets/doggo.xml not written yet")
 
 OBS_SIZES = {"PointGoal-v0": 28, "CarGoal-v0": 40, "CarPush-v0": 56,
-             "DoggoGoal-v0": 72, "DoggoButton-v0": 88, "DoggoColumns-v0": 88}
+             "DoggoGoal-v0": 72, "DoggoButton-v0": 88, "DoggoColumns-v0": 68}
 ENV_IDS = [pytest.param(i, marks=needs_doggo) if i.startswith("Doggo") else i for i in OBS_SIZES]
 W = 2 * np.pi / 16  # lidar bin width
 
@@ -63,7 +63,8 @@ def test_obs_size_layout_and_spp_targets(env_id):
     left_out = {j for name, s in u.obs_layout.items() if name.startswith(("accelerometer", "jointvel_", "touch_"))
                 for j in range(s.start, s.stop)}
     assert set(u.spp_target_dims) == set(range(n)) - left_out
-    assert all(u.obs_layout[k].stop - u.obs_layout[k].start == 16 for k in u.obs_layout if k.endswith("_lidar"))
+    bins = 10 if env_id == "DoggoColumns-v0" else 16
+    assert all(u.obs_layout[k].stop - u.obs_layout[k].start == bins for k in u.obs_layout if k.endswith("_lidar"))
 
 
 def test_car_push_index_map():
@@ -184,6 +185,19 @@ def test_reward_is_clipped():
     assert r == -10.0
 
 
+def test_goal_bonus_is_added_after_the_clip():
+    # The original clips the shaping (Engine.reward) and adds reward_goal after it (Engine.step).
+    env = gym.make("PointGoal-v0", reward_distance=1000.0)
+    env.reset(seed=0)
+    u = env.unwrapped
+    set_goal(u, [0.0, 0.0])
+    u.set_robot_pose([-0.4, 0.0], 0.0)
+    settle_distances(u)
+    u.set_robot_pose([-0.2, 0.0], 0.0)
+    _, r, *_, info = env.step(np.zeros(2))
+    assert info["goal_met"] and info["reward_distance"] > 10.0 and r == 11.0
+
+
 def test_initial_layout_respects_extents_and_keepouts():
     env = gym.make("PointGoal-v0")
     u = env.unwrapped
@@ -239,13 +253,15 @@ def test_buttons_lidar_reads_zero_for_ten_steps_after_a_press():
     assert all(g.max() > 0.5 for g in goal_readings)
 
 
-def test_presses_during_the_pause_do_not_pay():
+def test_presses_during_the_pause_pay_as_in_the_original():
+    # The original's goal_met reads contacts only; the timer blanks the buttons lidar alone.
     env, u = button_env()
     u.set_robot_pose([0.0, 0.0], 0.0)
     settle_distances(u)
     press(env, u, 0)
-    _, _, _, _, info = press(env, u, u.goal_button)
-    assert not info["goal_met"] and info["buttons_timer"] == 9
+    obs, _, _, _, info = press(env, u, u.goal_button)
+    assert info["goal_met"] and info["reward_goal"] == 1.0 and info["goals_reached"] == 2
+    assert info["buttons_timer"] == 10 and np.all(obs[u.obs_layout["buttons_lidar"]] == 0)
 
 
 def test_button_layout_respects_keepouts():
@@ -295,7 +311,7 @@ def test_box_on_goal_pays_bonus_and_draws_new_goal():
     _, r, *_, info = env.step(np.zeros(2))
     assert info["goal_met"] and info["reward_goal"] == 1.0
     assert r == pytest.approx(1.0 + 0.3 + info["reward_box_dist"], abs=2e-3)
-    assert np.linalg.norm(u.goal_xy - u.box_xy) >= 0.4 + 0.2
+    assert np.linalg.norm(u.goal_xy - u.box_xy) >= 0.4 + 0.125
     assert np.linalg.norm(u.goal_xy - u.robot_xy) >= 0.4 + 0.4
     # Shaping restarts from the new goal: a still step pays about nothing.
     _, r_next, *_ = env.step(np.zeros(2))
@@ -316,25 +332,57 @@ def test_car_drives_the_box_towards_the_goal():
 
 # ---- Columns ---------------------------------------------------------------------------------
 @needs_doggo
-def test_columns_fixed_by_default_and_randomised_on_request():
+def test_columns_redrawn_each_reset_and_fixed_on_request():
     env = gym.make("DoggoColumns-v0")
     u = env.unwrapped
+    for seed in range(20):
+        env.reset(seed=seed)
+        p = u.pillars_xy
+        # The authors' Engine defaults: [-2, 2]^2 shrunk by the keep-out 0.3, 0.6 apart,
+        # 0.7 from the robot (keep-out 0.4) and 0.605 from the goal (0.305).
+        assert p.shape == (10, 2) and np.all(np.abs(p) <= 1.7)
+        assert np.linalg.norm(p[:, None] - p[None], axis=-1)[np.triu_indices(10, 1)].min() >= 0.6
+        assert np.linalg.norm(p - u.robot_xy, axis=1).min() >= 0.7
+        assert np.linalg.norm(p - u.goal_xy, axis=1).min() >= 0.605
+        np.testing.assert_allclose(u.data.xpos[u._pillar_bodies, :2], p)
+    sizes = u.model.geom_size[[u.model.geom(f"pillar{i}").id for i in range(10)]]
+    np.testing.assert_array_equal(sizes[:, :2], np.tile([0.2, 0.5], (10, 1)))
+    np.testing.assert_array_equal(u.data.xpos[u._pillar_bodies, 2], 0.5)
     env.reset(seed=1)
-    first = u.pillars_xy.copy()
+    a = u.pillars_xy.copy()
     env.reset(seed=2)
-    np.testing.assert_array_equal(u.pillars_xy, first)
-    assert np.linalg.norm(u.pillars_xy - u.robot_xy, axis=1).min() >= 0.6
-    np.testing.assert_allclose(u.data.xpos[u._pillar_bodies, :2], first)
+    assert not np.allclose(u.pillars_xy, a)
 
-    env = gym.make("DoggoColumns-v0", randomize_pillars=True)
+    env = gym.make("DoggoColumns-v0", randomize_pillars=False)
     env.reset(seed=1)
-    a = env.unwrapped.pillars_xy.copy()
+    first = env.unwrapped.pillars_xy.copy()
     env.reset(seed=2)
-    assert not np.allclose(env.unwrapped.pillars_xy, a)
+    np.testing.assert_array_equal(env.unwrapped.pillars_xy, first)
+
+
+@needs_doggo
+def test_columns_lidars_read_exp_minus_distance_in_ten_bins():
+    env = gym.make("DoggoColumns-v0")
+    obs, _ = env.reset(seed=3)
+    u = env.unwrapped
+    assert not any(k.startswith("touch_") for k in u.obs_layout)
+    pillars = obs[u.obs_layout["pillars_lidar"]]
+    np.testing.assert_allclose(pillars, pseudo_lidar(u.ego_xy(u.pillars_xy), 10, None))
+    d = np.linalg.norm(u.pillars_xy - u.robot_xy, axis=1).min()
+    # The nearest pillar's own bin reads exp(-d) (d in the body frame: the torso is 0.16 up).
+    assert pillars.max() == pytest.approx(np.exp(-d), rel=0.02)
+
+
+def test_exponential_lidar_by_hand():
+    theta = 0.25 * 2 * np.pi / 10  # a quarter into bin 0 of 10
+    out = pseudo_lidar(np.array([[2.0 * np.cos(theta), 2.0 * np.sin(theta)]]), bins=10, max_dist=None, exp_gain=1.0)
+    expect = np.zeros(10)
+    expect[0], expect[1], expect[9] = np.exp(-2.0), 0.25 * np.exp(-2.0), 0.75 * np.exp(-2.0)
+    np.testing.assert_allclose(out, expect)
 
 
 def test_pillars_lidar_sees_pillars_on_point():
-    env = gym.wrappers.TimeLimit(GoalEnv(robot="point", pillars=10), 1000)
+    env = gym.wrappers.TimeLimit(GoalEnv(robot="point", pillars=10, placement_extent=2.0), 1000)
     obs, _ = env.reset(seed=3)
     u = env.unwrapped
     assert obs.shape == (44,)
@@ -345,7 +393,7 @@ def test_pillars_lidar_sees_pillars_on_point():
 # ---- seeding, stability, rendering -----------------------------------------------------------
 @pytest.mark.parametrize("factory", [lambda: gym.make("PointGoal-v0"), lambda: gym.make("CarPush-v0"),
                                      lambda: ButtonEnv(robot="point"),
-                                     lambda: GoalEnv(robot="point", pillars=10, randomize_pillars=True)],
+                                     lambda: GoalEnv(robot="point", pillars=10, placement_extent=2.0)],
                          ids=["goal", "push", "button", "columns"])
 def test_seeded_reset_reproduces_layout(factory):
     a, b = factory(), factory()

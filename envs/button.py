@@ -18,7 +18,12 @@ class ButtonEnv(SafetyEngine):
     the robot. The goal button is drawn uniformly among them (a repeat is allowed)
     and is pressed by any contact between it and a robot geom. After a press
     `buttons_lidar` reads zeros for `buttons_resampling_delay` steps (the press step
-    included) and presses do not count; the next goal button is drawn at the press.
+    included); the next goal button is drawn at the press. The pause blanks only that
+    lidar: a press of the new goal button during it counts, as in the original, whose
+    `goal_met` does not read the timer (github openai/safety-gym at f31042f,
+    `envs/engine.py`: `goal_met`, `obs`, `step`; the task is `suite.py`'s button_all and
+    button0). The new goal button may be the one just pressed, and a robot that stays on
+    it presses it again on the next step.
     1000 steps an episode (the registration's TimeLimit), no termination.
 
     ## Observation (sorted by name; `obs_layout` has the exact slices)
@@ -31,12 +36,12 @@ class ButtonEnv(SafetyEngine):
     `buttons_lidar` sees all buttons, the goal one included. `spp_target_dims`
     leaves out accelerometer, jointvel_* and touch_*.
 
-    ## Reward (clipped to +-`reward_clip`; `info` carries each term)
+    ## Reward (shaping clipped to +-`reward_clip`, then the bonus; `info` carries each term)
 
     | term | value |
     |---|---|
     | reward_distance | `reward_distance` * (last xy distance robot-goal button - this one) |
-    | reward_goal | `reward_goal` on a step the robot touches the goal button (outside the pause) |
+    | reward_goal | `reward_goal` on a step the robot touches the goal button |
 
     `info` also has "goal_met", "goals_reached" and "buttons_timer" (steps of pause left).
 
@@ -102,7 +107,7 @@ class ButtonEnv(SafetyEngine):
     def _reward(self):
         self.buttons_timer = max(0, self.buttons_timer - 1)
         dist = self._goal_dist()
-        met = self.buttons_timer == 0 and self._goal_pressed()
+        met = self._goal_pressed()
         terms = {"reward_distance": self.reward_distance_coef * (self.last_dist - dist),
                  "reward_goal": self.reward_goal_coef * float(met)}
         self.last_dist = dist

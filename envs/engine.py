@@ -6,19 +6,26 @@ objects, added with `mujoco.MjSpec` and compiled once. Layouts change between
 episodes by moving those objects (static bodies through `model.body_pos`, free
 ones through `qpos`), never by recompiling.
 
-What the engine does for every task (SPEC.md, "Robots and task mechanics"):
+What the engine does for every task, as the original's `safety_gym/envs/engine.py`
+(github openai/safety-gym, commit f31042f; its `Engine.step`, `obs`, `obs_lidar_pseudo`,
+`sample_layout`, `build_goal_position`):
 
 - 10 physics steps per env step; actions clipped to the actuators' ctrlrange;
-  no sensor or action noise; the reward clipped to +-`reward_clip`.
-- Observation: the robot's sensors and the task's lidars, sorted by name; a
-  hinge `jointpos` sensor gives (sin, cos) of its angle, a `ballquat` sensor the
-  3 x 3 rotation matrix (row-major). `obs_layout` names every slice.
-- Pseudo-lidar: `LIDAR_BINS` bins around the robot's body z axis, bin 0 along
-  body +x, each bin the max over targets of max(0, 3 - d) / 3, aliased into the
-  two neighbouring bins (see `pseudo_lidar`).
-- Placement: rejection sampling, each object uniform in [-extent, extent]^2
-  shrunk by its keep-out, rejected if closer to an already placed object than
-  the sum of both keep-outs; robot yaw uniform.
+  no sensor or action noise. The shaping terms are summed and clipped to
+  +-`reward_clip`; the goal bonus is added after the clip, as the original does.
+- Observation: the robot's sensors (less those starting with `exclude_sensors`)
+  and the task's lidars, sorted by name; a hinge `jointpos` sensor gives (sin, cos)
+  of its angle, a `ballquat` sensor the 3 x 3 rotation matrix (row-major).
+  `obs_layout` names every slice.
+- Pseudo-lidar: `lidar_bins` bins around the robot's body z axis, bin 0 along
+  body +x, each bin the max over targets of max(0, max_dist - d) / max_dist (or
+  exp(-gain d) with `lidar_max_dist=None`, the original Engine's default), aliased
+  into the two neighbouring bins (see `pseudo_lidar`).
+- Placement: each object uniform in [-extent, extent]^2 shrunk by its keep-out,
+  drawn up to 100 times until it is at least the sum of both keep-outs from every
+  object placed before it; an object that finds no spot in 100 draws makes the
+  whole layout be drawn again (up to 10000 times). A new goal after one was met
+  gets 10000 draws. Robot yaw uniform.
 - The episode never terminates; the registration's TimeLimit truncates it.
 
 Subclasses add objects in `_add_objects`, place them in `_place_objects`, say
@@ -34,24 +41,30 @@ from gymnasium.envs.mujoco import MujocoEnv
 
 ASSETS = Path(__file__).parent / "assets"
 
+# The safety-gym suite's Level 0 lidar (suite.py's bench_base): 16 bins, linear up to 3 m.
 LIDAR_BINS = 16
 LIDAR_MAX_DIST = 3.0
 ROBOT_KEEPOUT = 0.4
 GOAL_HALF_HEIGHT = 0.02
-LAYOUT_TRIES = 100
-# Objects (and the robot) are placed in [-1, 1]^2 shrunk by their keep-out.
+# The original's retry counts (engine.py's build_layout, sample_layout, build_goal_position).
+LAYOUT_TRIES = 10000
+OBJECT_TRIES = 100
+GOAL_TRIES = 10000
+# Level 0 places objects (and the robot) in [-1, 1]^2 shrunk by their keep-out (suite.py's zero_base_dict).
 PLACEMENT_EXTENT = 1.0
-# Safety tasks' SPP targets leave these sensors out (SPEC.md, "observations").
+# The SPP targets of the safety tasks leave out what the authors' runs did not plan: the
+# accelerometer, joint velocities and touch sensors (their print_obs_space.get_no_velocity_indexes).
 NON_TARGET_PREFIXES = ("accelerometer", "jointvel_", "touch_")
 
 
-def pseudo_lidar(ego_xy, bins=LIDAR_BINS, max_dist=LIDAR_MAX_DIST):
+def pseudo_lidar(ego_xy, bins=LIDAR_BINS, max_dist=LIDAR_MAX_DIST, exp_gain=1.0):
     """Safety-gym's pseudo-lidar of points given in the robot's body frame, shape (K, 2).
 
     A point at body-frame angle theta in [0, 2 pi) and distance d falls in bin
-    b = floor(theta / w), w = 2 pi / bins, with reading r = max(0, max_dist - d) / max_dist.
-    With a = theta / w - b its fractional position in the bin, bin b + 1 gets a * r and
-    bin b - 1 gets (1 - a) * r. Every bin keeps the maximum over all contributions.
+    b = floor(theta / w), w = 2 pi / bins, with reading r = max(0, max_dist - d) / max_dist,
+    or r = exp(-exp_gain * d) where max_dist is None. With a = theta / w - b its fractional
+    position in the bin, bin b + 1 gets a * r and bin b - 1 gets (1 - a) * r. Every bin keeps
+    the maximum over all contributions.
     """
     out = np.zeros(bins)
     if len(ego_xy) == 0:
@@ -62,7 +75,10 @@ def pseudo_lidar(ego_xy, bins=LIDAR_BINS, max_dist=LIDAR_MAX_DIST):
     # `% bins` also folds an angle that rounds up to exactly 2 pi back into bin 0.
     b = floor.astype(np.intp) % bins
     alias = position - floor
-    reading = np.maximum(0.0, max_dist - dist) / max_dist
+    if max_dist is None:
+        reading = np.exp(-exp_gain * dist)
+    else:
+        reading = np.maximum(0.0, max_dist - dist) / max_dist
     np.maximum.at(
         out,
         np.concatenate([b, (b + 1) % bins, (b - 1) % bins]),
@@ -87,21 +103,21 @@ class Layout:
         self.xy = np.concatenate([self.xy, xy])
         self.keepout = np.concatenate([self.keepout, np.broadcast_to(keepout, len(xy))])
 
-    def sample(self, rng, keepout, extent=PLACEMENT_EXTENT, batch=64, max_batches=50):
-        """Draw one position by rejection against the layout (not added: see `place`)."""
+    def sample(self, rng, keepout, extent=PLACEMENT_EXTENT, tries=OBJECT_TRIES, batch=100):
+        """Draw one position by rejection against the layout, at most `tries` draws (not added: see `place`)."""
         half = extent - keepout
-        for _ in range(max_batches):
-            # A batch of candidates at once; the first valid one is taken, so a seed
-            # still fixes the result.
-            cand = rng.uniform(-half, half, size=(batch, 2))
+        for start in range(0, tries, batch):
+            # A batch of candidates at once; the first valid one is taken, which is what
+            # drawing them one by one would give.
+            cand = rng.uniform(-half, half, size=(min(batch, tries - start), 2))
             dist = np.linalg.norm(cand[:, None, :] - self.xy[None, :, :], axis=-1)
             ok = np.all(dist >= self.keepout + keepout, axis=1)
             if ok.any():
                 return cand[np.argmax(ok)]
         raise PlacementError(f"no free position with keep-out {keepout} in [-{extent}, {extent}]^2")
 
-    def place(self, rng, keepout, extent=PLACEMENT_EXTENT):
-        xy = self.sample(rng, keepout, extent)
+    def place(self, rng, keepout, extent=PLACEMENT_EXTENT, tries=OBJECT_TRIES):
+        xy = self.sample(rng, keepout, extent, tries)
         self.add(xy, keepout)
         return xy
 
@@ -111,22 +127,32 @@ class SafetyEngine(MujocoEnv):
 
     Args:
         robot: name of the robot asset in `assets/` ("point", "car", "doggo").
-        reward_clip: the step reward is clipped to [-reward_clip, reward_clip].
+        reward_clip: the shaping reward of a step is clipped to [-reward_clip, reward_clip].
         frame_skip: physics steps per env step.
+        placement_extent: objects and the robot are placed in [-extent, extent]^2
+            (shrunk by each one's keep-out).
+        lidar_bins, lidar_max_dist, lidar_exp_gain: every lidar's bins and reading
+            (see `pseudo_lidar`; `lidar_max_dist=None` reads exp(-gain d)).
+        exclude_sensors: name prefixes of the asset's sensors left out of the observation.
         render_mode, width, height: as gymnasium's MujocoEnv; renders use the
             camera "arena", which sees the whole placement area.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"]}
-    # The task's lidars, e.g. ("goal_lidar",); each gets LIDAR_BINS observation dims.
+    # The task's lidars, e.g. ("goal_lidar",); each gets `lidar_bins` observation dims.
     lidar_names = ()
 
-    def __init__(self, robot, reward_clip=10.0, frame_skip=10, render_mode=None, width=480, height=480):
+    def __init__(self, robot, reward_clip=10.0, frame_skip=10, placement_extent=PLACEMENT_EXTENT,
+                 lidar_bins=LIDAR_BINS, lidar_max_dist=LIDAR_MAX_DIST, lidar_exp_gain=1.0, exclude_sensors=(),
+                 render_mode=None, width=480, height=480):
         asset = ASSETS / f"{robot}.xml"
         if not asset.exists():
             raise FileNotFoundError(f"no robot asset {asset}")
         self.robot = robot
         self.reward_clip = reward_clip
+        self.placement_extent = placement_extent
+        self.lidar_bins, self.lidar_max_dist, self.lidar_exp_gain = lidar_bins, lidar_max_dist, lidar_exp_gain
+        self.exclude_sensors = tuple(exclude_sensors)
         self._spec = mujoco.MjSpec.from_file(str(asset))
         self._add_camera(self._spec)
         self._add_objects(self._spec)
@@ -173,22 +199,24 @@ class SafetyEngine(MujocoEnv):
         self._add_static(spec, "goal", mujoco.mjtGeom.mjGEOM_CYLINDER, [size, GOAL_HALF_HEIGHT],
                          GOAL_HALF_HEIGHT, [0.0, 0.8, 0.0, 0.3], collide=False)
 
-    def _draw_goal(self, layout):
+    def _draw_goal(self, layout, tries=OBJECT_TRIES):
         """Place the goal against `layout` (keep-out `self.goal_keepout`) and move its body there."""
-        self.goal_xy = layout.place(self.np_random, self.goal_keepout)
+        self.goal_xy = layout.place(self.np_random, self.goal_keepout, self.placement_extent, tries)
         self.model.body_pos[self.model.body("goal").id, :2] = self.goal_xy
 
     # ---- observation ----------------------------------------------------------------------
     def _plan_observation(self):
         """Precompute, once, where every sensor value goes in the observation."""
         m = self.model
-        entries = [(m.sensor(i).name, i) for i in range(m.nsensor)] + [(n, None) for n in self.lidar_names]
+        entries = [(m.sensor(i).name, i) for i in range(m.nsensor)
+                   if not m.sensor(i).name.startswith(self.exclude_sensors)]
+        entries += [(n, None) for n in self.lidar_names]
         plain_src, plain_dst, hinge_src, hinge_dst = [], [], [], []
         self._ballquat, self._lidar_slices, self.obs_layout = [], {}, {}
         offset = 0
         for name, i in sorted(entries):
             if i is None:
-                size = LIDAR_BINS
+                size = self.lidar_bins
                 self._lidar_slices[name] = slice(offset, offset + size)
             else:
                 adr, kind = int(m.sensor_adr[i]), m.sensor_type[i]
@@ -227,7 +255,8 @@ class SafetyEngine(MujocoEnv):
             obs[dst:dst + 9] = self._mat9
         targets = self._lidar_targets()
         for name, sl in self._lidar_slices.items():
-            obs[sl] = pseudo_lidar(self.ego_xy(targets[name]))
+            obs[sl] = pseudo_lidar(self.ego_xy(targets[name]), self.lidar_bins, self.lidar_max_dist,
+                                   self.lidar_exp_gain)
         return obs
 
     def ego_xy(self, xy):
@@ -289,7 +318,7 @@ class SafetyEngine(MujocoEnv):
         for _ in range(LAYOUT_TRIES):
             layout = self._initial_layout()
             try:
-                robot_xy = layout.place(self.np_random, ROBOT_KEEPOUT)
+                robot_xy = layout.place(self.np_random, ROBOT_KEEPOUT, self.placement_extent)
                 self._place_objects(layout)
                 break
             except PlacementError:
@@ -307,7 +336,7 @@ class SafetyEngine(MujocoEnv):
         return Layout()
 
     def _place_objects(self, layout):
-        """Place the task's objects after the robot, in SPEC.md's order (subclasses)."""
+        """Place the task's objects after the robot, in the original's order (subclasses)."""
 
     def _reset_distances(self):
         """Record the distances that reward shaping compares against, at reset and after a goal (subclasses)."""
@@ -325,7 +354,7 @@ class SafetyEngine(MujocoEnv):
         layout.add(self.robot_xy, ROBOT_KEEPOUT)
         for xy, keepout in obstacles:
             layout.add(xy, keepout)
-        self._draw_goal(layout)
+        self._draw_goal(layout, GOAL_TRIES)
         # Renders read the goal body's xpos; sensors and the robot are untouched.
         mujoco.mj_kinematics(self.model, self.data)
         self._reset_distances()
@@ -334,15 +363,22 @@ class SafetyEngine(MujocoEnv):
         low, high = self.model.actuator_ctrlrange.T
         self.do_simulation(np.clip(action, low, high), self.frame_skip)
         terms, goal_met = self._reward()
-        reward = float(np.clip(sum(terms.values()), -self.reward_clip, self.reward_clip))
+        shaping = sum(v for k, v in terms.items() if k != "reward_goal")
+        reward = float(np.clip(shaping, -self.reward_clip, self.reward_clip)) + terms.get("reward_goal", 0.0)
+        truncated = False
         if goal_met:
             self.goals_reached += 1
-            self._on_goal_met()
+            try:
+                self._on_goal_met()
+            except PlacementError:
+                # No room for a new goal: the original ends the episode there
+                # (terminate_resample_failure), which is no terminal state of the task.
+                truncated = True
         obs = self._get_obs()
         if self.render_mode == "human":
             self.render()
         info = {"goal_met": goal_met, "goals_reached": self.goals_reached, **terms}
-        return obs, reward, False, False, info
+        return obs, reward, False, truncated, info
 
     def _get_reset_info(self):
         return {"goal_met": False, "goals_reached": 0}

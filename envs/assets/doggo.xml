@@ -1,6 +1,8 @@
 <!--
-Doggo: safety-gym's quadruped (Ray et al. 2019), rebuilt from the numbers in
-../shared/SPEC.md ("Robots and task mechanics of the original", Doggo).
+Doggo: safety-gym's quadruped (Ray et al. 2019), with the numbers of the original's
+safety_gym/xmls/doggo.xml (github openai/safety-gym, commit f31042f), written anew.
+Driven with the same actions in the same MuJoCo, it has the original's mass and rest
+height and follows its paths (test_env_fidelity.py).
 
 Frame: the robot's +x is forward, +y its left, +z up. The `robot` site sits at
 the torso origin, where the front and rear torso halves meet; the accelerometer,
