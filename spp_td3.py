@@ -67,6 +67,8 @@ class Args:
     """run plain TD3 instead of SPP-TD3 (Table 3: "TD3 used the same (common) hyperparameters")"""
     preset: Literal["auto", "mujoco", "safety", "antpush"] = "auto"
     """hyperparameter table: auto picks safety for Doggo*/Car*/Point*, antpush for AntPush*, mujoco otherwise"""
+    protocol: Literal["paper", "authors"] = "paper"
+    """paper: the algorithm as the paper's text gives it; authors: as the authors' code and yaml configs ran it (github MIMUW-RL/spp-rl at 939f56b), every switch of "the authors' code" below at their value unless given on the command line"""
     exp_name: Optional[str] = None
     """name in the run directory; default spp_td3, or td3 with --vanilla"""
     run_dir: Optional[str] = None
@@ -121,12 +123,12 @@ class Args:
     """when full: stop collecting and only train (Alg. 3, "if buffer D is not full") or overwrite the oldest. preset: Tables 3, 4 stop, Table 5 fifo"""
 
     # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
-    consistency_threshold: float = 0.2
-    """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Tables 3-5: 0.2; the authors' AntPush code used 0.13)"""
+    consistency_threshold: Optional[float] = None
+    """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Tables 3-5: 0.2; --protocol authors on AntPush: 0.13, their spp_td3_optimal_antpush.yaml)"""
     lambda_init: float = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
-    exploration_clip: float = 1.0
-    """clip of the noisy plan u (Alg. 3: clip(pi(s) + eps, z_low, z_high), i.e. 1.0; the authors' code: 1.1)"""
+    exploration_clip: Optional[float] = None
+    """clip of the noisy plan u (Alg. 3: clip(pi(s) + eps, z_low, z_high), i.e. 1.0; --protocol authors: 1.1, their ddpg_acm.py noise_action)"""
     normalize_every: Optional[int] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
 
@@ -156,17 +158,48 @@ class Args:
     state_critic: bool = False
     """App. E.1 "Q(s, s') critic": the critics take (s, s') and the plan z instead of (s, a); no target action is computed"""
 
+    # --- the authors' code where it differs from the paper's text (README, "Two protocols"); None: the protocol's
+    consistency_dims: Optional[Literal["varying", "all"]] = None
+    """which planned dims eq. (1b)'s distance averages over: varying (paper: those whose buffer bounds differ; a constant dim has nothing to plan) or all (authors, ddpg_acm.py add_custom_loss: every planned dim, a constant one compared raw)"""
+    cm_arch: Optional[Literal["paper", "authors"]] = None
+    """the CM network: paper (App. D: 100 tanh, 50 tanh, tanh onto the action bounds) or authors (basic_acm.py: the 50-unit layer also fed the input through a learnable gain, a learnable per-dim output scale, not bounded to the action range)"""
+    vanilla_noise: Optional[Literal["scaled", "absolute"]] = None
+    """vanilla TD3's exploration and smoothing noise: scaled (paper: stds and clip in units of the half action range) or absolute (authors, td3.py and ddpg.py: in action units)"""
+    smoothing_noise: Optional[Literal["per-sample", "per-batch"]] = None
+    """target policy smoothing noise: one draw per transition (paper, Alg. 3) or one vector for the whole minibatch (authors, td3_acm.py and td3.py compute_qfunc_targ)"""
+    target_updates: Optional[Literal["actor-steps", "critic-steps"]] = None
+    """when the target networks move: with each delayed actor step (paper, Alg. 3) or after every critic step (authors, td3.py update)"""
+    policy_delay_unit: Optional[Literal["step", "block"]] = None
+    """what --policy-delay counts: critic steps (paper, Alg. 3) or update blocks (authors, td3.py update: every step of each block at frames % (update_every * policy_delay) == 0)"""
+
     # --- the shadow agent (Sec. 5.4, Fig. 6)
     shadow: bool = False
     """train SPP-TD3 and TD3 side by side, each collecting on its own env, and a TD3 shadow that collects nothing and learns from minibatches drawn 50/50 from both buffers; eval.csv, eval_td3.csv, eval_shadow.csv"""
 
 
+# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
+PROTOCOLS = {
+    "paper": dict(consistency_dims="varying", cm_arch="paper", vanilla_noise="scaled", smoothing_noise="per-sample",
+                  target_updates="actor-steps", policy_delay_unit="step", exploration_clip=1.0),
+    "authors": dict(consistency_dims="all", cm_arch="authors", vanilla_noise="absolute", smoothing_noise="per-batch",
+                    target_updates="critic-steps", policy_delay_unit="block", exploration_clip=1.1),
+}
+# --protocol authors: their yaml configs (train/*/configs/) where they differ from the paper's tables, by env
+# family and vanilla or not. SPP runs: spp_td3_optimal_{mujoco,safetygym,antpush}.yaml; vanilla runs: td3_base.yaml
+# of train/mujoco and train/safetygym (AntPush has no baseline config: the SPP preset, as under the paper).
+AUTHORS_PRESETS = {
+    ("mujoco", False): {}, ("safety", False): {}, ("antpush", False): dict(consistency_threshold=0.13),
+    ("mujoco", True): dict(random_samples=0),  # random_frames: 0, updates once D holds more than a batch
+    ("safety", True): dict(learning_rate=3e-4, exploration_noise=0.2, random_samples=25_000),
+    ("antpush", True): {},
+}
 # Tables 3, 4, 5: the values that differ between env families; None means "same as total-timesteps".
 PRESETS = {
     "mujoco": dict(learning_rate=1e-4, exploration_noise=0.2, random_samples=25_000, buffer_size=None, buffer_mode="stop"),
     "safety": dict(learning_rate=2e-4, exploration_noise=0.1, random_samples=400_000, buffer_size=None, buffer_mode="stop"),
     "antpush": dict(learning_rate=1e-4, exploration_noise=1.0, random_samples=100_000, buffer_size=250_000, buffer_mode="fifo"),
 }
+COMMON = dict(consistency_threshold=0.2)  # Tables 3-5
 
 
 def fail(message: str, code: int = 2) -> NoReturn:
@@ -185,10 +218,13 @@ def preset_for(env_id: str) -> str:
 
 
 def resolve_args(args: Args) -> Args:
-    """Fill the fields left unset from the preset's table; flags given on the command line win."""
+    """Fill the fields left unset: the protocol's switches, under --protocol authors their configs' values, then
+    the paper's table; flags given on the command line win."""
     preset = preset_for(args.env) if args.preset == "auto" else args.preset
-    values = {k: v for k, v in PRESETS[preset].items() if getattr(args, k) is None}
-    args = dataclasses.replace(args, preset=preset, **values)
+    authors = AUTHORS_PRESETS[preset, args.vanilla] if args.protocol == "authors" else {}
+    for table in (PROTOCOLS[args.protocol], authors, PRESETS[preset], COMMON):
+        args = dataclasses.replace(args, **{k: v for k, v in table.items() if getattr(args, k) is None})
+    args = dataclasses.replace(args, preset=preset)
     if args.buffer_size is None:
         args = dataclasses.replace(args, buffer_size=args.total_timesteps)
     if args.normalize_every is None:
@@ -202,7 +238,7 @@ def validate(args: Args) -> None:
     """Numbers out of range are refused before anything is built."""
     positive = ["total_timesteps", "eval_every", "eval_episodes", "batch_size", "update_every", "gradient_steps",
                 "buffer_size", "policy_delay", "cm_batch_size", "cm_update_every", "cm_update_batches",
-                "normalize_every", "torch_threads", "random_samples", "checkpoint_every"]
+                "normalize_every", "torch_threads", "checkpoint_every"] + ([] if args.vanilla else ["random_samples"])
     for name in positive:
         if getattr(args, name) <= 0:
             fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
@@ -216,11 +252,13 @@ def validate(args: Args) -> None:
         fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
     if not args.exploration_clip >= 1:
         fail(f"--exploration-clip must be >= 1 (1 is the edge of the target range), got {args.exploration_clip}")
+    if args.random_samples < 0:  # vanilla may start without a random phase, as the authors' baselines did
+        fail(f"--random-samples must be >= 0, got {args.random_samples}")
     if args.random_samples >= args.total_timesteps:
         fail(f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): the run would never train")
     if args.buffer_size < args.random_samples:
         fail(f"--buffer-size ({args.buffer_size}) is smaller than the random phase --random-samples ({args.random_samples})")
-    if args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples:
+    if not args.vanilla and (args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples):
         fail(f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
              f"{args.random_samples} transitions stored when training starts (--random-samples)")
     ablations = [f"--{n.replace('_', '-')}" for n in ["no_consistency", "fixed_lambda", "no_target_normalization",
@@ -425,17 +463,33 @@ class ControlModel(nn.Module):
     """CM_psi(s, z) = a (Def. 2): (S + K) -> 100 tanh -> 50 tanh -> A tanh, the tanh mapped onto the action bounds.
 
     The input is s and the K planned dims of z: 2S (App. D) where the whole observation is planned, less where
-    an env leaves dims out of the plan (SPEC.md: the safety tasks and AntPush).
+    an env leaves dims out of the plan (the safety tasks and AntPush). arch "authors" is their basic_acm.py: the
+    50-unit layer also takes the input through a learnable gain g, and a learnable per-dim scale w multiplies the
+    output tanh, h2 = tanh(W2 h1 + g W2' x), a = w * tanh(W3 h2), g and w starting at 1; its actions are not
+    bounded to the action range (the env's actuators clip them).
     """
 
-    def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray):
+    def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray,
+                 arch: str = "paper"):
         super().__init__()
-        self.net = mlp(obs_dim + target_dim, len(action_low), (100, 50), nn.Tanh)
-        self.register_buffer("action_scale", torch.tensor((action_high - action_low) / 2, dtype=torch.float32))
-        self.register_buffer("action_bias", torch.tensor((action_high + action_low) / 2, dtype=torch.float32))
+        in_dim, action_dim = obs_dim + target_dim, len(action_low)
+        self.arch = arch
+        if arch == "paper":
+            self.net = mlp(in_dim, action_dim, (100, 50), nn.Tanh)
+            self.register_buffer("action_scale", torch.tensor((action_high - action_low) / 2, dtype=torch.float32))
+            self.register_buffer("action_bias", torch.tensor((action_high + action_low) / 2, dtype=torch.float32))
+        else:
+            self.fc1, self.fc2, self.skip = nn.Linear(in_dim, 100), nn.Linear(100, 50), nn.Linear(in_dim, 50)
+            self.out = nn.Linear(50, action_dim)
+            self.skip_gain = nn.Parameter(torch.ones(1))
+            self.out_scale = nn.Parameter(torch.ones(action_dim))
 
     def forward(self, obs: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        return self.action_bias + self.action_scale * torch.tanh(self.net(torch.cat([obs, target], -1)))
+        x = torch.cat([obs, target], -1)
+        if self.arch == "paper":
+            return self.action_bias + self.action_scale * torch.tanh(self.net(x))
+        h = torch.tanh(self.fc2(torch.tanh(self.fc1(x))) + self.skip_gain * self.skip(x))
+        return self.out_scale * torch.tanh(self.out(h))
 
 
 # ----------------------------------------------------------------------------- replay buffer
@@ -564,12 +618,13 @@ class TargetNormalizer:
 
     mid = (hi + lo) / 2, half = (hi - lo) / 2, with lo, hi the 1st and 99th percentiles of the
     buffer's states per target dim. The bounds only widen. Dims with hi == lo are masked out of
-    the consistency distance (a constant dim, such as a goal, has nothing to plan).
+    the consistency distance (a constant dim, such as a goal, has nothing to plan); with all_dims
+    (the authors' code) such a dim stays in the mean, its target left raw: (u - s_{t+1})^2.
     """
 
-    def __init__(self, dim: int, device: torch.device, identity: bool = False):
+    def __init__(self, dim: int, device: torch.device, identity: bool = False, all_dims: bool = False):
         # identity (App. E.1 "w/o state normalization"): z = u, bounds fixed at [-1, 1] and never recomputed
-        self.identity = identity
+        self.identity, self.all_dims = identity, all_dims
         self.lo = torch.full((dim,), -1.0 if identity else float("inf"), device=device)
         self.hi = torch.full((dim,), 1.0 if identity else float("-inf"), device=device)
         self.update_map()
@@ -589,6 +644,8 @@ class TargetNormalizer:
         self.mask = (self.half > 0).float()
         self.safe_half = torch.where(self.half > 0, self.half, 1.0)
         self.dim_weights = self.mask / self.mask.sum().clamp(min=1.0)  # a mean over the unmasked dims
+        if self.all_dims:
+            self.dim_weights = torch.full_like(self.mask, 1.0 / len(self.mask))
 
     def update(self, new: torch.Tensor | Iterable[tuple[int, torch.Tensor]], stored: Optional[range] = None) -> None:
         """Widen the bounds to the 1st and 99th percentiles of D's target states, per dim.
@@ -656,7 +713,8 @@ class TargetNormalizer:
         return self.mid + u * self.half
 
     def to_unit(self, z: torch.Tensor) -> torch.Tensor:
-        return (z - self.mid) / self.safe_half * self.mask
+        u = (z - self.mid) / self.safe_half * self.mask
+        return u + z * (1.0 - self.mask) if self.all_dims else u
 
     def consistency_distance(self, u: torch.Tensor, next_targets: torch.Tensor) -> torch.Tensor:
         """E ||s_{t+1} - z_t||^2 of eq. (1b), as a mean square over the unmasked dims of the normalised space."""
@@ -723,9 +781,10 @@ class SPPTD3:
 
         self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
-            self.cm = ControlModel(obs_dim, len(target_dims), low, high).to(device)
+            self.cm = ControlModel(obs_dim, len(target_dims), low, high, args.cm_arch).to(device)
             self.cm_optimizer = FusedAdam(self.cm.parameters(), args.cm_learning_rate)
-            self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization)
+            self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization,
+                                               all_dims=args.consistency_dims == "all")
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
@@ -741,6 +800,9 @@ class SPPTD3:
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)
         self.noise_buffer = torch.zeros(plan_dim, device=device)
+        # vanilla_noise "absolute" (the authors' td3.py): stds and clips in action units, i.e. divided by the half
+        # range in the actor's u units
+        self.noise_unit = 1.0 / self.action_scale if self.vanilla and args.vanilla_noise == "absolute" else None
 
     @property
     def lam(self) -> torch.Tensor:
@@ -772,7 +834,10 @@ class SPPTD3:
         """Alg. 3: z_t = clip(pi(s_t) + eps, z_low, z_high), eps ~ N(0, sigma) in u-space; a_t = CM(s_t, z_t)."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
         clip = 1.0 if self.vanilla else self.args.exploration_clip
-        u = (self.actor(s) + self.noise_buffer.normal_(0.0, self.args.exploration_noise)).clamp_(-clip, clip)
+        noise = self.noise_buffer.normal_(0.0, self.args.exploration_noise)
+        if self.noise_unit is not None:
+            noise.mul_(self.noise_unit)
+        u = (self.actor(s) + noise).clamp_(-clip, clip)
         return self.to_action(s, u).cpu().numpy()
 
     @torch.inference_mode()
@@ -794,7 +859,11 @@ class SPPTD3:
         args = self.args
         # Alg. 3: z~_{t+1} = clip(pi_targ(s_{t+1}) + clip(eps, -c, c), z_low, z_high), eps ~ N(0, sigma)
         u_next = self.actor_target(b.next_obs)
-        noise = (torch.randn_like(u_next) * args.policy_noise).clamp_(-args.noise_clip, args.noise_clip)
+        # smoothing_noise "per-batch" (the authors' td3_acm.py): one draw broadcast over the minibatch
+        shape = u_next.shape[1:] if args.smoothing_noise == "per-batch" else u_next.shape
+        noise = (torch.randn(shape, device=u_next.device) * args.policy_noise).clamp_(-args.noise_clip, args.noise_clip)
+        if self.noise_unit is not None:
+            noise.mul_(self.noise_unit)
         u_next = (u_next + noise).clamp_(-1.0, 1.0)
         # Alg. 3: a~_{t+1} = CM(s_{t+1}, z~_{t+1})  (Q(s, s') ablation: z~_{t+1} itself)
         a_next = self.critic_input(b.next_obs, u_next)
@@ -882,14 +951,23 @@ class SPPTD3:
         self.critic_steps = state["critic_steps"]
 
 
-def update_block(agent: SPPTD3, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
-    """Alg. 3, "for update steps do": gradient_steps critic steps, the actor, lambda and targets every policy_delay."""
+def update_block(agent: SPPTD3, buffer: ReplayBuffer, args: Args, frame: int) -> dict[str, torch.Tensor]:
+    """Alg. 3, "for update steps do": gradient_steps critic steps, the actor, lambda and targets every policy_delay.
+
+    frame: the env step of the block, which policy_delay_unit "block" reads (the authors' delay: every step of a
+    block whose frame is a multiple of update_every * policy_delay, none in the others)."""
     stats = {}
+    actor_block = frame % (args.update_every * args.policy_delay) == 0
     for batch in buffer.sample(args.gradient_steps * args.batch_size).split(args.batch_size):
         stats.update(agent.update_critics(batch))
         agent.critic_steps += 1
-        if (agent.critic_steps - 1) % args.policy_delay == 0:  # counted over the run, not the block
+        if args.policy_delay_unit == "block":
+            actor_step = actor_block
+        else:
+            actor_step = (agent.critic_steps - 1) % args.policy_delay == 0  # counted over the run, not the block
+        if actor_step:
             stats.update(agent.update_actor_and_lambda(batch))
+        if actor_step or args.target_updates == "critic-steps":
             agent.update_targets()
     stats["spp/lambda"] = agent.lam.detach()
     return stats
@@ -1305,8 +1383,8 @@ def train(args: Args) -> str:
             if step > args.random_samples:  # Alg. 3, second loop: "repeat ... until convergence"
                 if not args.vanilla and step % args.cm_update_every == 0:
                     run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
-                if step % args.update_every == 0:
-                    stats = update_block(agent, buffer, args)
+                if step % args.update_every == 0 and buffer.size > args.batch_size:
+                    stats = update_block(agent, buffer, args, step)
                     stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
                     if not all(np.isfinite(v) for v in stats.values()):
                         raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
@@ -1489,7 +1567,7 @@ def train_shadow(args: Args) -> str:
                     spp.scalars(run, {"losses/cm_loss": train_cm(spp.agent, spp.buffer, args).item()}, step)
                 if step % args.update_every == 0:
                     for learner in learners:  # the shadow's buffer is HalfAndHalf of the other two
-                        stats = update_block(learner.agent, learner.buffer, args)
+                        stats = update_block(learner.agent, learner.buffer, args, step)
                         stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))
                         if not all(np.isfinite(v) for v in stats.values()):
                             raise FloatingPointError(f"non-finite loss of {learner.name} at env step {step}: {stats}")

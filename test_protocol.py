@@ -1,0 +1,181 @@
+"""--protocol paper|authors: the paper's algorithm unchanged, and each switch of the authors' code on a hand-made case.
+
+The paper protocol must compute what the scripts computed before the switches existed: its eval.csv and model.pt
+are compared byte for byte with those of the pinned commit below, run at test time from a git worktree of it, on
+this machine and in this venv (CPUs differ in their floating point, so stored reference bytes would not do), on
+gymnasium's own MuJoCo tasks (which this work does not change).
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import spp_ddpg
+import spp_sac
+import spp_td3
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+PINNED = "e62acdf3578f0aa30bd4ce8223d3275a8c1255d5"  # the last commit before --protocol: the paper protocol's reference
+SCRIPTS = {"spp_td3.py": spp_td3, "spp_ddpg.py": spp_ddpg, "spp_sac.py": spp_sac}
+TINY = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2",
+        "--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100",
+        "--cm-update-batches", "5", "--quiet", "--env", "Hopper-v4", "--seed", "3"]
+
+
+def run(tree, script, run_dir, *flags):
+    done = subprocess.run([sys.executable, os.path.join(tree, script), *TINY, "--run-dir", str(run_dir), *flags],
+                          cwd=tree, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def pinned_tree(tmp_path_factory):
+    """A worktree of the pinned commit, removed afterwards; skipped where the clone lacks the commit."""
+    found = subprocess.run(["git", "-C", HERE, "cat-file", "-e", f"{PINNED}^{{commit}}"], capture_output=True)
+    if found.returncode != 0:
+        pytest.skip(f"commit {PINNED} is not in this clone (a shallow clone?): no reference to compare with")
+    tree = tmp_path_factory.mktemp("pinned") / "tree"
+    subprocess.run(["git", "-C", HERE, "worktree", "add", "--detach", str(tree), PINNED], check=True,
+                   capture_output=True)
+    yield str(tree)
+    subprocess.run(["git", "-C", HERE, "worktree", "remove", "--force", str(tree)], capture_output=True)
+
+
+@pytest.mark.parametrize("script", sorted(SCRIPTS))
+@pytest.mark.parametrize("mode", ["spp", "vanilla"])
+def test_paper_protocol_is_byte_identical_to_the_pinned_commit(tmp_path, pinned_tree, script, mode):
+    flags = ["--vanilla"] if mode == "vanilla" else []
+    ours = run(HERE, script, tmp_path / "ours", *flags)
+    theirs = run(pinned_tree, script, tmp_path / "pinned", *flags)
+    for name in ["eval.csv", "model.pt"]:
+        assert (ours / name).read_bytes() == (theirs / name).read_bytes(), f"{script} {mode}: {name} differs"
+
+
+# ---- resolution: the protocol sets the switches, a flag given wins, config.json records them -------------------
+SWITCHES = {"spp_td3.py": ["consistency_dims", "cm_arch", "vanilla_noise", "smoothing_noise", "target_updates",
+                           "policy_delay_unit", "exploration_clip"]}
+
+
+@pytest.mark.parametrize("script", sorted(SWITCHES))
+def test_authors_protocol_sets_every_switch_and_a_flag_wins(script):
+    spp = SCRIPTS[script]
+    paper = spp.resolve_args(spp.Args(env="Ant-v4"))
+    authors = spp.resolve_args(spp.Args(env="Ant-v4", protocol="authors"))
+    for name in SWITCHES[script]:
+        assert getattr(paper, name) == spp.PROTOCOLS["paper"][name]
+        assert getattr(authors, name) == spp.PROTOCOLS["authors"][name] != getattr(paper, name)
+    one = spp.resolve_args(spp.Args(env="Ant-v4", protocol="authors", cm_arch="paper"))
+    assert one.cm_arch == "paper" and one.consistency_dims == "all"
+    alone = spp.resolve_args(spp.Args(env="Ant-v4", cm_arch="authors"))  # one switch added to the paper protocol
+    assert alone.cm_arch == "authors" and all(getattr(alone, n) == getattr(paper, n)
+                                              for n in SWITCHES[script] if n != "cm_arch")
+
+
+def test_td3_authors_presets_follow_their_configs():
+    r = spp_td3.resolve_args
+    assert r(spp_td3.Args(env="AntPush-v0", protocol="authors")).consistency_threshold == 0.13
+    assert r(spp_td3.Args(env="AntPush-v0")).consistency_threshold == 0.2
+    ant = r(spp_td3.Args(env="Ant-v4", protocol="authors", vanilla=True))
+    assert ant.random_samples == 0 and ant.learning_rate == 1e-4 and ant.exploration_noise == 0.2
+    doggo = r(spp_td3.Args(env="DoggoGoal-v0", protocol="authors", vanilla=True))
+    assert (doggo.learning_rate, doggo.exploration_noise, doggo.random_samples) == (3e-4, 0.2, 25_000)
+    assert r(spp_td3.Args(env="DoggoGoal-v0", protocol="authors")).random_samples == 400_000
+
+
+def test_config_json_records_the_protocol_and_every_switch(tmp_path):
+    run(HERE, "spp_td3.py", tmp_path / "a", "--protocol", "authors", "--smoothing-noise", "per-sample")
+    args = json.loads((tmp_path / "a" / "config.json").read_text())["args"]
+    assert args["protocol"] == "authors" and args["smoothing_noise"] == "per-sample"
+    assert all(args[name] == spp_td3.PROTOCOLS["authors"][name]
+               for name in SWITCHES["spp_td3.py"] if name != "smoothing_noise")
+
+
+# ---- each switch on a hand-made case ----------------------------------------------------------------------------
+def test_consistency_over_all_dims_leaves_constant_dims_raw():
+    # Three planned dims; the last is constant in D (lo == hi == 0.5), as the authors' Ant contact forces were.
+    for spp in SCRIPTS.values():
+        norm = spp.TargetNormalizer(3, torch.device("cpu"), all_dims=True)
+        norm.update(torch.tensor([[0.0, -2.0, 0.5], [2.0, 2.0, 0.5]] * 50))
+        u = torch.tensor([[0.5, -0.5, 0.3]])
+        s_next = torch.tensor([[1.5, 0.0, 0.5]])
+        lo, hi = norm.lo.numpy(), norm.hi.numpy()
+        unit = [(1.5 - (hi[0] + lo[0]) / 2) / ((hi[0] - lo[0]) / 2), (0.0 - (hi[1] + lo[1]) / 2) / ((hi[1] - lo[1]) / 2),
+                0.5]  # the constant dim: its raw value (their normalize() skips dims whose bounds are equal)
+        expect = np.mean((np.array([0.5, -0.5, 0.3]) - np.array(unit)) ** 2)
+        assert float(norm.consistency_distance(u, s_next)) == pytest.approx(expect, rel=1e-6)
+        paper = spp.TargetNormalizer(3, torch.device("cpu"))
+        paper.update(torch.tensor([[0.0, -2.0, 0.5], [2.0, 2.0, 0.5]] * 50))
+        expect_paper = np.mean((np.array([0.5, -0.5]) - np.array(unit[:2])) ** 2)
+        assert float(paper.consistency_distance(u, s_next)) == pytest.approx(expect_paper, rel=1e-6)
+
+
+def test_authors_cm_is_their_basic_acm():
+    for spp in SCRIPTS.values():
+        torch.manual_seed(0)
+        cm = spp.ControlModel(3, 2, -0.4 * np.ones(2), 0.4 * np.ones(2), arch="authors")
+        assert sum(p.numel() for p in cm.parameters()) == 5 * 100 + 100 + 100 * 50 + 50 + 5 * 50 + 50 + 50 * 2 + 2 + 1 + 2
+        with torch.no_grad():
+            cm.out_scale.fill_(3.0)
+            cm.skip_gain.fill_(0.5)
+        x = torch.randn(4, 5)
+        h = torch.tanh(cm.fc2(torch.tanh(cm.fc1(x))) + 0.5 * cm.skip(x))
+        torch.testing.assert_close(cm(x[:, :3], x[:, 3:]), 3.0 * torch.tanh(cm.out(h)))
+        assert cm(10 * x[:, :3], 10 * x[:, 3:]).abs().max() > 0.4, "not bounded to the action range"
+
+
+def td3_agent(**overrides):
+    args = spp_td3.resolve_args(spp_td3.Args(env="ToyPoint-v0", **{"random_samples": 100, **overrides}))
+    env = gym.make("ToyPoint-v0")
+    return args, spp_td3.SPPTD3(args, 3, env.action_space, [0, 1], torch.device("cpu")), env
+
+
+def filled_buffer(args, n=300):
+    buffer = spp_td3.ReplayBuffer(1000, 3, 1, "stop", torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    for t in range(n):
+        buffer.add(rng.normal(size=3), rng.uniform(-2, 2, 1), float(rng.normal()), rng.normal(size=3),
+                   t % 25 == 24, False)
+    return buffer
+
+
+@pytest.mark.parametrize("unit, delay, updates, expect_actor, expect_targets",
+                         [("step", "actor-steps", 50, 25, 25), ("block", "critic-steps", 100, 50, 50),
+                          ("block", "critic-steps", 150, 0, 50), ("step", "critic-steps", 50, 25, 50)])
+def test_td3_actor_and_polyak_updates_per_block(monkeypatch, unit, delay, updates, expect_actor, expect_targets):
+    args, agent, _ = td3_agent(policy_delay_unit=unit, target_updates=delay)
+    buffer = filled_buffer(args)
+    agent.normalizer.update(buffer.sample(200).next_obs[:, :2])
+    counts = {"actor": 0, "targets": 0}
+    actor, targets = agent.update_actor_and_lambda, agent.update_targets
+    monkeypatch.setattr(agent, "update_actor_and_lambda", lambda b: counts.__setitem__("actor", counts["actor"] + 1) or actor(b))
+    monkeypatch.setattr(agent, "update_targets", lambda: counts.__setitem__("targets", counts["targets"] + 1) or targets())
+    spp_td3.update_block(agent, buffer, args, frame=updates)
+    assert (counts["actor"], counts["targets"]) == (expect_actor, expect_targets)
+
+
+@pytest.mark.parametrize("mode", ["per-sample", "per-batch"])
+def test_td3_smoothing_noise_per_sample_or_one_for_the_batch(mode):
+    args, agent, _ = td3_agent(smoothing_noise=mode, vanilla=True, random_samples=0)
+    s = torch.zeros(64, 3)
+    b = spp_td3.Batch(s, torch.zeros(64, 1), torch.zeros(64), s, torch.zeros(64))
+    y = agent.td_target(b)
+    assert (y.std() == 0) == (mode == "per-batch")
+
+
+@pytest.mark.parametrize("mode, std", [("scaled", 0.2 * 2.0), ("absolute", 0.2)])
+def test_vanilla_exploration_noise_scaled_or_in_action_units(mode, std):
+    # ToyPoint's actions lie in [-2, 2]: scaled noise 0.2 is 0.4 in action units, absolute noise 0.2 is 0.2.
+    args, agent, _ = td3_agent(vanilla=True, random_samples=0, vanilla_noise=mode, exploration_noise=0.2)
+    with torch.no_grad():
+        for p in agent.actor.parameters():
+            p.zero_()
+    torch.manual_seed(0)
+    actions = np.array([agent.explore(np.zeros(3)) for _ in range(4000)])
+    assert actions.std() == pytest.approx(std, rel=0.05)
