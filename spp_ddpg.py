@@ -19,6 +19,7 @@ import difflib
 import glob
 import io
 import json
+import math
 import os
 import platform
 import random
@@ -66,6 +67,8 @@ class Args:
     """run plain DDPG instead of SPP-DDPG (Table 2: "DDPG used the same hyperparameters, except exploration noise")"""
     preset: Literal["auto", "mujoco"] = "auto"
     """hyperparameter table: Table 2 (MuJoCo), the only one the paper gives for SPP-DDPG"""
+    protocol: Literal["paper", "authors"] = "paper"
+    """paper: the algorithm as the paper's text gives it; authors: as the authors' code and yaml configs ran it (github MIMUW-RL/spp-rl at 939f56b), every switch of "the authors' code" below at their value unless given on the command line"""
     exp_name: Optional[str] = None
     """name in the run directory; default spp_ddpg, or ddpg with --vanilla"""
     run_dir: Optional[str] = None
@@ -114,12 +117,12 @@ class Args:
     """when full: stop collecting and only train (Alg. 1, "if buffer D is not full") or overwrite the oldest. preset: Table 2 stop"""
 
     # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
-    consistency_threshold: float = 0.2
+    consistency_threshold: Optional[float] = None
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 2: 0.2)"""
     lambda_init: float = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
     exploration_clip: Optional[float] = None
-    """clip of the noisy plan u; None: no clip, as Alg. 1 has it (z_t = pi(s_t) + eps); the authors' code: 1.1"""
+    """clip of the noisy plan u: inf, no clip, as Alg. 1 has it (z_t = pi(s_t) + eps); --protocol authors: 1.1, their ddpg_acm.py noise_action"""
     normalize_every: Optional[int] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
 
@@ -134,8 +137,8 @@ class Args:
     """env steps between CM updates (Table 2 "update frequency": 500 steps)"""
     cm_update_epochs: int = 1
     """repeats of the CM update's batches (Table 2 "update epochs": 1)"""
-    cm_update_batches: int = 100
-    """minibatches per CM update, drawn from the whole buffer (Table 2 "update batches": 100)"""
+    cm_update_batches: Optional[int] = None
+    """minibatches per CM update, drawn from the whole buffer (Table 2 "update batches": 100; --protocol authors: 200, their spp_ddpg_optimal_mujoco.yaml)"""
     cm_pretrain_epochs: int = 5
     """epochs over the random-phase samples before the actor starts (the authors' code: 5)"""
 
@@ -147,12 +150,33 @@ class Args:
     no_target_normalization: bool = False
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's bounds"""
 
+    # --- the authors' code where it differs from the paper's text (README, "Two protocols"); None: the protocol's
+    consistency_dims: Optional[Literal["varying", "all"]] = None
+    """which planned dims eq. (1b)'s distance averages over: varying (paper: those whose buffer bounds differ; a constant dim has nothing to plan) or all (authors, ddpg_acm.py add_custom_loss: every planned dim, a constant one compared raw)"""
+    cm_arch: Optional[Literal["paper", "authors"]] = None
+    """the CM network: paper (App. D: 100 tanh, 50 tanh, tanh onto the action bounds) or authors (basic_acm.py: the 50-unit layer also fed the input through a learnable gain, a learnable per-dim output scale, not bounded to the action range)"""
+    vanilla_noise: Optional[Literal["scaled", "absolute"]] = None
+    """vanilla DDPG's exploration noise: scaled (paper: the std in units of the half action range) or absolute (authors, ddpg.py noise_action: in action units)"""
 
+
+# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
+PROTOCOLS = {
+    "paper": dict(consistency_dims="varying", cm_arch="paper", vanilla_noise="scaled", exploration_clip=math.inf),
+    "authors": dict(consistency_dims="all", cm_arch="authors", vanilla_noise="absolute", exploration_clip=1.1),
+}
+# --protocol authors: their yaml configs (train/mujoco/configs/) where they differ from Table 2. SPP runs:
+# spp_ddpg_optimal_mujoco.yaml. Vanilla runs: the repository has no DDPG baseline config; td3_base.yaml, the one
+# for the deterministic-policy baseline, is inferred (README).
+AUTHORS_PRESETS = {
+    ("mujoco", False): dict(cm_update_batches=200),
+    ("mujoco", True): dict(learning_rate=1e-4, exploration_noise=0.2, random_samples=0),
+}
 # Table 2; None means "same as total-timesteps". Vanilla DDPG explores with 0.1 (Table 2's caption).
 PRESETS = {
     "mujoco": dict(learning_rate=5e-4, exploration_noise=0.05, random_samples=20_000, buffer_size=None, buffer_mode="stop"),
 }
 VANILLA_EXPLORATION_NOISE = 0.1
+COMMON = dict(consistency_threshold=0.2, cm_update_batches=100)  # Table 2
 
 
 def fail(message: str, code: int = 2) -> NoReturn:
@@ -166,11 +190,14 @@ def preset_for(env_id: str) -> str:
 
 
 def resolve_args(args: Args) -> Args:
-    """Fill the fields left unset from the preset's table; flags given on the command line win."""
+    """Fill the fields left unset: the protocol's switches, under --protocol authors their configs' values, then
+    the paper's table; flags given on the command line win."""
     preset = preset_for(args.env) if args.preset == "auto" else args.preset
-    table = {**PRESETS[preset], **({"exploration_noise": VANILLA_EXPLORATION_NOISE} if args.vanilla else {})}
-    values = {k: v for k, v in table.items() if getattr(args, k) is None}
-    args = dataclasses.replace(args, preset=preset, **values)
+    authors = AUTHORS_PRESETS[preset, args.vanilla] if args.protocol == "authors" else {}
+    paper = {**PRESETS[preset], **({"exploration_noise": VANILLA_EXPLORATION_NOISE} if args.vanilla else {})}
+    for table in (PROTOCOLS[args.protocol], authors, paper, COMMON):
+        args = dataclasses.replace(args, **{k: v for k, v in table.items() if getattr(args, k) is None})
+    args = dataclasses.replace(args, preset=preset)
     if args.buffer_size is None:
         args = dataclasses.replace(args, buffer_size=args.total_timesteps)
     if args.normalize_every is None:
@@ -184,7 +211,7 @@ def validate(args: Args) -> None:
     """Numbers out of range are refused before anything is built."""
     positive = ["total_timesteps", "eval_every", "eval_episodes", "batch_size", "update_every", "gradient_steps",
                 "buffer_size", "cm_batch_size", "cm_update_every", "cm_update_batches",
-                "normalize_every", "torch_threads", "random_samples", "checkpoint_every"]
+                "normalize_every", "torch_threads", "checkpoint_every"] + ([] if args.vanilla else ["random_samples"])
     for name in positive:
         if getattr(args, name) <= 0:
             fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
@@ -196,13 +223,15 @@ def validate(args: Args) -> None:
             fail(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     if not 0 <= args.gamma <= 1 or not args.tau <= 1:
         fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
-    if args.exploration_clip is not None and not args.exploration_clip >= 1:
+    if not args.exploration_clip >= 1:
         fail(f"--exploration-clip must be >= 1 (1 is the edge of the target range), got {args.exploration_clip}")
+    if args.random_samples < 0:  # vanilla may start without a random phase, as the authors' baselines did
+        fail(f"--random-samples must be >= 0, got {args.random_samples}")
     if args.random_samples >= args.total_timesteps:
         fail(f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): the run would never train")
     if args.buffer_size < args.random_samples:
         fail(f"--buffer-size ({args.buffer_size}) is smaller than the random phase --random-samples ({args.random_samples})")
-    if args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples:
+    if not args.vanilla and (args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples):
         fail(f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
              f"{args.random_samples} transitions stored when training starts (--random-samples)")
     ablations = [f"--{n.replace('_', '-')}" for n in ["no_consistency", "fixed_lambda", "no_target_normalization"] if getattr(args, n) not in (None, False)]
@@ -380,17 +409,33 @@ class ControlModel(nn.Module):
     """CM_psi(s, z) = a (Def. 2): (S + K) -> 100 tanh -> 50 tanh -> A tanh, the tanh mapped onto the action bounds.
 
     The input is s and the K planned dims of z: 2S (App. D) where the whole observation is planned, less where
-    an env leaves dims out of the plan (SPEC.md: the safety tasks and AntPush).
+    an env leaves dims out of the plan (the safety tasks and AntPush). arch "authors" is their basic_acm.py: the
+    50-unit layer also takes the input through a learnable gain g, and a learnable per-dim scale w multiplies the
+    output tanh, h2 = tanh(W2 h1 + g W2' x), a = w * tanh(W3 h2), g and w starting at 1; its actions are not
+    bounded to the action range (the env's actuators clip them).
     """
 
-    def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray):
+    def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray,
+                 arch: str = "paper"):
         super().__init__()
-        self.net = mlp(obs_dim + target_dim, len(action_low), (100, 50), nn.Tanh)
-        self.register_buffer("action_scale", torch.tensor((action_high - action_low) / 2, dtype=torch.float32))
-        self.register_buffer("action_bias", torch.tensor((action_high + action_low) / 2, dtype=torch.float32))
+        in_dim, action_dim = obs_dim + target_dim, len(action_low)
+        self.arch = arch
+        if arch == "paper":
+            self.net = mlp(in_dim, action_dim, (100, 50), nn.Tanh)
+            self.register_buffer("action_scale", torch.tensor((action_high - action_low) / 2, dtype=torch.float32))
+            self.register_buffer("action_bias", torch.tensor((action_high + action_low) / 2, dtype=torch.float32))
+        else:
+            self.fc1, self.fc2, self.skip = nn.Linear(in_dim, 100), nn.Linear(100, 50), nn.Linear(in_dim, 50)
+            self.out = nn.Linear(50, action_dim)
+            self.skip_gain = nn.Parameter(torch.ones(1))
+            self.out_scale = nn.Parameter(torch.ones(action_dim))
 
     def forward(self, obs: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        return self.action_bias + self.action_scale * torch.tanh(self.net(torch.cat([obs, target], -1)))
+        x = torch.cat([obs, target], -1)
+        if self.arch == "paper":
+            return self.action_bias + self.action_scale * torch.tanh(self.net(x))
+        h = torch.tanh(self.fc2(torch.tanh(self.fc1(x))) + self.skip_gain * self.skip(x))
+        return self.out_scale * torch.tanh(self.out(h))
 
 
 # ----------------------------------------------------------------------------- replay buffer
@@ -519,12 +564,13 @@ class TargetNormalizer:
 
     mid = (hi + lo) / 2, half = (hi - lo) / 2, with lo, hi the 1st and 99th percentiles of the
     buffer's states per target dim. The bounds only widen. Dims with hi == lo are masked out of
-    the consistency distance (a constant dim, such as a goal, has nothing to plan).
+    the consistency distance (a constant dim, such as a goal, has nothing to plan); with all_dims
+    (the authors' code) such a dim stays in the mean, its target left raw: (u - s_{t+1})^2.
     """
 
-    def __init__(self, dim: int, device: torch.device, identity: bool = False):
+    def __init__(self, dim: int, device: torch.device, identity: bool = False, all_dims: bool = False):
         # identity (App. E.1 "w/o state normalization"): z = u, bounds fixed at [-1, 1] and never recomputed
-        self.identity = identity
+        self.identity, self.all_dims = identity, all_dims
         self.lo = torch.full((dim,), -1.0 if identity else float("inf"), device=device)
         self.hi = torch.full((dim,), 1.0 if identity else float("-inf"), device=device)
         self.update_map()
@@ -544,6 +590,8 @@ class TargetNormalizer:
         self.mask = (self.half > 0).float()
         self.safe_half = torch.where(self.half > 0, self.half, 1.0)
         self.dim_weights = self.mask / self.mask.sum().clamp(min=1.0)  # a mean over the unmasked dims
+        if self.all_dims:
+            self.dim_weights = torch.full_like(self.mask, 1.0 / len(self.mask))
 
     def update(self, new: torch.Tensor | Iterable[tuple[int, torch.Tensor]], stored: Optional[range] = None) -> None:
         """Widen the bounds to the 1st and 99th percentiles of D's target states, per dim.
@@ -611,7 +659,8 @@ class TargetNormalizer:
         return self.mid + u * self.half
 
     def to_unit(self, z: torch.Tensor) -> torch.Tensor:
-        return (z - self.mid) / self.safe_half * self.mask
+        u = (z - self.mid) / self.safe_half * self.mask
+        return u + z * (1.0 - self.mask) if self.all_dims else u
 
     def consistency_distance(self, u: torch.Tensor, next_targets: torch.Tensor) -> torch.Tensor:
         """E ||s_{t+1} - z_t||^2 of eq. (1b), as a mean square over the unmasked dims of the normalised space."""
@@ -677,9 +726,10 @@ class SPPDDPG:
 
         self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
-            self.cm = ControlModel(obs_dim, len(target_dims), low, high).to(device)
+            self.cm = ControlModel(obs_dim, len(target_dims), low, high, args.cm_arch).to(device)
             self.cm_optimizer = FusedAdam(self.cm.parameters(), args.cm_learning_rate)
-            self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization)
+            self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization,
+                                               all_dims=args.consistency_dims == "all")
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
@@ -694,6 +744,9 @@ class SPPDDPG:
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)
         self.noise_buffer = torch.zeros(plan_dim, device=device)
+        # vanilla_noise "absolute" (the authors' ddpg.py): the std in action units, i.e. divided by the half range
+        # in the actor's u units
+        self.noise_unit = 1.0 / self.action_scale if self.vanilla and args.vanilla_noise == "absolute" else None
 
     @property
     def lam(self) -> torch.Tensor:
@@ -715,8 +768,11 @@ class SPPDDPG:
     def explore(self, obs: np.ndarray) -> np.ndarray:
         """Alg. 1: z_t = pi(s_t) + eps, eps ~ N(0, sigma) in u-space (clipped at --exploration-clip); a_t = CM(s_t, z_t)."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
-        clip = 1.0 if self.vanilla else self.args.exploration_clip or float("inf")
-        u = (self.actor(s) + self.noise_buffer.normal_(0.0, self.args.exploration_noise)).clamp_(-clip, clip)
+        clip = 1.0 if self.vanilla else self.args.exploration_clip
+        noise = self.noise_buffer.normal_(0.0, self.args.exploration_noise)
+        if self.noise_unit is not None:
+            noise.mul_(self.noise_unit)
+        u = (self.actor(s) + noise).clamp_(-clip, clip)
         return self.to_action(s, u).cpu().numpy()
 
     @torch.inference_mode()
@@ -1239,7 +1295,7 @@ def train(args: Args) -> str:
             if step > args.random_samples:  # Alg. 1, second loop: "repeat ... until convergence"
                 if not args.vanilla and step % args.cm_update_every == 0:
                     run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
-                if step % args.update_every == 0:
+                if step % args.update_every == 0 and buffer.size > args.batch_size:
                     stats = update_block(agent, buffer, args)
                     stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
                     if not all(np.isfinite(v) for v in stats.values()):

@@ -67,6 +67,8 @@ class Args:
     """run plain SAC instead of SPP-SAC, with the same common hyperparameters (Table 6)"""
     preset: Literal["auto", "mujoco"] = "auto"
     """hyperparameter table: Table 6, the only one the paper gives for SPP-SAC"""
+    protocol: Literal["paper", "authors"] = "paper"
+    """paper: the algorithm as the paper's text gives it; authors: as the authors' code and yaml configs ran it (github MIMUW-RL/spp-rl at 939f56b), every switch of "the authors' code" below at their value unless given on the command line"""
     exp_name: Optional[str] = None
     """name in the run directory; default spp_sac, or sac with --vanilla"""
     run_dir: Optional[str] = None
@@ -99,10 +101,10 @@ class Args:
     """critic learning rate where it should differ from --learning-rate (Table 6: the same; the authors' code: 5e-4)"""
     lambda_learning_rate: float = 1e-4
     """learning rate l_lambda of the Lagrange multiplier's parameter p (Table 6: 1e-4)"""
-    eval_every: int = 1000
-    """env steps between evaluations, and the normaliser's epoch (Table 6 "test episodes 10 each 1000 frames")"""
-    eval_episodes: int = 10
-    """episodes per evaluation, mean (deterministic) target (Table 6 "test episodes": 10)"""
+    eval_every: Optional[int] = None
+    """env steps between evaluations, and the normaliser's epoch (Table 6 "test episodes 10 each 1000 frames"; --protocol authors: 5000, their stats_freq 5 epochs of 1000)"""
+    eval_episodes: Optional[int] = None
+    """episodes per evaluation, mean (deterministic) target (Table 6 "test episodes": 10; --protocol authors, SPP: 3)"""
     batch_size: int = 100
     """minibatch size of actor and critic updates (Table 6: 100)"""
     update_every: int = 50
@@ -125,12 +127,12 @@ class Args:
     """when full: stop collecting and only train (Alg. 2, "if buffer D is not full") or overwrite the oldest. preset: Table 6 stop"""
 
     # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
-    consistency_threshold: float = 0.2
+    consistency_threshold: Optional[float] = None
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 6: 0.2)"""
     lambda_init: float = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
     normalize_every: Optional[int] = None
-    """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
+    """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch; --protocol authors: 1000, their steps_per_epoch)"""
 
     # --- SPP: control model CM (the "CM hyper-parameters" of Table 6)
     random_samples: Optional[int] = None
@@ -139,8 +141,8 @@ class Args:
     """CM learning rate, Adam (Table 6: 0.001)"""
     cm_batch_size: int = 100
     """CM minibatch size (Table 6: 100)"""
-    cm_update_every: int = 1000
-    """env steps between CM updates (Table 6 "update frequency": 1000 steps)"""
+    cm_update_every: Optional[int] = None
+    """env steps between CM updates (Table 6 "update frequency": 1000 steps; --protocol authors: 10000)"""
     cm_update_epochs: int = 1
     """repeats of the CM update's batches (not in Table 6; 1 as in Tables 2-5)"""
     cm_update_batches: int = 100
@@ -156,11 +158,38 @@ class Args:
     no_target_normalization: bool = False
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's bounds"""
 
+    # --- the authors' code where it differs from the paper's text (README, "Two protocols"); None: the protocol's
+    consistency_dims: Optional[Literal["varying", "all"]] = None
+    """which planned dims eq. (1b)'s distance averages over: varying (paper: those whose buffer bounds differ; a constant dim has nothing to plan) or all (authors, ddpg_acm.py add_custom_loss: every planned dim, a constant one compared raw)"""
+    cm_arch: Optional[Literal["paper", "authors"]] = None
+    """the CM network: paper (App. D: 100 tanh, 50 tanh, tanh onto the action bounds) or authors (basic_acm.py: the 50-unit layer also fed the input through a learnable gain, a learnable per-dim output scale, not bounded to the action range)"""
+    exploration_noise: Optional[float] = None
+    """std of Gaussian noise added to the policy's sample u before it acts (paper, Alg. 2: 0, the sample alone; authors: 0.1, their SAC_AcM inherits ddpg.py's act_noise default and noise_action)"""
+    exploration_clip: Optional[float] = None
+    """clip of the noisy sample u (paper: inf, nothing to clip; authors: 1.1, ddpg_acm.py noise_action); vanilla clips at the action bounds"""
+    vanilla_noise: Optional[Literal["scaled", "absolute"]] = None
+    """vanilla SAC's exploration noise: scaled (in units of the half action range) or absolute (authors, ddpg.py noise_action: in action units)"""
 
+
+# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
+PROTOCOLS = {
+    "paper": dict(consistency_dims="varying", cm_arch="paper", vanilla_noise="scaled", exploration_noise=0.0,
+                  exploration_clip=math.inf),
+    "authors": dict(consistency_dims="all", cm_arch="authors", vanilla_noise="absolute", exploration_noise=0.1,
+                    exploration_clip=1.1),
+}
+# --protocol authors: their yaml configs (train/mujoco/configs/) where they differ from Table 6. SPP runs:
+# spp_sac_optimal_mujoco.yaml (epochs of 1000 frames, an evaluation every 5); vanilla runs: sac_base.yaml.
+AUTHORS_PRESETS = {
+    ("mujoco", False): dict(critic_learning_rate=5e-4, random_samples=50_000, cm_update_every=10_000, eval_every=5000,
+                            eval_episodes=3, normalize_every=1000),
+    ("mujoco", True): dict(random_samples=1000, eval_every=5000, normalize_every=1000),
+}
 # Table 6; None would mean "same as total-timesteps".
 PRESETS = {
     "mujoco": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop"),
 }
+COMMON = dict(eval_every=1000, eval_episodes=10, consistency_threshold=0.2, cm_update_every=1000)  # Table 6
 
 
 def fail(message: str, code: int = 2) -> NoReturn:
@@ -174,10 +203,13 @@ def preset_for(env_id: str) -> str:
 
 
 def resolve_args(args: Args) -> Args:
-    """Fill the fields left unset from the preset's table; flags given on the command line win."""
+    """Fill the fields left unset: the protocol's switches, under --protocol authors their configs' values, then
+    the paper's table; flags given on the command line win."""
     preset = preset_for(args.env) if args.preset == "auto" else args.preset
-    values = {k: v for k, v in PRESETS[preset].items() if getattr(args, k) is None}
-    args = dataclasses.replace(args, preset=preset, **values)
+    authors = AUTHORS_PRESETS[preset, args.vanilla] if args.protocol == "authors" else {}
+    for table in (PROTOCOLS[args.protocol], authors, PRESETS[preset], COMMON):
+        args = dataclasses.replace(args, **{k: v for k, v in table.items() if getattr(args, k) is None})
+    args = dataclasses.replace(args, preset=preset)
     if args.buffer_size is None:
         args = dataclasses.replace(args, buffer_size=args.total_timesteps)
     if args.critic_learning_rate is None:
@@ -193,7 +225,7 @@ def validate(args: Args) -> None:
     """Numbers out of range are refused before anything is built."""
     positive = ["total_timesteps", "eval_every", "eval_episodes", "batch_size", "update_every", "gradient_steps",
                 "buffer_size", "cm_batch_size", "cm_update_every", "cm_update_batches",
-                "normalize_every", "torch_threads", "random_samples", "checkpoint_every"]
+                "normalize_every", "torch_threads", "checkpoint_every"] + ([] if args.vanilla else ["random_samples"])
     for name in positive:
         if getattr(args, name) <= 0:
             fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
@@ -201,16 +233,20 @@ def validate(args: Args) -> None:
                  "alpha_learning_rate", "tau", "consistency_threshold", "lambda_init"]:
         if not getattr(args, name) > 0:
             fail(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
-    for name in ["cm_update_epochs", "cm_pretrain_epochs"]:
+    for name in ["cm_update_epochs", "cm_pretrain_epochs", "exploration_noise"]:
         if not getattr(args, name) >= 0:
             fail(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     if not 0 <= args.gamma <= 1 or not args.tau <= 1:
         fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
+    if not args.exploration_clip >= 1:
+        fail(f"--exploration-clip must be >= 1 (1 is the edge of the target range), got {args.exploration_clip}")
+    if args.random_samples < 0:  # vanilla may start without a random phase, as the authors' baselines did
+        fail(f"--random-samples must be >= 0, got {args.random_samples}")
     if args.random_samples >= args.total_timesteps:
         fail(f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): the run would never train")
     if args.buffer_size < args.random_samples:
         fail(f"--buffer-size ({args.buffer_size}) is smaller than the random phase --random-samples ({args.random_samples})")
-    if args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples:
+    if not args.vanilla and (args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples):
         fail(f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
              f"{args.random_samples} transitions stored when training starts (--random-samples)")
     ablations = [f"--{n.replace('_', '-')}" for n in ["no_consistency", "fixed_lambda", "no_target_normalization"] if getattr(args, n) not in (None, False)]
@@ -420,17 +456,34 @@ class ControlModel(nn.Module):
     """CM_psi(s, z) = a (Def. 2): (S + K) -> 64 tanh -> 32 tanh -> A tanh (SPP-SAC's, App. D), the tanh mapped onto the action bounds.
 
     The input is s and the K planned dims of z: 2S (App. D) where the whole observation is planned, less where
-    an env leaves dims out of the plan (SPEC.md: the safety tasks and AntPush).
+    an env leaves dims out of the plan (the safety tasks and AntPush). arch "authors" is their basic_acm.py, which
+    their SAC runs used too: 100 tanh and 50 tanh units, the 50-unit layer also taking the input through a
+    learnable gain g, and a learnable per-dim scale w multiplying the output tanh, h2 = tanh(W2 h1 + g W2' x),
+    a = w * tanh(W3 h2), g and w starting at 1; its actions are not bounded to the action range (the env's
+    actuators clip them).
     """
 
-    def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray):
+    def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray,
+                 arch: str = "paper"):
         super().__init__()
-        self.net = mlp(obs_dim + target_dim, len(action_low), (64, 32), nn.Tanh)
-        self.register_buffer("action_scale", torch.tensor((action_high - action_low) / 2, dtype=torch.float32))
-        self.register_buffer("action_bias", torch.tensor((action_high + action_low) / 2, dtype=torch.float32))
+        in_dim, action_dim = obs_dim + target_dim, len(action_low)
+        self.arch = arch
+        if arch == "paper":
+            self.net = mlp(in_dim, action_dim, (64, 32), nn.Tanh)
+            self.register_buffer("action_scale", torch.tensor((action_high - action_low) / 2, dtype=torch.float32))
+            self.register_buffer("action_bias", torch.tensor((action_high + action_low) / 2, dtype=torch.float32))
+        else:
+            self.fc1, self.fc2, self.skip = nn.Linear(in_dim, 100), nn.Linear(100, 50), nn.Linear(in_dim, 50)
+            self.out = nn.Linear(50, action_dim)
+            self.skip_gain = nn.Parameter(torch.ones(1))
+            self.out_scale = nn.Parameter(torch.ones(action_dim))
 
     def forward(self, obs: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        return self.action_bias + self.action_scale * torch.tanh(self.net(torch.cat([obs, target], -1)))
+        x = torch.cat([obs, target], -1)
+        if self.arch == "paper":
+            return self.action_bias + self.action_scale * torch.tanh(self.net(x))
+        h = torch.tanh(self.fc2(torch.tanh(self.fc1(x))) + self.skip_gain * self.skip(x))
+        return self.out_scale * torch.tanh(self.out(h))
 
 
 # ----------------------------------------------------------------------------- replay buffer
@@ -559,12 +612,13 @@ class TargetNormalizer:
 
     mid = (hi + lo) / 2, half = (hi - lo) / 2, with lo, hi the 1st and 99th percentiles of the
     buffer's states per target dim. The bounds only widen. Dims with hi == lo are masked out of
-    the consistency distance (a constant dim, such as a goal, has nothing to plan).
+    the consistency distance (a constant dim, such as a goal, has nothing to plan); with all_dims
+    (the authors' code) such a dim stays in the mean, its target left raw: (u - s_{t+1})^2.
     """
 
-    def __init__(self, dim: int, device: torch.device, identity: bool = False):
+    def __init__(self, dim: int, device: torch.device, identity: bool = False, all_dims: bool = False):
         # identity (App. E.1 "w/o state normalization"): z = u, bounds fixed at [-1, 1] and never recomputed
-        self.identity = identity
+        self.identity, self.all_dims = identity, all_dims
         self.lo = torch.full((dim,), -1.0 if identity else float("inf"), device=device)
         self.hi = torch.full((dim,), 1.0 if identity else float("-inf"), device=device)
         self.update_map()
@@ -584,6 +638,8 @@ class TargetNormalizer:
         self.mask = (self.half > 0).float()
         self.safe_half = torch.where(self.half > 0, self.half, 1.0)
         self.dim_weights = self.mask / self.mask.sum().clamp(min=1.0)  # a mean over the unmasked dims
+        if self.all_dims:
+            self.dim_weights = torch.full_like(self.mask, 1.0 / len(self.mask))
 
     def update(self, new: torch.Tensor | Iterable[tuple[int, torch.Tensor]], stored: Optional[range] = None) -> None:
         """Widen the bounds to the 1st and 99th percentiles of D's target states, per dim.
@@ -651,7 +707,8 @@ class TargetNormalizer:
         return self.mid + u * self.half
 
     def to_unit(self, z: torch.Tensor) -> torch.Tensor:
-        return (z - self.mid) / self.safe_half * self.mask
+        u = (z - self.mid) / self.safe_half * self.mask
+        return u + z * (1.0 - self.mask) if self.all_dims else u
 
     def consistency_distance(self, u: torch.Tensor, next_targets: torch.Tensor) -> torch.Tensor:
         """E ||s_{t+1} - z_t||^2 of eq. (1b), as a mean square over the unmasked dims of the normalised space."""
@@ -720,9 +777,10 @@ class SPPSAC:
 
         self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
-            self.cm = ControlModel(obs_dim, len(target_dims), low, high).to(device)
+            self.cm = ControlModel(obs_dim, len(target_dims), low, high, args.cm_arch).to(device)
             self.cm_optimizer = FusedAdam(self.cm.parameters(), args.cm_learning_rate)
-            self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization)
+            self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization,
+                                               all_dims=args.consistency_dims == "all")
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
@@ -736,6 +794,10 @@ class SPPSAC:
         self.actor_and_lambda_params = [p for group in actor_groups for p in group["params"]]
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)
+        self.noise_buffer = torch.zeros(plan_dim, device=device)
+        # vanilla_noise "absolute" (the authors' ddpg.py): the std in action units, i.e. divided by the half range
+        # in the actor's u units
+        self.noise_unit = 1.0 / self.action_scale if self.vanilla and args.vanilla_noise == "absolute" else None
 
     @property
     def lam(self) -> torch.Tensor:
@@ -759,9 +821,17 @@ class SPPSAC:
 
     @torch.inference_mode()
     def explore(self, obs: np.ndarray) -> np.ndarray:
-        """Alg. 2: "Sample actor prediction z_t ~ pi(s_t)"; a_t = CM(s_t, z_t)."""
+        """Alg. 2: "Sample actor prediction z_t ~ pi(s_t)"; a_t = CM(s_t, z_t). With --exploration-noise (the
+        authors' code) N(0, sigma) is added to the sample and the sum clipped at --exploration-clip."""
         s = self.obs_buffer.copy_(torch.from_numpy(obs))
-        return self.to_action(s, self.actor(s)[0]).cpu().numpy()
+        u = self.actor(s)[0]
+        if self.args.exploration_noise > 0:
+            noise = self.noise_buffer.normal_(0.0, self.args.exploration_noise)
+            if self.noise_unit is not None:
+                noise.mul_(self.noise_unit)
+            clip = 1.0 if self.vanilla else self.args.exploration_clip
+            u = (u + noise).clamp_(-clip, clip)
+        return self.to_action(s, u).cpu().numpy()
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -1298,7 +1368,7 @@ def train(args: Args) -> str:
             if step > args.random_samples:  # Alg. 2, second loop: "repeat ... until convergence"
                 if not args.vanilla and step % args.cm_update_every == 0:
                     run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
-                if step % args.update_every == 0:
+                if step % args.update_every == 0 and buffer.size > args.batch_size:
                     stats = update_block(agent, buffer, args)
                     stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
                     if not all(np.isfinite(v) for v in stats.values()):

@@ -60,7 +60,9 @@ def test_paper_protocol_is_byte_identical_to_the_pinned_commit(tmp_path, pinned_
 
 # ---- resolution: the protocol sets the switches, a flag given wins, config.json records them -------------------
 SWITCHES = {"spp_td3.py": ["consistency_dims", "cm_arch", "vanilla_noise", "smoothing_noise", "target_updates",
-                           "policy_delay_unit", "exploration_clip"]}
+                           "policy_delay_unit", "exploration_clip"],
+            "spp_ddpg.py": ["consistency_dims", "cm_arch", "vanilla_noise", "exploration_clip"],
+            "spp_sac.py": ["consistency_dims", "cm_arch", "vanilla_noise", "exploration_noise", "exploration_clip"]}
 
 
 @pytest.mark.parametrize("script", sorted(SWITCHES))
@@ -87,6 +89,20 @@ def test_td3_authors_presets_follow_their_configs():
     doggo = r(spp_td3.Args(env="DoggoGoal-v0", protocol="authors", vanilla=True))
     assert (doggo.learning_rate, doggo.exploration_noise, doggo.random_samples) == (3e-4, 0.2, 25_000)
     assert r(spp_td3.Args(env="DoggoGoal-v0", protocol="authors")).random_samples == 400_000
+
+
+def test_ddpg_and_sac_authors_presets_follow_their_configs():
+    d = spp_ddpg.resolve_args
+    assert d(spp_ddpg.Args(protocol="authors")).cm_update_batches == 200 and d(spp_ddpg.Args()).cm_update_batches == 100
+    v = d(spp_ddpg.Args(protocol="authors", vanilla=True))  # inferred from td3_base.yaml (no DDPG baseline config)
+    assert (v.learning_rate, v.exploration_noise, v.random_samples) == (1e-4, 0.2, 0)
+    sac = spp_sac.resolve_args(spp_sac.Args(protocol="authors"))
+    assert (sac.learning_rate, sac.critic_learning_rate, sac.random_samples, sac.cm_update_every) == (1e-3, 5e-4, 50_000, 10_000)
+    assert (sac.eval_every, sac.eval_episodes, sac.normalize_every, sac.exploration_noise) == (5000, 3, 1000, 0.1)
+    paper = spp_sac.resolve_args(spp_sac.Args())
+    assert (paper.eval_every, paper.eval_episodes, paper.cm_update_every, paper.exploration_noise) == (1000, 10, 1000, 0.0)
+    vs = spp_sac.resolve_args(spp_sac.Args(protocol="authors", vanilla=True))
+    assert (vs.random_samples, vs.eval_every, vs.eval_episodes, vs.critic_learning_rate) == (1000, 5000, 10, 1e-3)
 
 
 def test_config_json_records_the_protocol_and_every_switch(tmp_path):
