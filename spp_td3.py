@@ -951,13 +951,15 @@ class SPPTD3:
         self.critic_steps = state["critic_steps"]
 
 
-def update_block(agent: SPPTD3, buffer: ReplayBuffer, args: Args, frame: int) -> dict[str, torch.Tensor]:
+def update_block(agent: SPPTD3, buffer: ReplayBuffer, args: Args, frame: Optional[int] = None) -> dict[str, torch.Tensor]:
     """Alg. 3, "for update steps do": gradient_steps critic steps, the actor, lambda and targets every policy_delay.
 
-    frame: the env step of the block, which policy_delay_unit "block" reads (the authors' delay: every step of a
+    frame: the env step of the block, which policy_delay_unit "block" needs (the authors' delay: every step of a
     block whose frame is a multiple of update_every * policy_delay, none in the others)."""
     stats = {}
-    actor_block = frame % (args.update_every * args.policy_delay) == 0
+    if args.policy_delay_unit == "block" and frame is None:
+        raise ValueError("update_block: policy_delay_unit 'block' counts by frame; pass the block's frame")
+    actor_block = args.policy_delay_unit == "block" and frame % (args.update_every * args.policy_delay) == 0
     for batch in buffer.sample(args.gradient_steps * args.batch_size).split(args.batch_size):
         stats.update(agent.update_critics(batch))
         agent.critic_steps += 1

@@ -195,3 +195,39 @@ def test_vanilla_exploration_noise_scaled_or_in_action_units(mode, std):
     torch.manual_seed(0)
     actions = np.array([agent.explore(np.zeros(3)) for _ in range(4000)])
     assert actions.std() == pytest.approx(std, rel=0.05)
+
+
+# ---- the authors' MuJoCo observations (envs/mujoco_authors.py) --------------------------------------------------
+def rollout(env, steps=200, seed=0):
+    obs, _ = env.reset(seed=seed)
+    actions = np.random.default_rng(seed).uniform(-0.4, 0.4, (steps, env.action_space.shape[0]))
+    out = [obs]
+    rewards = []
+    for a in actions:
+        obs, r, terminated, truncated, _ = env.step(a)
+        out.append(obs)
+        rewards.append(r)
+        if terminated or truncated:
+            break
+    return np.array(out), np.array(rewards)
+
+
+@pytest.mark.parametrize("env_id, reference, kwargs, live", [
+    ("AntZeroContacts-v0", "Ant-v4", {}, False),
+    ("AntContacts-v0", "Ant-v4", {"use_contact_forces": True}, True),
+    ("HumanoidZeroContacts-v0", "Humanoid-v4", {}, False)])
+def test_authors_mujoco_observations_and_rewards(env_id, reference, kwargs, live):
+    import envs  # noqa: F401
+
+    obs, rewards = rollout(gym.make(env_id))
+    ref_obs, ref_rewards = rollout(gym.make(reference, **kwargs))
+    assert obs.shape[1] == {"Ant-v4": 111, "Humanoid-v4": 376}[reference]
+    np.testing.assert_array_equal(rewards, ref_rewards)  # the same dynamics and reward terms
+    if live:
+        np.testing.assert_array_equal(obs, ref_obs)
+        assert np.abs(obs[:, -84:]).max() == 1.0  # clipped to [-1, 1], and some reach it
+    else:
+        assert np.all(obs[:, -84:] == 0)
+        np.testing.assert_array_equal(obs[:, :-84], ref_obs[:, :obs.shape[1] - 84])
+    if reference == "Ant-v4" and not live:  # Ant-v4's default reward has no contact cost, as theirs with zero forces
+        np.testing.assert_array_equal(rewards, rollout(gym.make("Ant-v4"))[1])

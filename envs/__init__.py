@@ -3,7 +3,9 @@
     import envs, gymnasium as gym
     env = gym.make("AntPush-v0")
 
-AntPush-v0 is HIRO's maze with a movable block (Nachum et al. 2018); the others
+AntPush-v0 is HIRO's maze with a movable block (Nachum et al. 2018);
+AntZeroContacts-v0, AntContacts-v0 and HumanoidZeroContacts-v0 are gymnasium's Ant-v4
+and Humanoid-v4 with the observations the authors' runs had (envs/mujoco_authors.py); the others
 are safety-gym's Level 0 tasks (Ray et al. 2019; github openai/safety-gym at
 f31042f) rebuilt on gymnasium 1.x and the `mujoco` bindings, the authors'
 DoggoColumns (github MIMUW-RL/spp-rl at 939f56b), plus two cheap ones
@@ -15,6 +17,11 @@ DoggoColumns (github MIMUW-RL/spp-rl at 939f56b), plus two cheap ones
 from gymnasium.envs.registration import register
 
 register(id="AntPush-v0", entry_point="envs.antpush:AntPushEnv", max_episode_steps=500)
+
+# Ant and Humanoid observed as the authors' runs saw them (envs/mujoco_authors.py).
+for _id, _entry in [("AntZeroContacts-v0", "AntZeroContactsEnv"), ("AntContacts-v0", "AntContactsEnv"),
+                    ("HumanoidZeroContacts-v0", "HumanoidZeroContactsEnv")]:
+    register(id=_id, entry_point=f"envs.mujoco_authors:{_entry}", max_episode_steps=1000)
 
 # Safety-gym Level 0: 1000 steps an episode (the Engine's num_steps).
 for _id, _entry, _kwargs in [

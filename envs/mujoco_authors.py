@@ -1,0 +1,54 @@
+"""Ant and Humanoid with the observations and rewards the authors' runs had (gym's -v3 envs on mujoco-py).
+
+The authors (github MIMUW-RL/spp-rl at 939f56b, `train/mujoco/run_experiment.py`) trained on gym's `Ant-v3` and
+`Humanoid-v3`. Their observation ends with the 84 external contact forces (`cfrc_ext`, 14 bodies x 6): Ant 111
+dims, Humanoid 376. Under MuJoCo 2.0, which their TD3 and SAC runs used, mujoco-py never filled `cfrc_ext`, so
+those dims were always zero, and so was the contact cost that gym's -v3 reward subtracts. Their released
+checkpoints show it (`models/*.pkl`: min and max of those dims both 0), except the Ant SPP-DDPG one, whose
+contact forces were live and clipped to [-1, 1]. gymnasium 1.x's -v4 envs compute the forces (after
+mj_rnePostConstraint), so each run's observation is rebuilt here:
+
+| id | observation | reward | their runs |
+|---|---|---|---|
+| `AntZeroContacts-v0` | Ant-v4's 27 dims, then 84 zeros (111) | Ant-v4's: forward + healthy - control (the contact cost of zero forces is 0) | SPP-TD3, SPP-SAC, TD3, SAC on Ant |
+| `AntContacts-v0` | Ant-v4 with `use_contact_forces=True`: 27 dims, then the 84 forces clipped to [-1, 1] (111) | forward + healthy - control - 5e-4 sum(clipped forces^2) | SPP-DDPG, DDPG on Ant |
+| `HumanoidZeroContacts-v0` | Humanoid-v4's 376 dims, the last 84 (cfrc_ext) zeroed | Humanoid-v4's (it has no contact cost) | every Humanoid run |
+
+The vanilla baselines' observations are inferred from their SPP counterparts (the released checkpoints are SPP
+runs only). Everything else (dynamics, reset noise, termination, 1000-step episodes) is gymnasium's -v4 env.
+"""
+
+import numpy as np
+from gymnasium.envs.mujoco.ant_v4 import AntEnv
+from gymnasium.envs.mujoco.humanoid_v4 import HumanoidEnv
+from gymnasium.spaces import Box
+
+CONTACT_DIMS = 84  # cfrc_ext: 14 bodies x 6 (torque and force); both robots have 14 bodies with the world
+
+
+class AntZeroContactsEnv(AntEnv):
+    """Ant-v4 observed as the authors' MuJoCo 2.0 runs saw it: 27 dims, then 84 contact-force dims, always 0."""
+
+    def __init__(self, **kwargs):
+        super().__init__(use_contact_forces=False, **kwargs)
+        self.observation_space = Box(-np.inf, np.inf, (27 + CONTACT_DIMS,), np.float64)
+        self._zeros = np.zeros(CONTACT_DIMS)
+
+    def _get_obs(self):
+        return np.concatenate((super()._get_obs(), self._zeros))
+
+
+class AntContactsEnv(AntEnv):
+    """Ant-v4 with its live contact forces (clipped to [-1, 1]) observed and their cost in the reward."""
+
+    def __init__(self, **kwargs):
+        super().__init__(use_contact_forces=True, **kwargs)
+
+
+class HumanoidZeroContactsEnv(HumanoidEnv):
+    """Humanoid-v4 with its last 84 observation dims (cfrc_ext) zero, as under the authors' MuJoCo 2.0."""
+
+    def _get_obs(self):
+        obs = super()._get_obs()
+        obs[-CONTACT_DIMS:] = 0.0
+        return obs
