@@ -169,14 +169,18 @@ class Args:
     """clip of the noisy sample u (paper: inf, nothing to clip; authors: 1.1, ddpg_acm.py noise_action); vanilla clips at the action bounds"""
     vanilla_noise: Optional[Literal["scaled", "absolute"]] = None
     """vanilla SAC's exploration noise: scaled (in units of the half action range) or absolute (authors, ddpg.py noise_action: in action units)"""
+    frame_budget: Optional[Literal["all", "after-pretraining"]] = None
+    """what --total-timesteps counts: every env step (paper) or the frames after the CM pre-training samples (authors, ddpg_acm.py collect_batch_and_train): the pre-training steps come on top, the x axis starts after them, and a buffer of --buffer-size stops collecting that many frames early, so the run ends with train-only frames"""
+    schedule: Optional[Literal["steps", "episodes"]] = None
+    """the loop's epochs: every --normalize-every steps (paper) or the authors' (rl.py train, ddpg_acm.py collect_batch_and_train): an epoch ends at the first episode end after --normalize-every frames, with the bounds' update and, every --eval-every frames' worth of epochs, the evaluation; collection stops only at an episode start (a ring of --buffer-size + 100 takes the overshoot); the CM updates from the second epoch; vanilla updates once D holds a batch, random phase or not; the run ends at the first epoch end past --total-timesteps"""
 
 
 # The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
 PROTOCOLS = {
     "paper": dict(consistency_dims="varying", cm_arch="paper", vanilla_noise="scaled", exploration_noise=0.0,
-                  exploration_clip=math.inf),
+                  exploration_clip=math.inf, frame_budget="all", schedule="steps"),
     "authors": dict(consistency_dims="all", cm_arch="authors", vanilla_noise="absolute", exploration_noise=0.1,
-                    exploration_clip=1.1),
+                    exploration_clip=1.1, frame_budget="after-pretraining", schedule="episodes"),
 }
 # --protocol authors: their yaml configs (train/mujoco/configs/) where they differ from Table 6. SPP runs:
 # spp_sac_optimal_mujoco.yaml (epochs of 1000 frames, an evaluation every 5); vanilla runs: sac_base.yaml.
@@ -256,6 +260,9 @@ def validate(args: Args) -> None:
         fail("--no-consistency already fixes lambda at 0; drop --fixed-lambda")
     if args.fixed_lambda is not None and not args.fixed_lambda >= 0:
         fail(f"--fixed-lambda must be >= 0, got {args.fixed_lambda}")
+    if args.schedule == "episodes" and args.eval_every % args.normalize_every:
+        fail(f"--schedule episodes evaluates every few epochs of --normalize-every frames: --eval-every "
+             f"({args.eval_every}) must be a multiple of --normalize-every ({args.normalize_every})")
     if args.device == "cuda" and not torch.cuda.is_available():
         fail("--device cuda asked for, but torch sees no CUDA device")
 
@@ -1223,6 +1230,10 @@ class Loop:
     episode_length: int = 0
     normalized_at: int = 0  # buffer.added when the bounds were last computed: a stopped buffer needs no recompute
     last_eval: float = float("nan")
+    # --schedule episodes: epochs completed, frames into the current one, and whether this episode collects
+    epochs: int = 0
+    epoch_frames: int = 0
+    collecting: bool = True
 
 
 def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
@@ -1304,6 +1315,16 @@ def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.nda
     return next_obs, float(reward), terminated or truncated
 
 
+def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> ReplayBuffer:
+    """D for the run's schedule. --schedule episodes: the authors' ring, which their loop stops filling only at an
+    episode start, so it is --buffer-size + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET) and a last episode that
+    runs past the stop overwrites the oldest transitions, as there."""
+    if args.schedule == "episodes":
+        extra = 100 if args.buffer_mode == "stop" and not args.vanilla else 0
+        return ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
+    return ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
+
+
 def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -1325,10 +1346,13 @@ def train(args: Args) -> str:
     seed_everything(args.seed, env, eval_env)
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     agent = SPPSAC(args, obs_dim, env.action_space, target_dims, device)
-    buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
+    buffer = make_buffer(args, obs_dim, action_dim, device)
     checkpoints = Checkpoints(run.dir)
     obs, _ = env.reset(seed=args.seed)
     loop, elapsed = Loop(), 0.0
+    # --frame-budget after-pretraining: the CM pre-training steps are no frames of the budget or the x axis
+    offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
+    episodes = args.schedule == "episodes"
     if args.resume:
         state = checkpoints.load({"replay": buffer})
         if state is not None and state["finished"]:
@@ -1340,15 +1364,21 @@ def train(args: Args) -> str:
         else:
             print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
+    finished = False
     try:
-        run.open(loop.step, elapsed)
+        run.open(max(loop.step - offset, 0), elapsed)
         if not args.quiet:
             from tqdm import tqdm
 
-            progress = tqdm(total=args.total_timesteps, initial=loop.step, unit="step", dynamic_ncols=True, file=sys.stderr)
-        for step in range(loop.step + 1, args.total_timesteps + 1):
+            progress = tqdm(total=offset + args.total_timesteps, initial=loop.step, unit="step", dynamic_ncols=True,
+                            file=sys.stderr)
+        step = loop.step
+        while not finished and stop.signal is None:
+            step += 1
+            frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
             random_phase = step <= args.random_samples
-            if random_phase or not buffer.full:
+            done = False
+            if random_phase or (loop.collecting if episodes else not buffer.full):
                 # Alg. 2, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
                 action = env.action_space.sample() if random_phase else agent.explore(obs)
                 obs, reward, done = env_step(env, buffer, obs, action, step)
@@ -1356,19 +1386,25 @@ def train(args: Args) -> str:
                 loop.episode_length += 1
                 if done:
                     run.scalars({"charts/episodic_return": loop.episode_return,
-                                 "charts/episodic_length": loop.episode_length}, step)
+                                 "charts/episodic_length": loop.episode_length}, shown)
                     loop.episode_return, loop.episode_length = 0.0, 0
+                    # the authors' loop decides at each episode start whether to collect it (a stop buffer that
+                    # holds --buffer-size transitions ends collecting)
+                    loop.collecting = args.buffer_mode == "fifo" or buffer.added < args.buffer_size
 
             if step == args.random_samples and not args.vanilla:
                 # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
                 cm_loss = pretrain_cm(agent, buffer, args)
                 update_normalizer(agent, buffer)
                 loop.normalized_at = buffer.added
-                run.scalars({"losses/cm_loss": cm_loss.item()}, step)
-            if step > args.random_samples:  # Alg. 2, second loop: "repeat ... until convergence"
-                if not args.vanilla and step % args.cm_update_every == 0:
-                    run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
-                if step % args.update_every == 0 and buffer.size > args.batch_size:
+                run.scalars({"losses/cm_loss": cm_loss.item()}, shown)
+            # Alg. 2, second loop: "repeat ... until convergence" (the authors' vanilla runs update during their
+            # random phase too)
+            if step > args.random_samples or (episodes and args.vanilla):
+                cm_due = not args.vanilla and frame % args.cm_update_every == 0
+                if cm_due and (loop.epochs > 0 or not episodes):  # the authors' CM waits for the first epoch's end
+                    run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, shown)
+                if frame % args.update_every == 0 and buffer.size > args.batch_size:
                     stats = update_block(agent, buffer, args)
                     stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
                     if not all(np.isfinite(v) for v in stats.values()):
@@ -1376,33 +1412,44 @@ def train(args: Args) -> str:
                     if args.vanilla:
                         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
                     stats["charts/SPS"] = step / (time.time() - run.start)
-                    run.scalars(stats, step)
-                if not args.vanilla and step % args.normalize_every == 0 and buffer.added != loop.normalized_at:
-                    # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                    update_normalizer(agent, buffer)
-                    loop.normalized_at = buffer.added
-            if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
+                    run.scalars(stats, shown)
+            if episodes:
+                loop.epoch_frames += frame > 0
+                epoch_end = frame > 0 and loop.epoch_frames >= args.normalize_every and (done or not loop.collecting)
+                evaluating = epoch_end and (loop.epochs % (args.eval_every // args.normalize_every) == 0
+                                            or frame >= args.total_timesteps)
+                if epoch_end:
+                    loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
+                    finished = frame >= args.total_timesteps
+            else:
+                epoch_end = frame > 0 and frame % args.normalize_every == 0
+                evaluating = step >= args.random_samples and (frame % args.eval_every == 0 and (frame > 0 or not offset)
+                                                              or frame == args.total_timesteps)
+                finished = frame == args.total_timesteps
+            if not args.vanilla and epoch_end and step > args.random_samples and buffer.added != loop.normalized_at:
+                # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
+                update_normalizer(agent, buffer)
+                loop.normalized_at = buffer.added
+            if evaluating:
                 try:
                     result = evaluate(agent, eval_env, args.eval_episodes, args.save_eval_trajectories,
-                                      run.video_path(step) if args.capture_video else None)
+                                      run.video_path(shown) if args.capture_video else None)
                 except FloatingPointError as error:
                     raise FloatingPointError(f"{error} at env step {step}") from None
-                run.eval_row(step, result.returns, result.success_rate)
+                run.eval_row(shown, result.returns, result.success_rate)
                 loop.last_eval = float(np.mean(result.returns))
-                run.scalars({"charts/eval_return": loop.last_eval}, step)
+                run.scalars({"charts/eval_return": loop.last_eval}, shown)
                 if result.success_rate is not None:
-                    run.scalars({"charts/eval_success_rate": result.success_rate}, step)
+                    run.scalars({"charts/eval_success_rate": result.success_rate}, shown)
                 if args.save_eval_trajectories:
-                    run.save_trajectory(step, result.trajectory, target_dims)
-            if progress is not None and (step % args.update_every == 0 or step == args.total_timesteps):
+                    run.save_trajectory(shown, result.trajectory, target_dims)
+            if progress is not None and (step % args.update_every == 0 or finished):
                 progress.update(step - progress.n)
                 progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False)
             loop.step = step
-            if step % args.checkpoint_every == 0 or stop.signal is not None:
+            if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
                 save_checkpoint(checkpoints, loop, obs, agent, buffer, env, eval_env, run)
-            if stop.signal is not None:
-                break
-        else:
+        if finished:
             run.save_model(agent.state_dict())
             save_checkpoint(checkpoints, loop, obs, agent, buffer, env, eval_env, run, finished=True)
     except FloatingPointError as error:

@@ -171,6 +171,10 @@ class Args:
     """when the target networks move: with each delayed actor step (paper, Alg. 3) or after every critic step (authors, td3.py update)"""
     policy_delay_unit: Optional[Literal["step", "block"]] = None
     """what --policy-delay counts: critic steps (paper, Alg. 3) or update blocks (authors, td3.py update: every step of each block at frames % (update_every * policy_delay) == 0)"""
+    frame_budget: Optional[Literal["all", "after-pretraining"]] = None
+    """what --total-timesteps counts: every env step (paper) or the frames after the CM pre-training samples (authors, ddpg_acm.py collect_batch_and_train): the pre-training steps come on top, the x axis starts after them, and a buffer of --buffer-size stops collecting that many frames early, so the run ends with train-only frames"""
+    schedule: Optional[Literal["steps", "episodes"]] = None
+    """the loop's epochs: every --normalize-every steps (paper) or the authors' (rl.py train, ddpg_acm.py collect_batch_and_train): an epoch ends at the first episode end after --normalize-every frames, with the bounds' update and, every --eval-every frames' worth of epochs, the evaluation; collection stops only at an episode start (a ring of --buffer-size + 100 takes the overshoot); the CM updates from the second epoch; vanilla updates once D holds a batch, random phase or not; the run ends at the first epoch end past --total-timesteps"""
 
     # --- the shadow agent (Sec. 5.4, Fig. 6)
     shadow: bool = False
@@ -180,9 +184,11 @@ class Args:
 # The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
 PROTOCOLS = {
     "paper": dict(consistency_dims="varying", cm_arch="paper", vanilla_noise="scaled", smoothing_noise="per-sample",
-                  target_updates="actor-steps", policy_delay_unit="step", exploration_clip=1.0),
+                  target_updates="actor-steps", policy_delay_unit="step", exploration_clip=1.0, frame_budget="all",
+                  schedule="steps"),
     "authors": dict(consistency_dims="all", cm_arch="authors", vanilla_noise="absolute", smoothing_noise="per-batch",
-                    target_updates="critic-steps", policy_delay_unit="block", exploration_clip=1.1),
+                    target_updates="critic-steps", policy_delay_unit="block", exploration_clip=1.1,
+                    frame_budget="after-pretraining", schedule="episodes"),
 }
 # --protocol authors: their yaml configs (train/*/configs/) where they differ from the paper's tables, by env
 # family and vanilla or not. SPP runs: spp_td3_optimal_{mujoco,safetygym,antpush}.yaml; vanilla runs: td3_base.yaml
@@ -267,6 +273,11 @@ def validate(args: Args) -> None:
         fail(f"{', '.join(ablations)} ablate SPP (App. E.1) and cannot go with --vanilla")
     if args.shadow and args.vanilla:
         fail("--shadow trains SPP-TD3 and TD3 side by side itself; drop --vanilla")
+    if args.schedule == "episodes" and args.eval_every % args.normalize_every:
+        fail(f"--schedule episodes evaluates every few epochs of --normalize-every frames: --eval-every "
+             f"({args.eval_every}) must be a multiple of --normalize-every ({args.normalize_every})")
+    if args.shadow and (args.schedule, args.frame_budget) != ("steps", "all"):
+        fail("--shadow runs the paper's schedule only: give --schedule steps --frame-budget all with it")
     if args.shadow and args.batch_size % 2:
         fail(f"--shadow draws each minibatch half from each buffer: --batch-size must be even, got {args.batch_size}")
     if args.no_consistency and args.fixed_lambda is not None:
@@ -1240,6 +1251,10 @@ class Loop:
     episode_length: int = 0
     normalized_at: int = 0  # buffer.added when the bounds were last computed: a stopped buffer needs no recompute
     last_eval: float = float("nan")
+    # --schedule episodes: epochs completed, frames into the current one, and whether this episode collects
+    epochs: int = 0
+    epoch_frames: int = 0
+    collecting: bool = True
 
 
 def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
@@ -1321,6 +1336,16 @@ def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.nda
     return next_obs, float(reward), terminated or truncated
 
 
+def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> ReplayBuffer:
+    """D for the run's schedule. --schedule episodes: the authors' ring, which their loop stops filling only at an
+    episode start, so it is --buffer-size + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET) and a last episode that
+    runs past the stop overwrites the oldest transitions, as there."""
+    if args.schedule == "episodes":
+        extra = 100 if args.buffer_mode == "stop" and not args.vanilla else 0
+        return ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
+    return ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
+
+
 def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -1342,10 +1367,13 @@ def train(args: Args) -> str:
     seed_everything(args.seed, env, eval_env)
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     agent = SPPTD3(args, obs_dim, env.action_space, target_dims, device)
-    buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
+    buffer = make_buffer(args, obs_dim, action_dim, device)
     checkpoints = Checkpoints(run.dir)
     obs, _ = env.reset(seed=args.seed)
     loop, elapsed = Loop(), 0.0
+    # --frame-budget after-pretraining: the CM pre-training steps are no frames of the budget or the x axis
+    offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
+    episodes = args.schedule == "episodes"
     if args.resume:
         state = checkpoints.load({"replay": buffer})
         if state is not None and state["finished"]:
@@ -1357,15 +1385,21 @@ def train(args: Args) -> str:
         else:
             print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
+    finished = False
     try:
-        run.open(loop.step, elapsed)
+        run.open(max(loop.step - offset, 0), elapsed)
         if not args.quiet:
             from tqdm import tqdm
 
-            progress = tqdm(total=args.total_timesteps, initial=loop.step, unit="step", dynamic_ncols=True, file=sys.stderr)
-        for step in range(loop.step + 1, args.total_timesteps + 1):
+            progress = tqdm(total=offset + args.total_timesteps, initial=loop.step, unit="step", dynamic_ncols=True,
+                            file=sys.stderr)
+        step = loop.step
+        while not finished and stop.signal is None:
+            step += 1
+            frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
             random_phase = step <= args.random_samples
-            if random_phase or not buffer.full:
+            done = False
+            if random_phase or (loop.collecting if episodes else not buffer.full):
                 # Alg. 3, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
                 action = env.action_space.sample() if random_phase else agent.explore(obs)
                 obs, reward, done = env_step(env, buffer, obs, action, step)
@@ -1373,53 +1407,70 @@ def train(args: Args) -> str:
                 loop.episode_length += 1
                 if done:
                     run.scalars({"charts/episodic_return": loop.episode_return,
-                                 "charts/episodic_length": loop.episode_length}, step)
+                                 "charts/episodic_length": loop.episode_length}, shown)
                     loop.episode_return, loop.episode_length = 0.0, 0
+                    # the authors' loop decides at each episode start whether to collect it (a stop buffer that
+                    # holds --buffer-size transitions ends collecting)
+                    loop.collecting = args.buffer_mode == "fifo" or buffer.added < args.buffer_size
 
             if step == args.random_samples and not args.vanilla:
                 # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
                 cm_loss = pretrain_cm(agent, buffer, args)
                 update_normalizer(agent, buffer)
                 loop.normalized_at = buffer.added
-                run.scalars({"losses/cm_loss": cm_loss.item()}, step)
-            if step > args.random_samples:  # Alg. 3, second loop: "repeat ... until convergence"
-                if not args.vanilla and step % args.cm_update_every == 0:
-                    run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, step)
-                if step % args.update_every == 0 and buffer.size > args.batch_size:
-                    stats = update_block(agent, buffer, args, step)
+                run.scalars({"losses/cm_loss": cm_loss.item()}, shown)
+            # Alg. 3, second loop: "repeat ... until convergence" (the authors' vanilla runs update during their
+            # random phase too)
+            if step > args.random_samples or (episodes and args.vanilla):
+                cm_due = not args.vanilla and frame % args.cm_update_every == 0
+                if cm_due and (loop.epochs > 0 or not episodes):  # the authors' CM waits for the first epoch's end
+                    run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, shown)
+                if frame % args.update_every == 0 and buffer.size > args.batch_size:
+                    stats = update_block(agent, buffer, args, frame)
                     stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
                     if not all(np.isfinite(v) for v in stats.values()):
                         raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
                     if args.vanilla:
                         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
                     stats["charts/SPS"] = step / (time.time() - run.start)
-                    run.scalars(stats, step)
-                if not args.vanilla and step % args.normalize_every == 0 and buffer.added != loop.normalized_at:
-                    # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                    update_normalizer(agent, buffer)
-                    loop.normalized_at = buffer.added
-            if step >= args.random_samples and (step % args.eval_every == 0 or step == args.total_timesteps):
+                    run.scalars(stats, shown)
+            if episodes:
+                loop.epoch_frames += frame > 0
+                epoch_end = frame > 0 and loop.epoch_frames >= args.normalize_every and (done or not loop.collecting)
+                evaluating = epoch_end and (loop.epochs % (args.eval_every // args.normalize_every) == 0
+                                            or frame >= args.total_timesteps)
+                if epoch_end:
+                    loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
+                    finished = frame >= args.total_timesteps
+            else:
+                epoch_end = frame > 0 and frame % args.normalize_every == 0
+                evaluating = step >= args.random_samples and (frame % args.eval_every == 0 and (frame > 0 or not offset)
+                                                              or frame == args.total_timesteps)
+                finished = frame == args.total_timesteps
+            if not args.vanilla and epoch_end and step > args.random_samples and buffer.added != loop.normalized_at:
+                # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
+                update_normalizer(agent, buffer)
+                loop.normalized_at = buffer.added
+            if evaluating:
                 try:
                     result = evaluate(agent, eval_env, args.eval_episodes, args.save_eval_trajectories,
-                                      run.video_path(step) if args.capture_video else None)
+                                      run.video_path(shown) if args.capture_video else None)
                 except FloatingPointError as error:
                     raise FloatingPointError(f"{error} at env step {step}") from None
-                run.eval_row(step, result.returns, result.success_rate)
+                run.eval_row(shown, result.returns, result.success_rate)
                 loop.last_eval = float(np.mean(result.returns))
-                run.scalars({"charts/eval_return": loop.last_eval}, step)
+                run.scalars({"charts/eval_return": loop.last_eval}, shown)
                 if result.success_rate is not None:
-                    run.scalars({"charts/eval_success_rate": result.success_rate}, step)
+                    run.scalars({"charts/eval_success_rate": result.success_rate}, shown)
                 if args.save_eval_trajectories:
-                    run.save_trajectory(step, result.trajectory, target_dims)
-            if progress is not None and (step % args.update_every == 0 or step == args.total_timesteps):
+                    run.save_trajectory(shown, result.trajectory, target_dims)
+            if progress is not None and (step % args.update_every == 0 or finished):
                 progress.update(step - progress.n)
                 progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False)
             loop.step = step
-            if step % args.checkpoint_every == 0 or stop.signal is not None:
+            if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
                 save_checkpoint(checkpoints, loop, obs, agent, buffer, env, eval_env, run)
-            if stop.signal is not None:
-                break
-        else:
+        if finished:
             run.save_model(agent.state_dict())
             save_checkpoint(checkpoints, loop, obs, agent, buffer, env, eval_env, run, finished=True)
     except FloatingPointError as error:

@@ -23,7 +23,7 @@ import spp_td3
 HERE = os.path.dirname(os.path.abspath(__file__))
 PINNED = "e62acdf3578f0aa30bd4ce8223d3275a8c1255d5"  # the last commit before --protocol: the paper protocol's reference
 SCRIPTS = {"spp_td3.py": spp_td3, "spp_ddpg.py": spp_ddpg, "spp_sac.py": spp_sac}
-TINY = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2",
+TINY = ["--total-timesteps", "600", "--random-samples", "250", "--eval-every", "100", "--eval-episodes", "2",
         "--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100",
         "--cm-update-batches", "5", "--quiet", "--env", "Hopper-v4", "--seed", "3"]
 
@@ -60,9 +60,10 @@ def test_paper_protocol_is_byte_identical_to_the_pinned_commit(tmp_path, pinned_
 
 # ---- resolution: the protocol sets the switches, a flag given wins, config.json records them -------------------
 SWITCHES = {"spp_td3.py": ["consistency_dims", "cm_arch", "vanilla_noise", "smoothing_noise", "target_updates",
-                           "policy_delay_unit", "exploration_clip"],
-            "spp_ddpg.py": ["consistency_dims", "cm_arch", "vanilla_noise", "exploration_clip"],
-            "spp_sac.py": ["consistency_dims", "cm_arch", "vanilla_noise", "exploration_noise", "exploration_clip"]}
+                           "policy_delay_unit", "exploration_clip", "frame_budget", "schedule"],
+            "spp_ddpg.py": ["consistency_dims", "cm_arch", "vanilla_noise", "exploration_clip", "frame_budget", "schedule"],
+            "spp_sac.py": ["consistency_dims", "cm_arch", "vanilla_noise", "exploration_noise", "exploration_clip",
+                           "frame_budget", "schedule"]}
 
 
 @pytest.mark.parametrize("script", sorted(SWITCHES))

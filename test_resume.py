@@ -227,3 +227,20 @@ def test_fault_injection_survives_random_kills(tmp_path):
                             cwd=HERE, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "spp_td3.py" in result.stdout and "identical" in result.stdout
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_sigkill_then_resume_under_the_authors_protocol(tmp_path, script):
+    # Their schedule: 300 pre-training steps on top of 1200 frames, epochs ending at episode ends (every 200 env
+    # steps here), collection stopping at the episode start where D holds 1000, then train-only frames.
+    flags = [*RUN, "--protocol", "authors", "--buffer-mode", "stop", "--buffer-size", "1000", "--normalize-every", "200"]
+    reference, d = tmp_path / "reference", tmp_path / "run"
+    code, _, err = run(script, *flags, "--run-dir", str(reference))
+    assert code == 0, err
+    frames = [int(line.split(",")[0]) for line in (reference / "eval.csv").read_text().splitlines()[1:]]
+    assert frames == [300, 500, 700, 900, 1100, 1300]  # epoch ends: episode ends, then every 200 train-only frames
+    code, _, _ = run(script, *flags, "--run-dir", str(d), "--checkpoint-every", "250", kill_at=690)
+    assert code == -signal.SIGKILL
+    code, _, err = run(script, "--resume", str(d))
+    assert code == 0, err
+    assert_same_run(reference, d)
