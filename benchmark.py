@@ -65,6 +65,24 @@ VARIANT_SUITES = {
 }
 
 
+# --protocol authors: the observations of the authors' MuJoCo runs (envs/mujoco_authors.py), by script; their
+# SPP-DDPG Ant run saw live contact forces, every other run zeros.
+AUTHORS_ENVS = {("Ant-v4", "spp_ddpg"): "AntContacts-v0", ("Ant-v4", "spp_td3"): "AntZeroContacts-v0",
+                ("Ant-v4", "spp_sac"): "AntZeroContacts-v0", ("Humanoid-v4", "spp_ddpg"): "HumanoidZeroContacts-v0",
+                ("Humanoid-v4", "spp_td3"): "HumanoidZeroContacts-v0", ("Humanoid-v4", "spp_sac"): "HumanoidZeroContacts-v0"}
+
+
+def authors_run_length(script: str, env: str) -> int:
+    """Frames of the authors' yaml configs (max_frames, train/*/configs/ at 939f56b), for SPP and vanilla alike:
+    TD3 and DDPG 2M on MuJoCo, SAC 1M; TD3 3M on the safety tasks, SAC 2M (their sac_base.yaml); AntPush 2M."""
+    name = env.split(":")[-1]
+    if name.startswith(("Doggo", "Car", "Point")):
+        return 2_000_000 if script == "spp_sac" else 3_000_000
+    if name.startswith("AntPush"):
+        return 2_000_000
+    return 1_000_000 if script == "spp_sac" else 2_000_000
+
+
 @dataclass
 class Args:
     """Run a grid of SPP-RL trainings: a paper suite or a custom one, resumable by running the same command again."""
@@ -81,7 +99,9 @@ class Args:
     seeds: tuple[str, ...] = ("1-10",)
     """seeds, each an integer or an inclusive range like 1-10 (the paper: 10 seeds)"""
     total_timesteps: Optional[int] = None
-    """env steps per run, for a reduced version of a suite; default: each script's own (1M)"""
+    """env steps per run, for a reduced version of a suite; default: each script's own (1M), or with --protocol authors their configs' frames"""
+    protocol: Literal["paper", "authors"] = "paper"
+    """each script's --protocol; authors also gives fig3 the observations of their runs (AntZeroContacts-v0, AntContacts-v0 for DDPG, HumanoidZeroContacts-v0) and every run their configs' length, under runs/<suite>-authors by default"""
     out: Optional[str] = None
     """root of the run directories; default runs/<suite>"""
     dry_run: bool = False
@@ -219,10 +239,16 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
     if len(set(env_ids)) < len(env_ids) or len(set(scripts)) < len(scripts) or len(set(modes)) < len(modes):
         fail("--envs, --scripts and --modes must not repeat an entry")
     check_env_ids(tuple(env_ids))
-    out = os.path.abspath(args.out or os.path.join("runs", args.suite))
+    out = os.path.abspath(args.out or os.path.join("runs", args.suite + ("-authors" if args.protocol == "authors" else "")))
     if os.path.exists(out) and not os.path.isdir(out):
         fail(f"--out {out} is a file, not a directory")
-    runs = [Run(f"{script}.py", env, mode == "vanilla", seed, out, args.total_timesteps, extra)
+    if args.protocol == "paper":
+        runs = [Run(f"{script}.py", env, mode == "vanilla", seed, out, args.total_timesteps, extra)
+                for seed in seeds for env in env_ids for script in scripts for mode in modes]
+        return runs, out
+    check_env_ids(tuple(AUTHORS_ENVS.values()))
+    runs = [Run(f"{script}.py", AUTHORS_ENVS.get((env, script), env), mode == "vanilla", seed, out,
+                args.total_timesteps or authors_run_length(script, env), ("--protocol", "authors", *extra))
             for seed in seeds for env in env_ids for script in scripts for mode in modes]
     return runs, out
 
@@ -230,6 +256,9 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
 def build_variant_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
     """fig6 and fig7: SPP-TD3's variants (the shadow, the ablations) on the suite's envs, or --envs."""
     suite_envs, variants = VARIANT_SUITES[args.suite]
+    if args.protocol == "authors":
+        fail(f"--suite {args.suite} runs the paper protocol only (the shadow agent and the ablations have no authors' "
+             f"configs); drop --protocol authors")
     if args.scripts or args.modes:
         fail(f"--suite {args.suite} runs SPP-TD3's variants; --scripts and --modes do not apply")
     env_ids, seeds = args.envs or suite_envs, parse_seeds(args.seeds)
@@ -586,7 +615,7 @@ def main(argv: list[str]) -> int:
                 print(f"OMP_NUM_THREADS=1 {shlex.join(cmd)}")
         return 0
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
-    grid = {"suite": args.suite, "envs": list(dict.fromkeys(r.env for r in runs)),
+    grid = {"suite": args.suite, "protocol": args.protocol, "envs": list(dict.fromkeys(r.env for r in runs)),
             "scripts": list(dict.fromkeys(r.script for r in runs)), "seeds": list(dict.fromkeys(r.seed for r in runs)),
             "total_timesteps": args.total_timesteps, "extra": list(runs[0].extra),
             "command": shlex.join(["python", "benchmark.py", *argv])}

@@ -395,3 +395,19 @@ def test_plot_bad_input_gets_one_line(tmp_path):
                                 cwd=HERE)
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
+
+
+def test_authors_protocol_gives_fig3_their_observations_and_run_lengths(tmp_path):
+    result = bench("--suite", "fig3", "--protocol", "authors", "--seeds", "1", "--out", str(tmp_path), "--dry-run")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert len(lines) == 12 and all(line.endswith("--protocol authors") for line in lines)
+    algo = [line.split("/spp_")[1].split(".py")[0] for line in lines]
+    env_of = {(a, "--vanilla" in line): line.split("--env ")[1].split()[0] for a, line in zip(algo, lines) if "Ant" in line}
+    assert env_of["ddpg", False] == env_of["ddpg", True] == "AntContacts-v0"
+    assert env_of["td3", False] == env_of["sac", True] == "AntZeroContacts-v0"
+    assert all("Humanoid-v4" not in line and "Ant-v4" not in line for line in lines)
+    steps = {a: line.split("--total-timesteps ")[1].split()[0] for a, line in zip(algo, lines)}
+    assert steps == {"ddpg": "2000000", "td3": "2000000", "sac": "1000000"}
+    refused = bench("--suite", "fig6", "--protocol", "authors", "--seeds", "1", "--out", str(tmp_path), "--dry-run")
+    assert refused.returncode != 0 and refused.stderr.count("\n") == 1 and "paper protocol only" in refused.stderr
