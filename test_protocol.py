@@ -183,19 +183,43 @@ def test_td3_smoothing_noise_per_sample_or_one_for_the_batch(mode):
     s = torch.zeros(64, 3)
     b = spp_td3.Batch(s, torch.zeros(64, 1), torch.zeros(64), s, torch.zeros(64))
     y = agent.td_target(b)
-    assert (y.std() == 0) == (mode == "per-batch")
+    # identical rows give identical targets up to the matmul's rounding, which may differ by row position
+    assert (y.std() < 1e-6) == (mode == "per-batch") and (y.std() > 1e-3) == (mode == "per-sample")
 
 
+@pytest.mark.parametrize("script", ["spp_td3.py", "spp_ddpg.py"])
 @pytest.mark.parametrize("mode, std", [("scaled", 0.2 * 2.0), ("absolute", 0.2)])
-def test_vanilla_exploration_noise_scaled_or_in_action_units(mode, std):
+def test_vanilla_exploration_noise_scaled_or_in_action_units(script, mode, std):
     # ToyPoint's actions lie in [-2, 2]: scaled noise 0.2 is 0.4 in action units, absolute noise 0.2 is 0.2.
-    args, agent, _ = td3_agent(vanilla=True, random_samples=0, vanilla_noise=mode, exploration_noise=0.2)
+    spp = SCRIPTS[script]
+    args = spp.resolve_args(spp.Args(env="ToyPoint-v0", vanilla=True, random_samples=0, vanilla_noise=mode,
+                                     exploration_noise=0.2))
+    agent = (spp_td3.SPPTD3 if spp is spp_td3 else spp_ddpg.SPPDDPG)(args, 3, gym.make("ToyPoint-v0").action_space,
+                                                                      [0, 1], torch.device("cpu"))
     with torch.no_grad():
         for p in agent.actor.parameters():
             p.zero_()
     torch.manual_seed(0)
     actions = np.array([agent.explore(np.zeros(3)) for _ in range(4000)])
     assert actions.std() == pytest.approx(std, rel=0.05)
+
+
+def test_sac_authors_noise_is_added_to_the_sample_and_clipped_at_1_1():
+    args = spp_sac.resolve_args(spp_sac.Args(env="ToyPoint-v0", protocol="authors", random_samples=100))
+    agent = spp_sac.SPPSAC(args, 3, gym.make("ToyPoint-v0").action_space, [0, 1], torch.device("cpu"))
+    plans = []
+    agent.to_action = lambda s, u: u.clone()  # look at the plan u itself
+    with torch.no_grad():  # the sample pinned at tanh(5) ~ 1 (tiny std): the noise alone spreads it, past 1 too
+        last = agent.actor.net[-1]
+        last.weight.zero_()
+        last.bias[:2].fill_(5.0)
+        last.bias[2:].fill_(-20.0)
+    torch.manual_seed(0)
+    for _ in range(2000):
+        plans.append(agent.explore(np.zeros(3)))
+    plans = np.array(plans)
+    assert plans.max() == pytest.approx(1.1) and plans.min() < 0.9
+    assert plans[plans < 1.1].std() == pytest.approx(0.1, rel=0.3)
 
 
 # ---- the authors' MuJoCo observations (envs/mujoco_authors.py) --------------------------------------------------
