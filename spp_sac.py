@@ -118,7 +118,7 @@ class Args:
     alpha_learning_rate: float = 1e-3
     """learning rate of log alpha, Adam (Table 6: 0.001)"""
     target_entropy: Optional[float] = None
-    """entropy the tuned alpha aims at; default -dim(A), the authors' choice (SPEC.md), also in SPP mode where the policy is over K target dims"""
+    """entropy the tuned alpha aims at; default -dim(A), the authors' choice (their sac.py: -ac_dim, the env's action dims), also in SPP mode where the policy is over K target dims"""
     soft_target: bool = True
     """subtract alpha * log pi(z'|s') in the critic target, as SAC (Haarnoja et al.) defines it. Alg. 2 as printed omits the term while its actor step keeps alpha log pi, which reads as a typo; --no-soft-target follows the printed y"""
     buffer_size: Optional[int] = None

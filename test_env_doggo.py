@@ -1,6 +1,6 @@
 """The Doggo quadruped of envs/assets/doggo.xml, standalone (no task engine).
 
-Pins SPEC.md's Doggo numbers ("Robots and task mechanics of the original") and
+Pins the original's Doggo numbers (safety-gym f31042f, safety_gym/xmls/doggo.xml) and
 the robot asset contract the safety-gym engine builds on: names, sensor dims,
 mass, joint table, resting height, stability and locomotion under control.
 """
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 XML = str(Path(__file__).parent / "envs" / "assets" / "doggo.xml")
-FRAME_SKIP = 10  # physics steps per env step (SPEC.md, "Engine")
+FRAME_SKIP = 10  # physics steps per env step (the safety-gym Engine's frameskip_binom_n)
 
 ACTUATORS = [f"hip_{i}_z" for i in range(1, 5)] + [f"hip_{i}_y" for i in range(1, 5)] + [f"ankle_{i}" for i in range(1, 5)]
 
@@ -114,7 +114,7 @@ def test_sensors_give_doggo_goal_72_in_specs_index_order(model):
     # The engine sorts by name and writes hinge positions as (sin, cos); plus 16 goal-lidar bins.
     obs = sum(2 * d if n.startswith("jointpos_") else d for n, d in dims.items()) + 16
     assert obs == 72
-    # SPEC.md's Goal0 map: jointpos at 22-45 in the order ankle_1..4, hip_1_y, hip_1_z, hip_2_y, ...
+    # the original's Goal0 observation (keys sorted by name): jointpos at 22-45 in the order ankle_1..4, hip_1_y, hip_1_z, hip_2_y, ...
     jointpos = [n for n in sorted(dims) if n.startswith("jointpos_")]
     assert jointpos[:6] == ["jointpos_ankle_1", "jointpos_ankle_2", "jointpos_ankle_3", "jointpos_ankle_4",
                             "jointpos_hip_1_y", "jointpos_hip_1_z"]

@@ -2,8 +2,8 @@
 and in vanilla mode must reach 90% of the maximum return (1000) at some evaluation. Selected with
 `-m learning`; about 15 minutes on 2 cores for the three scripts.
 
-The paper's learning rates (TD3 1e-4, DDPG 5e-4) are too slow for this budget (SPEC.md: at 1e-4 neither TD3
-passes ~100 by 20k steps), so the check runs every script at 1e-3 (SAC's Table 6 value) with a random phase of
+The paper's learning rates (TD3 1e-4, DDPG 5e-4) are too slow for this budget (at 1e-4 neither TD3 mode
+passed ~100 by 20k steps here), so the check runs every script at 1e-3 (SAC's Table 6 value) with a random phase of
 2000 steps; everything else is each script's table.
 """
 

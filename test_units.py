@@ -413,7 +413,7 @@ def test_full_observation_is_the_target_by_default(spp):
 @pytest.mark.parametrize("env_id, left_out", [("AntPush-v0", ("goal",)), ("PointGoal-v0", ("accelerometer",)),
                                               ("DoggoGoal-v0", ("accelerometer", "jointvel_", "touch_"))])
 def test_the_planner_targets_the_dims_an_envs_task_declares(spp, env_id, left_out):
-    """SPEC.md "observations": AntPush plans all but the goal; safety tasks leave out accelerometer, joint velocities, touch."""
+    """AntPush plans all but the goal; the safety tasks leave out accelerometer, joint velocities, touch (the authors' get_no_velocity_indexes)."""
     env = gym.make(env_id)
     dropped = {i for name, part in env.unwrapped.obs_layout.items() if name.startswith(left_out)
                for i in range(part.start, part.stop)}
