@@ -55,9 +55,10 @@ def read_eval(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def at(steps: np.ndarray, returns: np.ndarray, frame: int) -> float:
-    """The evaluation at `frame`, or the first after it (the authors' epochs end at episode ends); NaN if none."""
+    """The evaluation at `frame`, or the first after it within 10k (the authors' epochs end at episode ends, so
+    their evaluations drift past the multiples of 5000); NaN if the run has none there yet."""
     later = np.nonzero(steps >= frame)[0]
-    return float(returns[later[0]]) if len(later) and steps[later[0]] < frame + 5000 else float("nan")
+    return float(returns[later[0]]) if len(later) and steps[later[0]] < frame + 10_000 else float("nan")
 
 
 def main() -> None:
@@ -104,15 +105,19 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 5))
+    # SPP-TD3 blue, TD3 orange (the paper's colours); single switches each their own; authors solid, paper dashed
+    others = iter(f"C{i}" for i in range(2, 10))
+    colours = {name: "C1" if name.endswith(" TD3") else "C0" if name.endswith("SPP-TD3") else next(others, "k")
+               for name in sorted(groups)}
     for name in sorted(groups):
         runs = groups[name]
         grid = np.unique(np.concatenate([s for _, s, _ in runs]))
         curves = np.array([np.interp(grid, s, r, right=np.nan) for _, s, r in runs])
         mean, std = np.nanmean(curves, 0), np.nanstd(curves, 0)
         style = "-" if name.startswith("authors") else "--"
-        ax.plot(grid, mean, style, label=f"{name} ({len(runs)})")
+        ax.plot(grid, mean, style, color=colours[name], label=f"{name} ({len(runs)})")
         if len(runs) > 1:
-            ax.fill_between(grid, mean - std, mean + std, alpha=0.15)
+            ax.fill_between(grid, mean - std, mean + std, color=colours[name], alpha=0.15)
     ax.set_xlabel("env steps (paper) / frames after pre-training (authors)")
     ax.set_ylabel("evaluation return")
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
