@@ -42,3 +42,27 @@ def test_run_profile_times_the_pieces_of_a_real_run(flags):
     assert int(pieces["explore"][1]) == 500 and int(pieces["evaluate"][1]) == 2  # at 1000 and 1500
     assert ("train_cm" in pieces) == (not flags) and ("normaliser" in pieces) == (not flags)
     assert re.search(r"training phase: 500 env steps in [\d.]+ s, \d+ env steps/s", out)
+
+
+def test_protocol_check_groups_runs_by_protocol_and_switch(tmp_path):
+    import json
+
+    import spp_td3
+
+    def fake(root, name, returns, **overrides):
+        d = tmp_path / root / name
+        d.mkdir(parents=True)
+        args = {**vars(spp_td3.resolve_args(spp_td3.Args(env="Ant-v4", **overrides)))}
+        (d / "config.json").write_text(json.dumps({"args": args}))
+        rows = "".join(f"{5000 * (i + 1)},{r},0.0,\n" for i, r in enumerate(returns))
+        (d / "eval.csv").write_text("env_step,return_mean,return_std,success_rate\n" + rows)
+        return d
+
+    fake("p", "a1", [1, 2, 3, 4]).joinpath("model.pt").write_text("")
+    fake("p", "a2", [3, 4, 5, 6])
+    fake("p", "b1", [10, 20, 30, 40], cm_arch="authors")
+    out = run("benchmarks/protocol_check.py", str(tmp_path / "p"), "--out", str(tmp_path / "out"), "--at", "10000")
+    assert "| paper SPP-TD3 | 2 | 3 ± 1 (n=2) | 4 ± 1 |" in out
+    assert "| paper SPP-TD3 + cm_arch=authors | 1 | 20 ± 0 (n=1) | 30 ± 0 |" in out
+    assert (tmp_path / "out" / "check.png").exists() and (tmp_path / "out" / "runs" / "a1" / "FINISHED").exists()
+    assert not (tmp_path / "out" / "runs" / "a2" / "FINISHED").exists()

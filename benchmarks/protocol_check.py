@@ -112,6 +112,7 @@ def main() -> None:
     for name in sorted(groups):
         runs = groups[name]
         grid = np.unique(np.concatenate([s for _, s, _ in runs]))
+        grid = grid[grid <= min(s[-1] for _, s, _ in runs)]  # where every seed has a curve
         curves = np.array([np.interp(grid, s, r, right=np.nan) for _, s, r in runs])
         mean, std = np.nanmean(curves, 0), np.nanstd(curves, 0)
         style = "-" if name.startswith("authors") else "--"
