@@ -8,6 +8,7 @@ gymnasium's own MuJoCo tasks (which this work does not change).
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -38,6 +39,8 @@ def run(tree, script, run_dir, *flags):
 @pytest.fixture(scope="module")
 def pinned_tree(tmp_path_factory):
     """A worktree of the pinned commit, removed afterwards; skipped where the clone lacks the commit."""
+    if shutil.which("git") is None:
+        pytest.skip("no git on this machine: no reference to compare with")
     found = subprocess.run(["git", "-C", HERE, "cat-file", "-e", f"{PINNED}^{{commit}}"], capture_output=True)
     if found.returncode != 0:
         pytest.skip(f"commit {PINNED} is not in this clone (a shallow clone?): no reference to compare with")
