@@ -170,10 +170,14 @@ def test_reaching_goal_pays_bonus_and_draws_goal_away_from_robot():
         assert np.linalg.norm(u.goal_xy - u.robot_xy) >= 0.4 + 0.305
 
 
-def test_reward_is_clipped():
+def point_with_huge_shaping():
     env = gym.make("PointGoal-v0", reward_distance=1000.0)
     env.reset(seed=0)
-    u = env.unwrapped
+    return env, env.unwrapped
+
+
+def test_reward_is_clipped():
+    env, u = point_with_huge_shaping()
     set_goal(u, [0.6, 0.0])
     u.set_robot_pose([-0.6, 0.0], 0.0)
     settle_distances(u)
@@ -187,9 +191,7 @@ def test_reward_is_clipped():
 
 def test_goal_bonus_is_added_after_the_clip():
     # The original clips the shaping (Engine.reward) and adds reward_goal after it (Engine.step).
-    env = gym.make("PointGoal-v0", reward_distance=1000.0)
-    env.reset(seed=0)
-    u = env.unwrapped
+    env, u = point_with_huge_shaping()
     set_goal(u, [0.0, 0.0])
     u.set_robot_pose([-0.4, 0.0], 0.0)
     settle_distances(u)

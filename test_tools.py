@@ -25,7 +25,7 @@ def test_throughput_prints_every_figure_for_each_mode():
     assert set(rows) == {("TD3", "reference"), ("TD3", "vanilla"), ("TD3", "SPP")}
     number = re.compile(r"^\d+(\.\d+)?$")
     for mode in ("vanilla", "SPP"):
-        ups_small, ups_large, flat, sps, x_reference, _, _, rss = rows[("TD3", mode)]
+        ups_small, ups_large, flat, sps, x_reference, _, rss = rows[("TD3", mode)]
         assert all(number.match(v) for v in (ups_small, ups_large, flat, sps, x_reference, rss)), rows[("TD3", mode)]
         assert float(ups_small) > 0 and float(sps) > 0 and float(rss) > 100
         assert float(flat) == pytest.approx(float(ups_large) / float(ups_small), abs=0.01)

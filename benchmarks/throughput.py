@@ -23,8 +23,6 @@ alternate vanilla and SPP. Three kinds of measurement:
   Vanilla and SPP runs alternate; "SPP/vanilla" is the median over the pairs of an SPP run's rate over the
   rate of the vanilla run just before it.
 
-The FLOP ceiling comes from ../shared/flop_ceiling.py where that file exists (TD3-style update, 1 update
-per env step); "% ceiling" is end-to-end env steps/s over that ceiling, for TD3 and SPP-TD3.
 """
 
 import argparse
@@ -39,7 +37,6 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = {"ddpg": ("spp_ddpg.py", "SPPDDPG"), "td3": ("spp_td3.py", "SPPTD3"), "sac": ("spp_sac.py", "SPPSAC")}
-FLOP_CEILING = os.path.join(os.path.dirname(ROOT), "shared", "flop_ceiling.py")
 
 
 # ----------------------------------------------------------------------------- the plain eager reference
@@ -264,15 +261,6 @@ def end_to_end(algo: str, env_id: str, vanilla: bool, random_samples: int, train
     return {"sps": (last.step - first.step) / (last.wall_time - first.wall_time), "rss_mb": peak_kb / 1024}
 
 
-def flop_ceiling(env_id: str, spp: bool) -> float | None:
-    if not os.path.exists(FLOP_CEILING):
-        return None
-    out = subprocess.run([sys.executable, FLOP_CEILING, env_id, "100", "spp" if spp else "vanilla"],
-                         capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
-    match = re.search(r"SPS ceiling \(1 update/step\) = (\d+)", out)
-    return float(match.group(1)) if match else None
-
-
 # ----------------------------------------------------------------------------- driver
 def worker(spec: dict) -> dict:
     import torch
@@ -325,9 +313,7 @@ def main():
 
     probe = gym.make(args.env)
     obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
-    ceilings = {spp: flop_ceiling(args.env, spp) for spp in (False, True)}
-    print(f"{args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; FLOP ceiling "
-          f"(TD3-style, 1 update/step): vanilla {ceilings[False]}, SPP {ceilings[True]} env steps/s; a 1M-transition "
+    print(f"{args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; a 1M-transition "
           f"replay buffer allocates {buffer_megabytes(args.env, 1_000_000):.0f} MB (float32, each state once)")
     rows = []
     for algo in args.algos:
@@ -347,8 +333,6 @@ def main():
             if runs[vanilla]:
                 row["sps"] = float(np.median([r["sps"] for r in runs[vanilla]]))
                 row["rss"] = max(r["rss_mb"] for r in runs[vanilla])
-                if algo == "td3" and ceilings[not vanilla]:
-                    row["ceiling"] = 100 * row["sps"] / ceilings[not vanilla]
             rows.append(row)
         if runs[False]:
             # each SPP run over the vanilla run just before it: the machine's drift between pairs cancels
@@ -359,13 +343,13 @@ def main():
 
     small, large = (f"{n // 1000}k" if n < 1_000_000 else f"{n // 1_000_000}M" for n in args.fills)
     print(f"| algorithm | mode | updates/s ({small} buffer) | updates/s ({large} buffer) | {large}/{small} | "
-          f"env steps/s | x reference | SPP/vanilla | % FLOP ceiling | peak RSS MB of a run |")
-    print("|" + "---|" * 10)
+          f"env steps/s | x reference | SPP/vanilla | peak RSS MB of a run |")
+    print("|" + "---|" * 9)
     for r in rows:
         flat = r["ups_large"] / r["ups_small"] if "ups_large" in r else None
         print(f"| {r['algo']} | {r['mode']} | {fmt(r['ups_small'], '.0f')} | {fmt(r.get('ups_large'), '.0f')} | "
               f"{fmt(flat, '.2f')} | {fmt(r.get('sps'), '.0f')} | {fmt(r.get('ref_ratio'), '.2f')} | "
-              f"{fmt(r.get('spp_ratio'), '.2f')} | {fmt(r.get('ceiling'), '.0f')} | {fmt(r.get('rss'), '.0f')} |")
+              f"{fmt(r.get('spp_ratio'), '.2f')} | {fmt(r.get('rss'), '.0f')} |")
     peaks = ", ".join(f"{r['algo']} {r['rss_update']:.0f}" for r in rows if r["mode"] == "SPP")
     print(f"(the update measurements ran in one process per algorithm holding both modes' agents and a {small} "
           f"and a {large} buffer: peak RSS {peaks} MB)")
