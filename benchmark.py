@@ -10,7 +10,7 @@ A grid is env x script x mode x seed; every run is one `python spp_X.py ...` pro
 
 Each run writes to OUT/{env}__{algo}__{seed}/ (algo: spp_td3, td3, spp_sac, ...) and logs its output to
 OUT/logs/{env}__{algo}__{seed}.log, so the same command again picks the grid up where it stopped: a finished
-run (model.pt) is never run twice, a preempted or failed one with a checkpoint resumes from it (--resume), one
+run (model.pt, or the FINISHED marker benchmark.py writes beside it, which results/ keeps in git) is never run twice, a preempted or failed one with a checkpoint resumes from it (--resume), one
 that left files but no checkpoint starts again (--overwrite), the others start. Flags after `--` go to every
 run that starts fresh; a resumed run goes on with the flags it was started with.
 """
@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import fcntl
+import hashlib
 import json
 import os
 import re
@@ -285,11 +286,11 @@ def build_variant_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], s
 def plan(run: Run, python: str = sys.executable) -> tuple[str, Optional[list[str]]]:
     """What launching `run` does now, from what its directory holds: (action, command or None).
 
-    finished (model.pt): skip, never run twice; checkpoint/: resume from it; other files: start afresh over them
+    finished (model.pt or FINISHED): skip, never run twice; checkpoint/: resume from it; other files: start afresh over them
     (--overwrite); nothing: start.
     """
     script = os.path.join(ROOT, run.script)
-    if os.path.exists(os.path.join(run.run_dir, "model.pt")):
+    if is_finished(run.run_dir):
         return "skip", None
     if os.path.isdir(os.path.join(run.run_dir, "checkpoint")):
         return "resume", [python, script, "--resume", run.run_dir, "--quiet"]
@@ -300,6 +301,38 @@ def plan(run: Run, python: str = sys.executable) -> tuple[str, Optional[list[str
     if os.path.isdir(run.run_dir) and os.listdir(run.run_dir):
         return "overwrite", fresh + ["--overwrite", *run.extra]
     return "start", fresh + list(run.extra)  # the extra flags last, so that they win over ours
+
+
+FINISHED = "FINISHED"  # a run's marker that it ran to the end: kept in git where model.pt and checkpoint/ are not
+
+
+def is_finished(run_dir: str) -> bool:
+    """A run has finished when it wrote model.pt here, or when its committed FINISHED marker says it did elsewhere."""
+    return any(os.path.exists(os.path.join(run_dir, name)) for name in ("model.pt", FINISHED))
+
+
+def mark_finished(run_dir: str) -> None:
+    """Write FINISHED beside a finished run's model.pt: what it ran and the digests of what it wrote, so that a clone
+    without model.pt (results/ keeps config.json, eval.csv and the marker) still knows the run is done, and which."""
+    model = os.path.join(run_dir, "model.pt")
+    if os.path.exists(os.path.join(run_dir, FINISHED)) or not os.path.exists(model):
+        return
+    digests = {}
+    for name in sorted(os.listdir(run_dir)):
+        path = os.path.join(run_dir, name)
+        if name == "model.pt" or (name.endswith(".csv") and os.path.isfile(path)):
+            with open(path, "rb") as f:
+                digests[name] = hashlib.sha256(f.read()).hexdigest()
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            steps = json.load(f)["args"]["total_timesteps"]
+    except (OSError, ValueError, KeyError, TypeError):
+        steps = None
+    marker = {"total_timesteps": steps, "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"), "sha256": digests}
+    tmp = os.path.join(run_dir, FINISHED + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump(marker, f, indent=2)
+    os.replace(tmp, os.path.join(run_dir, FINISHED))
 
 
 def finished_mismatch(run: Run) -> Optional[str]:
@@ -357,6 +390,7 @@ class RunJob:
                 raise RunBusy(f"{run.name} is being run by another launch (its lock is held)") from None
             action, cmd = plan(run)  # decided under the lock: the directory cannot change meanwhile
             if cmd is None:
+                mark_finished(run.run_dir)  # a run finished by hand, or before markers existed
                 return {"action": action, "seconds": 0.0, "note": finished_mismatch(run)}
             start = time.time()
             env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
@@ -383,6 +417,7 @@ class RunJob:
             if code != 0:
                 raise RunFailed(f"{run.name} ({action}) exited with {code}: {last_line(run.log_path)} "
                                 f"[log {run.log_path}]")
+            mark_finished(run.run_dir)
             return {"action": action, "seconds": time.time() - start, "note": None}
         finally:
             lock.close()

@@ -110,7 +110,7 @@ def read_run(path: str, file: str = "eval.csv") -> Optional[RunData]:
         label, base, spp = SHADOW_FILES[file]
     return RunData(env=args["env"], label=label, base=base, spp=spp,
                    seed=int(args["seed"]), steps=steps, returns=returns, success=success,
-                   finished=os.path.exists(os.path.join(path, "model.pt")),
+                   finished=any(os.path.exists(os.path.join(path, name)) for name in ("model.pt", "FINISHED")),
                    commit=(config.get("versions") or {}).get("git_commit"), eval_episodes=args.get("eval_episodes"),
                    path=path)
 
@@ -311,7 +311,7 @@ def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps:
     episodes = sorted({r.eval_episodes for c in curves for r in c.runs if r.eval_episodes})
     lines += ["", f"- Runs: `{root}`" + (f", git commit {', '.join(commits)}" if commits else "") + ".",
               "- Final: the last evaluation that every seed of the row reached, at the env steps given; a row's "
-              "unfinished runs (no model.pt yet) are counted there.",
+              "unfinished runs (neither model.pt nor FINISHED yet) are counted there.",
               "- mean ± std over seeds (population std) of the evaluation returns, each the mean of "
               f"{' or '.join(str(e) for e in episodes) or 'its'} episodes of the deterministic policy.",
               "- IQM (rliable, Agarwal et al. 2021): the mean of the middle 50% of the seeds' final returns, "

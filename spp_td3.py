@@ -260,7 +260,8 @@ def validate(args: Args) -> None:
         fail(f"--exploration-clip must be >= 1 (1 is the edge of the target range), got {args.exploration_clip}")
     if args.random_samples < 0:  # vanilla may start without a random phase, as the authors' baselines did
         fail(f"--random-samples must be >= 0, got {args.random_samples}")
-    if args.random_samples >= args.total_timesteps:
+    # under --frame-budget after-pretraining an SPP run's budget starts after its random phase
+    if args.random_samples >= args.total_timesteps and (args.vanilla or args.frame_budget == "all"):
         fail(f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): the run would never train")
     if args.buffer_size < args.random_samples:
         fail(f"--buffer-size ({args.buffer_size}) is smaller than the random phase --random-samples ({args.random_samples})")

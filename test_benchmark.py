@@ -6,8 +6,10 @@ The runs are tiny (InvertedPendulum-v5, 400 to 4000 env steps, a few seconds eac
 
 import csv
 import fcntl
+import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -137,6 +139,26 @@ def test_a_finished_run_is_never_run_twice(pool_grid):
     assert result.stdout.splitlines()[-1].startswith("4 runs: 0 ran to the end, 4 had finished before, 0 failed")
     assert {p: p.stat().st_mtime_ns for p in before} == before
     assert {name: (out / "logs" / f"{name}.log").read_text() for name in NAMES} == logs
+
+
+def test_a_finished_run_committed_without_model_pt_stays_finished(pool_grid, tmp_path):
+    """results/ keeps config.json, eval.csv and FINISHED in git: a clone of them is a finished grid."""
+    out, first = pool_grid
+    assert first.returncode == 0, first.stderr
+    clone = tmp_path / "clone"
+    for name in NAMES:
+        marker = json.loads((out / name / "FINISHED").read_text())
+        assert marker["total_timesteps"] == 400
+        for file in ("model.pt", "eval.csv"):
+            assert marker["sha256"][file] == hashlib.sha256((out / name / file).read_bytes()).hexdigest()
+        (clone / name).mkdir(parents=True)
+        for file in ("config.json", "eval.csv", "FINISHED"):
+            shutil.copy(out / name / file, clone / name / file)
+    result = bench(*GRID, "--seeds", "1", "2", "--out", str(clone), "--", *TINY)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count("skipped ") == 4 and "started" not in result.stdout
+    assert sorted(p.name for p in (clone / NAMES[0]).iterdir()) == ["FINISHED", "config.json", "eval.csv"]
+    assert all(run.finished for run in plot.read_root(str(clone)))
 
 
 # ----------------------------------------------------------------------------- submitit (its local executor)

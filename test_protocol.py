@@ -109,6 +109,20 @@ def test_ddpg_and_sac_authors_presets_follow_their_configs():
     assert (vs.random_samples, vs.eval_every, vs.eval_episodes, vs.critic_learning_rate) == (1000, 5000, 10, 1e-3)
 
 
+@pytest.mark.parametrize("script", [spp_ddpg, spp_td3, spp_sac])
+def test_after_pretraining_budget_may_be_shorter_than_the_random_phase(script, capsys):
+    """The safety preset's 400k random samples come on top of an authors' budget, so 300k frames is a run; under
+    the paper's budget (every env step) it is not."""
+    authors = script.resolve_args(script.Args(env="DoggoGoal-v0", protocol="authors", total_timesteps=300_000,
+                                              buffer_size=3_000_000, random_samples=400_000))
+    script.validate(authors)  # does not exit
+    paper = script.resolve_args(script.Args(env="DoggoGoal-v0", total_timesteps=300_000, buffer_size=3_000_000,
+                                            random_samples=400_000))
+    with pytest.raises(SystemExit):
+        script.validate(paper)
+    assert "must be below --total-timesteps" in capsys.readouterr().err
+
+
 def test_config_json_records_the_protocol_and_every_switch(tmp_path):
     run(HERE, "spp_td3.py", tmp_path / "a", "--protocol", "authors", "--smoothing-noise", "per-sample")
     args = json.loads((tmp_path / "a" / "config.json").read_text())["args"]
