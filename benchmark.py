@@ -24,6 +24,7 @@ import hashlib
 import json
 import os
 import re
+import select
 import shlex
 import shutil
 import signal
@@ -369,20 +370,36 @@ class RunJob:
 
     A lock next to the run directory, held by this process and inherited by the training process, keeps a second
     launch (a relaunch while the first still runs, a duplicate SLURM job) from touching a run that is going on.
+
+    launcher: benchmark.py's pid where the grid runs on this machine (the local pool, submitit's local and debug
+    executors): its trainings must not outlive it, however it dies. The training asks the kernel for SIGTERM when
+    the process that started it dies (SPP_LAUNCHER_PID, see the scripts' StopRequests); a submitit job process,
+    which benchmark.py did not start directly, watches benchmark.py and stops the training when it is gone.
+    On SLURM it is None: the jobs go on after benchmark.py has submitted them and exited.
     """
 
-    def __init__(self, run: Run, grace_s: float = 180.0):
-        self.run, self.grace_s = run, grace_s
+    def __init__(self, run: Run, grace_s: float = 180.0, launcher: Optional[int] = None):
+        self.run, self.grace_s, self.launcher = run, grace_s, launcher
         self.proc: Optional[subprocess.Popen] = None
         self.on_start = None  # the local pool's progress display: called with the action as the process starts
 
     def __getstate__(self):  # submitit pickles the job: neither a live process nor the display goes with it
-        return {"run": self.run, "grace_s": self.grace_s, "proc": None, "on_start": None}
+        return {"run": self.run, "grace_s": self.grace_s, "launcher": self.launcher, "proc": None, "on_start": None}
+
+    def watch_launcher(self) -> Optional[int]:
+        """A pidfd of benchmark.py when this job runs in another process (submitit's local executor), else None."""
+        if self.launcher is None or self.launcher == os.getpid():
+            return None
+        try:
+            return os.pidfd_open(self.launcher)
+        except ProcessLookupError:
+            raise RunFailed(f"{self.run.name}: benchmark.py (pid {self.launcher}) has gone; not started") from None
 
     def __call__(self) -> dict:
         run = self.run
         os.makedirs(os.path.dirname(run.log_path), exist_ok=True)
         lock = open(run.log_path.removesuffix(".log") + ".lock", "w")
+        launcher = self.watch_launcher()
         try:
             try:
                 fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -393,7 +410,7 @@ class RunJob:
                 mark_finished(run.run_dir)  # a run finished by hand, or before markers existed
                 return {"action": action, "seconds": 0.0, "note": finished_mismatch(run)}
             start = time.time()
-            env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+            env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", SPP_LAUNCHER_PID=str(os.getpid()))
             with open(run.log_path, "a") as log:
                 log.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {action}: {shlex.join(cmd)}\n")
                 log.flush()
@@ -406,6 +423,10 @@ class RunJob:
                 try:
                     # poll, not wait(): submitit's preemption handler runs in this thread and must be able to reap it
                     while (code := self.proc.poll()) is None:
+                        if launcher is not None and select.select([launcher], [], [], 0)[0]:
+                            self.stop()  # benchmark.py died: the training checkpoints and exits
+                            os.close(launcher)
+                            launcher = None
                         time.sleep(0.2)
                 except BaseException:  # KeyboardInterrupt from submitit's local executor cancelling this job
                     self.stop()
@@ -421,6 +442,8 @@ class RunJob:
             return {"action": action, "seconds": time.time() - start, "note": None}
         finally:
             lock.close()
+            if launcher is not None:
+                os.close(launcher)
 
     def stop(self, sig: int = signal.SIGTERM) -> None:
         """Tell the training process to checkpoint and exit (the scripts do on SIGTERM and SIGUSR1)."""
@@ -449,7 +472,7 @@ class RunJob:
             except ChildProcessError:  # already reaped
                 break
             time.sleep(0.5)
-        return submitit.helpers.DelayedSubmission(RunJob(self.run, self.grace_s))
+        return submitit.helpers.DelayedSubmission(RunJob(self.run, self.grace_s, self.launcher))
 
 
 # ----------------------------------------------------------------------------- progress and summary
@@ -522,7 +545,7 @@ def launch_local(runs: list[Run], jobs: int, progress: Progress) -> Optional[int
     def work(run: Run) -> None:
         if stopped:
             return
-        job = RunJob(run)
+        job = RunJob(run, launcher=os.getpid())
         job.on_start = lambda action: progress.started(run, action)
         running[run.name] = job
         try:
@@ -591,7 +614,7 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
     executor.update_parameters(**{k: v for k, v in params.items() if v is not None})
 
     def make(run: Run) -> RunJob:
-        return RunJob(run, grace_s=args.slurm_signal_delay_s)
+        return RunJob(run, grace_s=args.slurm_signal_delay_s, launcher=None if args.cluster == "slurm" else os.getpid())
 
     todo = deque()
     for run in runs:

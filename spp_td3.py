@@ -14,21 +14,27 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
 import dataclasses
 import difflib
+import fcntl
 import glob
 import io
 import json
 import math
 import os
+import pickle
 import platform
 import random
+import re
 import shutil
 import signal
 import subprocess
 import sys
 import time
 import warnings
+import weakref
+import zipfile
 from dataclasses import dataclass
 from typing import Iterable, Iterator, Literal, NamedTuple, NoReturn, Optional
 
@@ -959,6 +965,7 @@ class SPPTD3:
             elif isinstance(getattr(self, name, None), torch.Tensor):  # lambda's p (SAC: log alpha), in place
                 getattr(self, name).copy_(value)
         for name, value in state["optimizers"].items():
+            check_moments(getattr(self, name), value, f"state.agent.optimizers.{name}")
             getattr(self, name).load_state_dict(value)
         self.critic_steps = state["critic_steps"]
 
@@ -1098,12 +1105,19 @@ class RunLog:
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
         self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
-        if not self.resumed:
+        if self.resumed:
+            self.lock = DirLock(self.dir)
+        else:
             self.claim(args, extra)
 
     def claim(self, args: Args, extra: dict) -> None:
         """A new run's directory: refused where an earlier run left its files, unless --overwrite says replace them.
         Other files (a launcher's log, say) are left alone."""
+        try:
+            os.makedirs(self.dir, exist_ok=True)
+        except OSError as error:
+            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+        self.lock = DirLock(self.dir)  # before anything in it is looked at or replaced
         here = glob.escape(self.dir)
         earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
         if earlier and not args.overwrite:
@@ -1113,7 +1127,6 @@ class RunLog:
         try:
             for path in earlier:
                 shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
-            os.makedirs(self.dir, exist_ok=True)
             with open(os.path.join(self.dir, "config.json"), "w") as f:
                 json.dump({"args": dataclasses.asdict(args), **extra, "versions": versions()}, f, indent=2)
         except OSError as error:
@@ -1166,6 +1179,38 @@ class RunLog:
                 self.writer.close()
             for f in self.eval_files.values():
                 f.close()
+        self.lock.release()
+
+
+class DirLock:
+    """An flock on the run directory itself, held for the run's lifetime: a second process on the same directory
+    (a resume while the run goes on, two launches by hand) refuses in one line before it reads or writes anything
+    there. The kernel releases it when the process ends, however it ends, so a killed run's resume takes it."""
+
+    def __init__(self, path: str):
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            holder = lock_holder(path)
+            fail(f"run directory {path} is in use by another run ({f'pid {holder}' if holder else 'it holds the lock'}); "
+                 f"wait for it to end, or stop it (SIGTERM: it checkpoints and exits)", code=1)
+        self.release = weakref.finalize(self, os.close, fd)  # also when a run ends by an exception
+
+
+def lock_holder(path: str) -> Optional[int]:
+    """The pid that holds an flock on `path`, from Linux's /proc/locks; None where that cannot be told."""
+    try:
+        st = os.stat(path)
+        inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+        with open("/proc/locks") as f:
+            for fields in map(str.split, f):
+                if "FLOCK" in fields and inode in fields:
+                    return int(fields[fields.index(inode) - 1])
+    except (OSError, ValueError):
+        pass
+    return None
 
 
 def csv_text(rows: list[list]) -> str:
@@ -1185,12 +1230,94 @@ def write_atomically(path: str, write) -> None:
 
 
 # ----------------------------------------------------------------------------- checkpoints and exact resume
+# state.pt holds tensors and plain values only, read back with torch.load(weights_only=True): a checkpoint from
+# anywhere (a shared folder, a download) cannot run code on the machine that resumes it. The format names the
+# algorithm, so that another script's checkpoint, or an older format, is refused by name.
+CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 2}
+
+
+class BadCheckpoint(ValueError):
+    """A checkpoint that is not what this script writes, with the first entry that differs."""
+
+
+def to_plain(value):
+    """The checkpoint's form of `value`: numpy arrays (the obs, numpy's RNG state, the episode's actions) become
+    tagged tensors, so that torch.load(weights_only=True) can read everything back."""
+    if isinstance(value, np.ndarray):
+        return {"numpy": torch.from_numpy(np.array(value, copy=True))}
+    if isinstance(value, dict):
+        return {key: to_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(to_plain(item) for item in value)
+    return value
+
+
+def from_plain(value):
+    if isinstance(value, dict):
+        if value.keys() == {"numpy"} and isinstance(value["numpy"], torch.Tensor):
+            return value["numpy"].numpy()
+        return {key: from_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(from_plain(item) for item in value)
+    return value
+
+
+def check_like(value, like, where: str, any_rows: bool = False) -> None:
+    """Raise BadCheckpoint at the first entry of `value` (loaded) that differs in kind from `like` (what this run
+    would save): dict keys, tensor and array dtypes and shapes (any length along dim 0 where `like` has none, or
+    with any_rows), tuple lengths, the types of numbers and strings. A list may have any length, each item like
+    like's first; None on either side stands for an entry that is sometimes empty (a seed, a state not yet set)."""
+    if like is None or value is None:
+        return
+    if isinstance(like, dict):
+        if not isinstance(value, dict):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a dict")
+        if like and value.keys() != like.keys():
+            odd = sorted(map(str, like.keys() - value.keys())) or sorted(map(str, value.keys() - like.keys()))
+            raise BadCheckpoint(f"{where} {'lacks' if like.keys() - value.keys() else 'has an unknown'} entry {odd[0]!r}")
+        for key in like:
+            check_like(value[key], like[key], f"{where}.{key}", any_rows)
+    elif isinstance(like, (torch.Tensor, np.ndarray)):
+        if type(value) is not type(like):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
+        rows = any_rows or (like.ndim > 0 and like.shape[0] == 0)
+        shape, expected = tuple(value.shape), tuple(like.shape)
+        if value.dtype != like.dtype or len(shape) != len(expected) or shape[rows:] != expected[rows:]:
+            raise BadCheckpoint(f"{where} is {value.dtype} {list(shape)}, not {like.dtype} {list(expected)}")
+    elif isinstance(like, tuple):
+        if not isinstance(value, tuple) or len(value) != len(like):
+            raise BadCheckpoint(f"{where} is not a tuple of {len(like)}")
+        for i, (item, template) in enumerate(zip(value, like)):
+            check_like(item, template, f"{where}[{i}]", any_rows)
+    elif isinstance(like, list):
+        if not isinstance(value, list):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a list")
+        for i, item in enumerate(value if like else []):
+            check_like(item, like[0], f"{where}[{i}]", any_rows)
+    elif type(value) is not type(like) and not (type(like) is float and type(value) is int):
+        raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
+
+
+def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> None:
+    """An optimiser's saved moments must have their parameters' shapes and dtypes: torch would cast or fail later."""
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    for index, moments in saved["state"].items():
+        if not (isinstance(index, int) and 0 <= index < len(params) and isinstance(moments, dict)):
+            raise BadCheckpoint(f"{where}.state has an entry {index!r} for no parameter")
+        for key, moment in moments.items():
+            p = params[index]
+            if not isinstance(moment, torch.Tensor) or moment.ndim and (moment.shape != p.shape or moment.dtype != p.dtype):
+                raise BadCheckpoint(f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}")
+
+
 class Checkpoints:
     """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
 
     A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
     state.pt names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt
-    last, so a crash at any moment leaves the previous checkpoint whole.
+    last, so a crash at any moment leaves the previous checkpoint whole. Loading trusts nothing in them: state.pt
+    is read with weights_only=True and checked against what this run would save, each chunk against the buffer's
+    rows (np.load without pickles), and any difference is refused in one line before the run directory changes.
     """
 
     def __init__(self, run_dir: str):
@@ -1212,7 +1339,8 @@ class Checkpoints:
             # a chunk whose every row has been written again since is needed no more
             self.chunks[name] = [(file, added) for file, added in chunks if buffer.added - added <= buffer.slots]
         counters = {name: buffer.counters() for name, buffer in buffers.items()}
-        write_atomically(self.state_path, lambda f: torch.save({**state, "buffers": counters, "chunks": self.chunks}, f))
+        payload = to_plain({"format": CHECKPOINT_FORMAT, **state, "buffers": counters, "chunks": self.chunks})
+        write_atomically(self.state_path, lambda f: torch.save(payload, f))
         directory = os.open(self.dir, os.O_RDONLY)
         try:  # the renames themselves reach the disk
             os.fsync(directory)
@@ -1223,24 +1351,68 @@ class Checkpoints:
         for file in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
             os.remove(os.path.join(self.chunk_dir, file))
 
-    def load(self, buffers: dict[str, ReplayBuffer]) -> Optional[dict]:
-        """The last checkpoint's state, its rows written into `buffers`; None where there is none yet."""
+    def load(self, buffers: dict[str, ReplayBuffer], like: Optional[dict] = None) -> Optional[dict]:
+        """The last checkpoint's state, its rows written into `buffers`; None where there is none yet. like: the
+        state this run would save now (what save() is given), which the loaded one must match entry for entry
+        (without it, as analysis/ reads a buffer, only the buffers' part is checked)."""
         if not os.path.exists(self.state_path):
             return None
         try:
-            state = torch.load(self.state_path, map_location="cpu", weights_only=False)
-            for name, buffer in buffers.items():
-                buffer.load_counters(state["buffers"][name])
-                for file, _ in state["chunks"][name]:
-                    with np.load(os.path.join(self.chunk_dir, file)) as chunk:
-                        buffer.write_rows(dict(chunk))
+            plain = torch.load(self.state_path, map_location="cpu", weights_only=True)
         except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
-            first_line = (str(error).splitlines() or [""])[0]
-            fail(f"checkpoint {self.dir} is unreadable ({type(error).__name__}: {first_line}); start the run again "
-                 f"with --overwrite", code=1)
-        self.chunks, self.step = state["chunks"], state["loop"]["step"]
+            if isinstance(error, pickle.UnpicklingError) and zipfile.is_zipfile(self.state_path):  # torch.save's
+                fail(f"checkpoint {self.state_path} holds objects beyond tensors and plain values (a checkpoint of "
+                     f"an older version of this script, or not one it wrote); nothing in it was run. Start the run "
+                     f"again with --overwrite", code=1)
+            fail(f"checkpoint {self.state_path} is unreadable ({type(error).__name__}: {first_line(error)}); start "
+                 f"the run again with --overwrite", code=1)
+        rows_like = {name: buffer.rows_since(buffer.added) for name, buffer in buffers.items()}
+        with self.refusing():
+            written = plain.get("format") if isinstance(plain, dict) else None
+            if written != CHECKPOINT_FORMAT:
+                raise BadCheckpoint(f"its format is {written!r}, not {CHECKPOINT_FORMAT!r}: another script's "
+                                    f"checkpoint, or another version's")
+            template = {"format": CHECKPOINT_FORMAT, **(like or {}),
+                        "buffers": {name: buffer.counters() for name, buffer in buffers.items()},
+                        "chunks": {name: [] for name in buffers}}
+            if like is None:  # a reader of some of the buffers (analysis/): their entries alone
+                only = lambda part: {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
+                plain = {"format": written, "buffers": only(plain.get("buffers")), "chunks": only(plain.get("chunks")),
+                         "loop": plain.get("loop")}
+                template["loop"] = None
+            check_like(plain, to_plain(template), "state")
+            state = from_plain(plain)
+            for name, buffer in buffers.items():
+                counters = state["buffers"][name]
+                if not (0 <= counters["ptr"] < buffer.slots and 0 <= counters["size"] <= min(buffer.slots, counters["added"])
+                        and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])):
+                    raise BadCheckpoint(f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}")
+                buffer.load_counters(counters)
+                for entry in state["chunks"][name]:
+                    if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
+                            and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])):
+                        raise BadCheckpoint(f"state.chunks.{name} names {entry!r}, not a chunk file of its own")
+                    with np.load(os.path.join(self.chunk_dir, entry[0]), allow_pickle=False) as chunk:
+                        rows = dict(chunk)
+                    check_like(rows, rows_like[name], f"chunk {entry[0]}", any_rows=True)
+                    buffer.write_rows(rows)
+            self.chunks, self.step = state["chunks"], state["loop"]["step"]
         self.saved_added = {name: buffer.added for name, buffer in buffers.items()}
         return state
+
+    @contextlib.contextmanager
+    def refusing(self) -> Iterator[None]:
+        """Any error while a loaded checkpoint is checked or put back (restore()) refuses it in one line: a foreign,
+        crafted or damaged checkpoint, caught before the run directory changes."""
+        try:
+            yield
+        except Exception as error:
+            fail(f"checkpoint {self.state_path} is not one this version of {os.path.basename(__file__)} resumes "
+                 f"({type(error).__name__}: {first_line(error)}); start the run again with --overwrite", code=1)
+
+
+def first_line(error: BaseException) -> str:
+    return (str(error).splitlines() or [""])[0]
 
 
 @dataclass
@@ -1278,11 +1450,16 @@ def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) 
         env.unwrapped.np_random.bit_generator.state = state
 
 
+def checkpoint_state(loop: Loop, obs: np.ndarray, agent: SPPTD3, env: EpisodeRecorder, eval_env: gym.Env,
+                     elapsed: float, finished: bool = False) -> dict:
+    """What a checkpoint holds besides the buffer; at a resume, what the loaded one is checked against."""
+    return {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": elapsed,
+            "agent": agent.checkpoint_state(), "episode": env.state(), "rng": rng_states([env], [eval_env])}
+
+
 def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent: SPPTD3, buffer: ReplayBuffer,
                     env: EpisodeRecorder, eval_env: gym.Env, run: RunLog, finished: bool = False) -> None:
-    state = {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": time.time() - run.start,
-             "agent": agent.checkpoint_state(), "episode": env.state(),
-             "rng": rng_states([env], [eval_env])}
+    state = checkpoint_state(loop, obs, agent, env, eval_env, time.time() - run.start, finished)
     checkpoints.save(state, {"replay": buffer})
 
 
@@ -1309,6 +1486,19 @@ class StopRequests:
         self.previous = {}
         with contextlib.suppress(ValueError):  # signal handlers can only be set from the main thread
             self.previous = {sig: signal.signal(sig, self.handle) for sig in self.SIGNALS}
+        if self.previous:
+            self.watch_launcher()
+
+    def watch_launcher(self) -> None:
+        """benchmark.py's local launchers give their pid in SPP_LAUNCHER_PID: the kernel then sends this run SIGTERM
+        when that process dies, even by SIGKILL (Linux's parent-death signal), and the run checkpoints and exits as
+        on any SIGTERM rather than train on with no one to report to."""
+        launcher = os.environ.get("SPP_LAUNCHER_PID", "")
+        if not launcher.isdigit() or not sys.platform.startswith("linux"):
+            return
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
+        if os.getppid() != int(launcher):  # it died before the request was made
+            self.signal = signal.SIGTERM
 
     def handle(self, signum: int, frame) -> None:
         if signum == signal.SIGINT and self.signal == signal.SIGINT:
@@ -1376,12 +1566,13 @@ def train(args: Args) -> str:
     offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
     episodes = args.schedule == "episodes"
     if args.resume:
-        state = checkpoints.load({"replay": buffer})
+        state = checkpoints.load({"replay": buffer}, like=checkpoint_state(loop, obs, agent, env, eval_env, 0.0))
         if state is not None and state["finished"]:
             print(f"the run in {run.dir} finished at env step {state['loop']['step']}; nothing to resume")
             return run.dir
         if state is not None:
-            obs, loop = restore(state, agent, env, eval_env, args.env)
+            with checkpoints.refusing():
+                obs, loop = restore(state, agent, env, eval_env, args.env)
             elapsed = state["elapsed"]
         else:
             print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
@@ -1556,14 +1747,18 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
     return learners, target_dims
 
 
-def save_shadow_checkpoint(checkpoints: Checkpoints, step: int, learners: list[Learner], run: RunLog,
-                           finished: bool = False) -> None:
+def shadow_checkpoint_state(step: int, learners: list[Learner], elapsed: float, finished: bool = False) -> dict:
     collectors = [l for l in learners if l.env is not None]
     saved = {l.name: {"agent": l.agent.checkpoint_state(), "loop": dataclasses.asdict(l.loop), "obs": l.obs,
                       "episode": l.env.state() if l.env is not None else None} for l in learners}
-    state = {"loop": {"step": step}, "finished": finished, "elapsed": time.time() - run.start, "learners": saved,
-             "rng": rng_states([l.env for l in collectors], [l.eval_env for l in learners])}
-    checkpoints.save(state, {l.name: l.buffer for l in collectors})
+    return {"loop": {"step": step}, "finished": finished, "elapsed": elapsed, "learners": saved,
+            "rng": rng_states([l.env for l in collectors], [l.eval_env for l in learners])}
+
+
+def save_shadow_checkpoint(checkpoints: Checkpoints, step: int, learners: list[Learner], run: RunLog,
+                           finished: bool = False) -> None:
+    state = shadow_checkpoint_state(step, learners, time.time() - run.start, finished)
+    checkpoints.save(state, {l.name: l.buffer for l in learners if l.env is not None})
 
 
 def restore_shadow(state: dict, learners: list[Learner], env_id: str) -> int:
@@ -1591,12 +1786,13 @@ def train_shadow(args: Args) -> str:
     checkpoints = Checkpoints(run.dir)
     start, elapsed = 0, 0.0
     if args.resume:
-        state = checkpoints.load({l.name: l.buffer for l in collectors})
+        state = checkpoints.load({l.name: l.buffer for l in collectors}, like=shadow_checkpoint_state(0, learners, 0.0))
         if state is not None and state["finished"]:
             print(f"the run in {run.dir} finished at env step {state['loop']['step']}; nothing to resume")
             return run.dir
         if state is not None:
-            start, elapsed = restore_shadow(state, learners, args.env), state["elapsed"]
+            with checkpoints.refusing():
+                start, elapsed = restore_shadow(state, learners, args.env), state["elapsed"]
     stop, stopped, step = StopRequests(), None, start
     try:
         run.open(start, elapsed, evals=tuple(f"eval{l.files}" for l in learners))

@@ -269,6 +269,57 @@ def test_a_preempted_submitit_job_requeues_itself_and_resumes_bit_for_bit(tmp_pa
     assert eval_rows(run_dir) == eval_rows(uninterrupted) and same_model(run_dir, uninterrupted)
 
 
+def holds_lock(d) -> bool:
+    """Whether some process holds the run directory's lock (a training of it is alive)."""
+    fd = os.open(d, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted_vanilla(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("reference") / "run"
+    result = subprocess.run([sys.executable, str(HERE / "spp_td3.py"), "--env", "InvertedPendulum-v5", "--seed", "1",
+                             "--total-timesteps", "4000", "--run-dir", str(run_dir), "--quiet", "--vanilla",
+                             *RESUME_FLAGS], capture_output=True, text=True, cwd=HERE, timeout=300)
+    assert result.returncode == 0, result.stderr
+    return run_dir
+
+
+@pytest.mark.parametrize("launcher", [[], ["--launcher", "slurm", "--cluster", "local"]], ids=["local", "submitit"])
+def test_trainings_end_with_a_checkpoint_when_benchmark_is_sigkilled(tmp_path, uninterrupted, uninterrupted_vanilla,
+                                                                     launcher):
+    grid = [*RESUME_GRID[:RESUME_GRID.index("--modes")], *RESUME_GRID[RESUME_GRID.index("--seeds"):-2], "--jobs", "2",
+            "--out", str(tmp_path), *launcher, "--", *RESUME_FLAGS]
+    runs = [tmp_path / "InvertedPendulum-v5__spp_td3__1", tmp_path / "InvertedPendulum-v5__td3__1"]
+    proc = subprocess.Popen([sys.executable, str(HERE / "benchmark.py"), *grid], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, cwd=HERE)
+    for run_dir in runs:
+        wait_for_first_evaluation(run_dir, proc)
+    proc.kill()
+    proc.wait()
+    # the run directory's lock and the launch's lock next to it, which the training inherited, both free
+    locks = [*runs, *(tmp_path / "logs" / f"{d.name}.lock" for d in runs)]
+    deadline = time.time() + 30
+    while any(holds_lock(d) for d in locks) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(holds_lock(d) for d in locks), "a training outlived benchmark.py by 30 s"
+    for run_dir in runs:
+        assert (run_dir / "checkpoint" / "state.pt").exists() and not (run_dir / "model.pt").exists()
+        assert "stopped by SIGTERM" in (tmp_path / "logs" / f"{run_dir.name}.log").read_text()
+
+    result = bench(*grid)
+    assert result.returncode == 0, result.stderr
+    for run_dir, reference in zip(runs, [uninterrupted, uninterrupted_vanilla]):
+        assert log_actions(tmp_path / "logs" / f"{run_dir.name}.log") == ["start", "resume"]
+        assert eval_rows(run_dir) == eval_rows(reference) and same_model(run_dir, reference)
+
+
 # ----------------------------------------------------------------------------- failures and bad input
 @pytest.mark.parametrize("launcher", [[], ["--launcher", "slurm", "--cluster", "local"]], ids=["local", "submitit"])
 def test_failed_runs_are_reported_at_the_end_with_a_nonzero_exit(tmp_path, launcher):

@@ -7,12 +7,14 @@ the ring overwrites rows, final states and checkpoint chunks.
 
 import errno
 import os
+import pickle
 import shutil
 import signal
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 import torch
 
@@ -157,7 +159,8 @@ def test_a_damaged_checkpoint_is_one_line_and_kept(references, tmp_path, damage)
             chunk.unlink()
     kept = state.read_bytes()
     code, _, err = run("spp_td3.py", "--resume", str(d))
-    assert code == 1 and err.count("\n") == 1 and err.startswith(f"error: checkpoint {d / 'checkpoint'} is unreadable")
+    refused = "is unreadable" if damage != "missing chunk" else "is not one this version of spp_td3.py resumes"
+    assert code == 1 and err.count("\n") == 1 and err.startswith(f"error: checkpoint {state} {refused}"), err
     assert "Traceback" not in err and state.read_bytes() == kept
 
 
@@ -244,3 +247,175 @@ def test_sigkill_then_resume_under_the_authors_protocol(tmp_path, script):
     code, _, err = run(script, "--resume", str(d))
     assert code == 0, err
     assert_same_run(reference, d)
+
+
+# ----------------------------------------------------------------------------- what a resume trusts
+class CreatesAFile:
+    """Unpickling it would create `path`: what a crafted checkpoint does to a reader that unpickles objects."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def snapshot(d):
+    """Every file under d, by relative path, with its bytes."""
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory):
+    """Per script, an SPP run SIGKILLed at env step 690 with its checkpoint at 500: a run waiting to be resumed."""
+    made = {}
+
+    def killed_run(script):
+        if script not in made:
+            d = tmp_path_factory.mktemp("killed") / script
+            code, _, err = run(script, *RUN, "--run-dir", str(d), "--checkpoint-every", "250", kill_at=690)
+            assert code == -signal.SIGKILL, err
+            made[script] = d
+        return made[script]
+
+    return killed_run
+
+
+def refused(script, d):
+    """Resume d: (exit code, its stderr), checking that it said one line and that d was left as it was."""
+    before = snapshot(d)
+    code, _, err = run(script, "--resume", str(d))
+    assert snapshot(d) == before
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return code, err
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_a_crafted_checkpoint_is_refused_and_nothing_in_it_runs(tmp_path, killed, script):
+    d, marker = tmp_path / "run", tmp_path / "created-by-the-checkpoint"
+    shutil.copytree(killed(script), d)
+    torch.save({"format": torch.load(d / "checkpoint" / "state.pt", weights_only=True)["format"],
+                "loop": CreatesAFile(marker)}, d / "checkpoint" / "state.pt")
+    code, err = refused(script, d)
+    assert code == 1 and "holds objects beyond tensors and plain values" in err and "nothing in it was run" in err
+    assert not marker.exists()
+
+
+def damage_state(d, change):
+    state = torch.load(d / "checkpoint" / "state.pt", weights_only=True)
+    change(state)
+    torch.save(state, d / "checkpoint" / "state.pt")
+
+
+def first_weight(state):
+    return next(iter(state["agent"]["model"]["actor"]))
+
+
+def damage_chunk(d, change):
+    chunk = sorted((d / "checkpoint" / "buffer").iterdir())[0]
+    with np.load(chunk) as data:
+        arrays = dict(data)
+    change(arrays)
+    with open(chunk, "wb") as f:
+        np.savez(f, **arrays)
+
+
+DAMAGES = {
+    "a wrong shape": lambda d: damage_state(d, lambda s: s["agent"]["model"]["actor"].__setitem__(
+        first_weight(s), torch.zeros(3, 3))),
+    "a wrong dtype": lambda d: damage_state(d, lambda s: s["agent"]["model"]["actor"].__setitem__(
+        first_weight(s), s["agent"]["model"]["actor"][first_weight(s)].double())),
+    "a missing key": lambda d: damage_state(d, lambda s: s.pop("rng")),
+    "an unknown key": lambda d: damage_state(d, lambda s: s.__setitem__("extra", 1)),
+    "another version's format": lambda d: damage_state(d, lambda s: s["format"].__setitem__("version", 1)),
+    "an optimiser moment of the wrong shape": lambda d: damage_state(d, lambda s: next(iter(
+        next(iter(s["agent"]["optimizers"].values()))["state"].values())).__setitem__("exp_avg", torch.zeros(2))),
+    "a chunk name outside the checkpoint": lambda d: damage_state(d, lambda s: s["chunks"].__setitem__(
+        "replay", [("../../eval.csv", 500)])),
+    "a chunk of another dtype": lambda d: damage_chunk(d, lambda a: a.__setitem__("rows", a["rows"].astype(np.float64))),
+    "a chunk of another width": lambda d: damage_chunk(d, lambda a: a.__setitem__("rows", a["rows"][:, :-1])),
+    "buffer counters beyond the buffer": lambda d: damage_state(d, lambda s: s["buffers"]["replay"].__setitem__(
+        "ptr", 10 ** 6)),
+}
+
+
+@pytest.mark.parametrize("damage", list(DAMAGES))
+def test_a_malformed_checkpoint_is_refused_in_one_line_and_the_run_kept(tmp_path, killed, damage):
+    d = tmp_path / "run"
+    shutil.copytree(killed("spp_td3.py"), d)
+    DAMAGES[damage](d)
+    code, err = refused("spp_td3.py", d)
+    assert code == 1 and err.startswith(f"error: checkpoint {d / 'checkpoint' / 'state.pt'} is not one this "
+                                        f"version of spp_td3.py resumes"), err
+
+
+def test_another_scripts_checkpoint_and_the_old_format_are_refused(tmp_path, killed):
+    d = tmp_path / "run"
+    shutil.copytree(killed("spp_td3.py"), d)
+    shutil.copy(killed("spp_sac.py") / "checkpoint" / "state.pt", d / "checkpoint" / "state.pt")
+    code, err = refused("spp_td3.py", d)
+    assert code == 1 and "'algorithm': 'spp_sac'" in err and "another script's checkpoint" in err
+    # the format before this one pickled numpy arrays (the observation, numpy's RNG state)
+    damage_state(d, lambda s: None)
+    state = torch.load(killed("spp_td3.py") / "checkpoint" / "state.pt", weights_only=True)
+    state["obs"] = state["obs"]["numpy"].numpy()
+    torch.save(state, d / "checkpoint" / "state.pt")
+    code, err = refused("spp_td3.py", d)
+    assert code == 1 and "an older version of this script" in err
+
+
+def test_the_undamaged_copy_resumes_to_the_uninterrupted_run(tmp_path, killed, references):
+    """The control of the tests above: what they refuse is the damage, not the copy."""
+    d = tmp_path / "run"
+    shutil.copytree(killed("spp_td3.py"), d)
+    code, _, err = run("spp_td3.py", "--resume", str(d))
+    assert code == 0, err
+    assert_same_run(references("spp_td3.py", "spp"), d)
+
+
+def test_buffer_distribution_refuses_a_crafted_checkpoint(tmp_path, killed):
+    d, marker = tmp_path / "run", tmp_path / "created-by-the-checkpoint"
+    shutil.copytree(killed("spp_td3.py"), d)
+    torch.save({"buffers": CreatesAFile(marker)}, d / "checkpoint" / "state.pt")
+    result = subprocess.run([sys.executable, os.path.join(HERE, "analysis", "buffer_distribution.py"), str(d), str(d),
+                             "--out", str(tmp_path / "out")], cwd=HERE, capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0 and result.stderr.count("\n") == 1, result.stderr
+    assert "cannot read its replay buffer" in result.stderr and "beyond tensors" in result.stderr
+    assert not marker.exists()
+
+
+def test_readers_of_model_pt_refuse_a_crafted_one(tmp_path, references):
+    sys.path.insert(0, os.path.join(HERE, "benchmarks"))
+    import fault_injection
+
+    d, marker = tmp_path / "run", tmp_path / "created-by-the-model"
+    shutil.copytree(references("spp_td3.py", "spp"), d)
+    torch.save({"actor": CreatesAFile(marker)}, d / "model.pt")
+    with pytest.raises(pickle.UnpicklingError):
+        fault_injection.same_models(str(d), str(references("spp_td3.py", "spp")))
+    with pytest.raises(pickle.UnpicklingError):
+        torch.load(d / "model.pt", weights_only=True)  # README's way of reading a model
+    assert not marker.exists()
+
+
+def test_a_second_process_on_a_run_directory_refuses_until_the_first_is_gone(tmp_path, references):
+    d = tmp_path / "run"
+    first = start("spp_td3.py", *RUN, "--run-dir", str(d), "--checkpoint-every", "250")
+    deadline = time.time() + 120
+    while not (d / "checkpoint" / "state.pt").exists() and first.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    os.kill(first.pid, signal.SIGSTOP)  # it keeps its lock, and holds still while the others try
+    try:
+        assert first.poll() is None, "the first run ended before it could be held"
+        for flags in (["--resume", str(d)], [*RUN, "--run-dir", str(d), "--overwrite"]):
+            before = snapshot(d)
+            code, _, err = run("spp_td3.py", *flags)
+            assert code == 1 and err.count("\n") == 1, err
+            assert f"run directory {d} is in use by another run (pid {first.pid})" in err
+            assert snapshot(d) == before
+    finally:
+        os.kill(first.pid, signal.SIGKILL)
+        first.communicate()
+    code, _, err = run("spp_td3.py", "--resume", str(d))
+    assert code == 0, err
+    assert_same_run(references("spp_td3.py", "spp"), d)

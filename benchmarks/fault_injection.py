@@ -64,7 +64,7 @@ def launch(script: str, flags: list[str]) -> subprocess.Popen:
 
 def checkpoint_step(run_dir: str) -> int:
     path = os.path.join(run_dir, "checkpoint", "state.pt")
-    return torch.load(path, weights_only=False)["loop"]["step"] if os.path.exists(path) else 0
+    return torch.load(path, weights_only=True)["loop"]["step"] if os.path.exists(path) else 0
 
 
 def same_models(a: str, b: str) -> bool:
