@@ -55,6 +55,8 @@ class Args:
     """bootstrap resamples of the IQM's confidence interval (rliable's default: 50000)"""
     seed: int = 0
     """seed of the bootstrap's resampling"""
+    at: tuple[int, ...] = ()
+    """env steps (frames under --protocol authors) at which the table gives each curve's mean ± std too, e.g. 100000 200000 300000"""
 
 
 def parse_cli(argv: list[str]) -> Args:
@@ -78,6 +80,7 @@ class RunData:
     commit: Optional[str]
     eval_episodes: Optional[int]
     path: str
+    eval_every: Optional[int] = None
 
 
 # A --shadow run (Fig. 6) holds three agents: SPP-TD3 in eval.csv, TD3 and the shadow in these ("the darkest
@@ -112,7 +115,7 @@ def read_run(path: str, file: str = "eval.csv") -> Optional[RunData]:
                    seed=int(args["seed"]), steps=steps, returns=returns, success=success,
                    finished=any(os.path.exists(os.path.join(path, name)) for name in ("model.pt", "FINISHED")),
                    commit=(config.get("versions") or {}).get("git_commit"), eval_episodes=args.get("eval_episodes"),
-                   path=path)
+                   path=path, eval_every=args.get("eval_every"))
 
 
 def read_root(root: str) -> list[RunData]:
@@ -178,14 +181,29 @@ class Curve:
     values: np.ndarray = field(init=False)  # seeds x steps
     success: Optional[np.ndarray] = field(init=False)  # seeds x steps, or None
 
+    interpolated: bool = field(init=False)
+
     def __post_init__(self):
         # a run still going has fewer evaluations: the curve stops where the slowest seed is, so every point
         # averages the same seeds
         common = sorted(set.intersection(*(set(r.steps.tolist()) for r in self.runs)))
-        self.steps = np.array(common, dtype=int)
-        pick = [np.searchsorted(r.steps, self.steps) for r in self.runs]
-        self.values = np.array([r.returns[i] for r, i in zip(self.runs, pick)])
-        success = np.array([r.success[i] for r, i in zip(self.runs, pick)])
+        every = {r.eval_every for r in self.runs}
+        self.interpolated = len(self.runs) > 1 and len(common) < min(len(r.steps) for r in self.runs) // 2 \
+            and len(every) == 1 and None not in every
+        if self.interpolated:
+            # the authors' schedule evaluates at epoch ends, which are episode ends: each seed at its own frames.
+            # Each seed's curve is read at the multiples of --eval-every that it spans, linearly between its own
+            # evaluations (no extrapolation)
+            step = every.pop()
+            first = max(r.steps[0] for r in self.runs)
+            self.steps = np.arange(-(-first // step) * step, min(r.steps[-1] for r in self.runs) + 1, step)
+            self.values = np.array([np.interp(self.steps, r.steps, r.returns) for r in self.runs])
+            success = np.array([np.interp(self.steps, r.steps, r.success) for r in self.runs])
+        else:
+            self.steps = np.array(common, dtype=int)
+            pick = [np.searchsorted(r.steps, self.steps) for r in self.runs]
+            self.values = np.array([r.returns[i] for r, i in zip(self.runs, pick)])
+            success = np.array([r.success[i] for r, i in zip(self.runs, pick)])
         self.success = success if self.steps.size and np.isfinite(success).all() else None
 
     @property
@@ -245,7 +263,7 @@ def colour(curve: Curve, layout: str, others: dict[str, str]) -> str:
     return others.setdefault(curve.label, OTHER_COLOURS[len(others) % len(OTHER_COLOURS)])
 
 
-def draw(curves: list[Curve], layout: str, title: str, env_order: list[str]):
+def draw(curves: list[Curve], layout: str, title: str, env_order: list[str], xlabel: str = "env steps"):
     """The figure: a grid of panels (pairs: a row per env; envs: up to 4 panels a row)."""
     import matplotlib
 
@@ -275,7 +293,7 @@ def draw(curves: list[Curve], layout: str, title: str, env_order: list[str]):
                 ax.plot(curve.steps, mean, color=col, lw=1.5, label=f"{curve.label} ({curve.seeds} seeds)")
                 ax.fill_between(curve.steps, mean - std, mean + std, color=col, alpha=0.2, lw=0)
             ax.set_title(f"({next(letter)}) {panel_title}", fontsize=10)
-            ax.set_xlabel("env steps")
+            ax.set_xlabel(xlabel)
             ax.set_ylabel("eval return" if quantity == "return" else "eval success rate")
             ax.xaxis.set_major_formatter(EngFormatter(sep=""))
             if quantity == "success":
@@ -288,11 +306,23 @@ def draw(curves: list[Curve], layout: str, title: str, env_order: list[str]):
 
 
 # ----------------------------------------------------------------------------- table
-def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps: int, seed: int) -> str:
+def value_at(curve: Curve, step: int) -> str:
+    """mean ± std over seeds at the curve's first point at or after `step` (within one evaluation interval)."""
+    later = np.nonzero(curve.steps >= step)[0]
+    every = curve.runs[0].eval_every or 0
+    if not len(later) or curve.steps[later[0]] - step > every:
+        return "-"
+    values = curve.values[:, later[0]]
+    return f"{values.mean():.1f} ± {values.std():.1f}"
+
+
+def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps: int, seed: int,
+          at: tuple[int, ...] = ()) -> str:
     """Markdown: a row per env and algorithm, then what the numbers are."""
     curves = sorted(curves, key=lambda c: order_key(c, env_order))
     with_success = any(c.success is not None for c in curves)
-    header = ["env", "algorithm", "seeds", "env steps", "final return, mean ± std", "IQM [95% CI]"]
+    header = ["env", "algorithm", "seeds", *(f"at {a // 1000}k" if a % 1000 == 0 else f"at {a}" for a in at),
+              "env steps", "final return, mean ± std", "IQM [95% CI]"]
     if with_success:
         header.append("final success rate, mean ± std")
     lines = [f"# {name}: final evaluation return", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -301,7 +331,7 @@ def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps:
         low, high = iqm_ci(final, reps=reps, seed=seed)
         unfinished = sum(not r.finished for r in curve.runs)
         cells = [curve.env, curve.label, f"{curve.seeds}" + (f" ({unfinished} unfinished)" if unfinished else ""),
-                 f"{curve.steps[-1]}", f"{final.mean():.1f} ± {final.std():.1f}",
+                 *(value_at(curve, a) for a in at), f"{curve.steps[-1]}", f"{final.mean():.1f} ± {final.std():.1f}",
                  f"{iqm(final):.1f} [{low:.1f}, {high:.1f}]"]
         if with_success:
             s = curve.success
@@ -317,6 +347,13 @@ def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps:
               "- IQM (rliable, Agarwal et al. 2021): the mean of the middle 50% of the seeds' final returns, "
               "floor(n/4) cut at each end; 95% CI: percentile interval of "
               f"{reps} stratified-bootstrap resamples of the seeds."]
+    if at:
+        lines.append("- at N: mean ± std over seeds at the first evaluation at or after N (within one evaluation "
+                     "interval; - where a row has none there yet).")
+    if any(c.interpolated for c in curves):
+        lines.append("- Rows whose seeds evaluate at different steps (the authors' schedule: epochs end at episode "
+                     "ends) read each seed's curve at the multiples of --eval-every, linearly between its own "
+                     "evaluations.")
     if any(c.seeds < 4 for c in curves):
         lines.append("- With fewer than 4 seeds nothing is cut: the IQM is the mean.")
     return "\n".join(lines) + "\n"
@@ -340,11 +377,12 @@ def plot_root(root: str, args: Args) -> list[str]:
     out = args.out or root
     os.makedirs(out, exist_ok=True)
     env_order = grid.get("envs", [])
-    fig = draw(curves, layout, name, env_order)
+    xlabel = ("frames (SPP: after the CM pre-training)" if grid.get("protocol") == "authors" else "env steps")
+    fig = draw(curves, layout, name, env_order, xlabel)
     paths = [os.path.join(out, f"{name}.{ext}") for ext in ("png", "pdf", "md")]
     fig.savefig(paths[0], dpi=150)
     fig.savefig(paths[1])
-    text = table(curves, name, root, env_order, args.bootstrap_reps, args.seed)
+    text = table(curves, name, root, env_order, args.bootstrap_reps, args.seed, args.at)
     with open(paths[2], "w") as f:
         f.write(text)
     print(text)
@@ -357,6 +395,8 @@ def main(argv: list[str]) -> int:
         fail("give at least one runs root, e.g. python plot.py runs/fig3")
     if args.bootstrap_reps <= 0:
         fail(f"--bootstrap-reps must be positive, got {args.bootstrap_reps}")
+    if any(a <= 0 for a in args.at):
+        fail(f"--at takes positive env steps, got {' '.join(map(str, args.at))}")
     for root in args.roots:
         for path in plot_root(root, args):
             print(f"wrote {path}")

@@ -443,6 +443,25 @@ def test_plot_draws_the_curve_only_as_far_as_every_seed_reached(tmp_path):
     assert list(curve.steps) == [5000, 10000] and curve.values.tolist() == [[1.0, 2.0], [3.0, 4.0]]
 
 
+def test_plot_reads_seeds_that_evaluate_at_their_own_steps_on_a_common_grid(tmp_path):
+    """The authors' schedule ends epochs at episode ends: two seeds' evaluations at different frames."""
+    for seed, steps, returns in [(1, [5100, 10300, 15200], [1.0, 2.0, 4.0]), (2, [5900, 11000, 16100], [3.0, 5.0, 6.0])]:
+        run_dir = tmp_path / f"Ant-v4__spp_td3__{seed}"
+        run_dir.mkdir()
+        args = {"env": "Ant-v4", "exp_name": "spp_td3", "vanilla": False, "seed": seed, "eval_every": 5000}
+        (run_dir / "config.json").write_text(json.dumps({"args": args}))
+        rows = ["env_step,return_mean,return_std,success_rate"] + [f"{s},{r},0.0," for s, r in zip(steps, returns)]
+        (run_dir / "eval.csv").write_text("\n".join(rows) + "\n")
+    (curve,) = plot.curves_of(plot.read_root(str(tmp_path)))
+    assert curve.interpolated and list(curve.steps) == [10000, 15000]  # spanned by both seeds
+    expected = [[1 + 4900 / 5200, 2 + 2 * 4700 / 4900], [3 + 2 * 4100 / 5100, 5 + 4000 / 5100]]
+    assert np.allclose(curve.values, expected)
+    text = plot.table([curve], "t", str(tmp_path), [], 1000, 0, at=(10000, 12000, 20000))
+    mean, std = np.mean([expected[0][0], expected[1][0]]), np.std([expected[0][0], expected[1][0]])
+    later = np.array([expected[0][1], expected[1][1]])
+    assert f"| {mean:.1f} ± {std:.1f} | {later.mean():.1f} ± {later.std():.1f} | - | 15000 |" in text
+
+
 def test_iqm_is_the_mean_of_the_middle_half_of_the_scores():
     assert plot.iqm([8, 1, 7, 2, 6, 3, 5, 4]) == 4.5  # 1, 2 and 7, 8 cut
     assert plot.iqm([0, 0, 0, 0, 0, 0, 0, 0, 0, 1000]) == 0.0  # floor(10 / 4) = 2 cut at each end
