@@ -9,6 +9,19 @@ run for run.
 
     python spp_sac.py --env Ant-v4             # SPP-SAC, Table 6
     python spp_sac.py --env Ant-v4 --vanilla   # SAC, same common hyperparameters
+
+Where to change what (the algorithm comes first, top to bottom; the harness is the marked block at the end):
+- the constraint, eq. (1b): `TargetNormalizer.consistency_distance` (which dims, how they are compared) and,
+  in `SPPSAC.update_actor_and_lambda`, the Lagrangian actor loss (eq. 6) and lambda's dual step;
+- the control model (CM): `ControlModel` (the network), `SPPSAC.update_cm` (its loss), `train_cm` and
+  `pretrain_cm` (when it learns);
+- the actor: `Actor` (a tanh-squashed Gaussian) and, in `SPPSAC.update_actor_and_lambda`, the entropy temperature's step; the plan's normalisation: `TargetNormalizer`, `planning_target_dims`;
+- the critics: `TwinQNetwork` and `SPPSAC.td_target`, `SPPSAC.update_critics`;
+- the schedule (random phase, updates, evaluations, the authors' epochs): `train`, the main loop;
+- a new network or tensor on the agent: a module or parameter attribute of `SPPSAC` is saved in model.pt only
+  if `SPPSAC.state_dict` names it, and a resume restores what `SPPSAC.checkpoint_state` holds (every optimiser
+  attribute is found by type; a module or tensor must be named in `state_dict`);
+- hyperparameters: `Args` (each field's help names its table), the presets below it, `validate`.
 """
 
 from __future__ import annotations
@@ -181,6 +194,7 @@ class Args:
     """the loop's epochs: every --normalize-every steps (paper) or the authors' (rl.py train, ddpg_acm.py collect_batch_and_train): an epoch ends at the first episode end after --normalize-every frames, with the bounds' update and, every --eval-every frames' worth of epochs, the evaluation; collection stops only at an episode start (a ring of --buffer-size + 100 takes the overshoot); the CM updates from the second epoch; vanilla updates once D holds a batch, random phase or not; the run ends at the first epoch end past --total-timesteps"""
 
 
+
 # The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
 PROTOCOLS = {
     "paper": dict(consistency_dims="varying", cm_arch="paper", vanilla_noise="scaled", exploration_noise=0.0,
@@ -188,6 +202,9 @@ PROTOCOLS = {
     "authors": dict(consistency_dims="all", cm_arch="authors", vanilla_noise="absolute", exploration_noise=0.1,
                     exploration_clip=1.1, frame_budget="after-pretraining", schedule="episodes"),
 }
+
+
+
 # --protocol authors: their yaml configs (train/mujoco/configs/) where they differ from Table 6. SPP runs:
 # spp_sac_optimal_mujoco.yaml (epochs of 1000 frames, an evaluation every 5); vanilla runs: sac_base.yaml.
 AUTHORS_PRESETS = {
@@ -195,21 +212,23 @@ AUTHORS_PRESETS = {
                             eval_episodes=3, normalize_every=1000),
     ("mujoco", True): dict(random_samples=1000, eval_every=5000, normalize_every=1000),
 }
+
+
+
 # Table 6; None would mean "same as total-timesteps".
 PRESETS = {
     "mujoco": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop"),
 }
+
+
+
 COMMON = dict(eval_every=1000, eval_episodes=10, consistency_threshold=0.2, cm_update_every=1000)  # Table 6
 
-
-def fail(message: str, code: int = 2) -> NoReturn:
-    """Bad input ends the run with one line on stderr, never a traceback."""
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(code)
 
 
 def preset_for(env_id: str) -> str:
     return "mujoco"
+
 
 
 def resolve_args(args: Args) -> Args:
@@ -229,6 +248,7 @@ def resolve_args(args: Args) -> Args:
     if args.exp_name is None:
         args = dataclasses.replace(args, exp_name="sac" if args.vanilla else "spp_sac")
     return args
+
 
 
 def validate(args: Args) -> None:
@@ -274,135 +294,6 @@ def validate(args: Args) -> None:
         fail("--device cuda asked for, but torch sees no CUDA device")
 
 
-# Flags a resumed run may change: none of them alters what the run computes.
-RESUME_MAY_CHANGE = {"resume", "run_dir", "overwrite", "quiet"}
-
-
-def parse_cli(argv: list[str], default: Optional[Args] = None) -> Args:
-    """tyro's parse, its boxed usage errors turned into one `error:` line."""
-    captured = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(captured):
-            return tyro.cli(Args, args=argv, default=default)
-    except SystemExit as exit_:
-        if not exit_.code:  # --help
-            raise
-        box = [line.strip().strip("\u2502").strip() for line in captured.getvalue().splitlines()[1:]]
-        message = []
-        for line in box:  # the message runs from below the title to the box's first rule
-            if not line or set(line) <= set("\u2500\u2570\u256f"):
-                break
-            message.append(line)
-        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
-
-
-def parse_args(argv: list[str]) -> Args:
-    """The command line. With --resume DIR the defaults are DIR's config: a flag left out keeps the run's value,
-    and a flag that contradicts it is refused, so a resumed run computes what the uninterrupted one would."""
-    resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
-    resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
-    if resume is None:
-        return resolve_args(parse_cli(argv))
-    saved = load_run_args(resume)
-    args = resolve_args(parse_cli(argv, default=saved))
-    differing = [f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
-                 for f in dataclasses.fields(Args)
-                 if f.name not in RESUME_MAY_CHANGE and getattr(args, f.name) != getattr(saved, f.name)]
-    if differing:
-        fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
-    return dataclasses.replace(args, resume=resume, run_dir=resume)
-
-
-def load_run_args(run_dir: str) -> Args:
-    """The resolved Args a run recorded in its config.json."""
-    if not os.path.isdir(run_dir):
-        fail(f"--resume {run_dir}: no such run directory")
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(path):
-        fail(f"--resume {run_dir}: no run there (it has no config.json)")
-    try:
-        with open(path) as f:
-            return Args(**json.load(f)["args"])
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
-
-
-# ----------------------------------------------------------------------------- environment
-def make_env(env_id: str, render_mode: Optional[str] = None) -> gym.Env:
-    """gym.make with a one-line error for unknown ids and for spaces SPP cannot plan in."""
-    try:
-        env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))  # not every env takes it
-    except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
-        close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
-        hint = f"; close ids: {', '.join(close)}" if close else ""
-        fail(f"cannot make env {env_id!r}: {str(error).splitlines()[0]}{hint}")
-    obs_space, act_space = env.observation_space, env.action_space
-    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-        fail(f"env {env_id!r} has observation space {obs_space}; SPP needs a flat Box")
-    if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
-        fail(f"env {env_id!r} has action space {act_space}; SAC needs a flat Box")
-    if not (np.isfinite(act_space.low).all() and np.isfinite(act_space.high).all()):
-        fail(f"env {env_id!r} has unbounded actions {act_space}; the actor needs finite bounds")
-    return env
-
-
-def planning_target_dims(env: gym.Env) -> list[int]:
-    """Observation dims the planner targets: the env's `spp_target_dims` if it declares them, else all."""
-    obs_dim = env.observation_space.shape[0]
-    dims = getattr(env.unwrapped, "spp_target_dims", None)
-    if dims is None:
-        return list(range(obs_dim))
-    dims = [int(i) for i in dims]
-    if not dims or len(set(dims)) != len(dims) or not all(0 <= i < obs_dim for i in dims):
-        fail(f"env declares spp_target_dims {dims}, not distinct indices into its {obs_dim} observation dims")
-    return dims
-
-
-class EpisodeRecorder(gym.Wrapper):
-    """Records what brings the env back to this point of its episode: its RNG state before the episode's reset
-    and the actions taken since. A resumed run replays them, which is exact for any env that is deterministic
-    given its seed and actions (MuJoCo is) and reaches what a copy of the simulator's arrays would miss: the
-    solver's warm start, the time limit's counter, an env's own Python state.
-    """
-
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        self.reset_seed, self.reset_rng = None, None
-        self.actions = np.zeros((1024, env.action_space.shape[0]), dtype=np.float64)
-        self.single = np.zeros(1024, dtype=bool)  # the action came as float32 (an env may compute in its dtype)
-        self.taken = 0
-
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
-        if options is not None:
-            raise ValueError("EpisodeRecorder replays resets without options only")
-        self.reset_seed = seed
-        self.reset_rng = None if seed is not None else self.env.unwrapped.np_random.bit_generator.state
-        self.taken = 0
-        return self.env.reset(seed=seed)
-
-    def step(self, action: np.ndarray):
-        if self.taken == len(self.actions):  # a longer episode than any before: double the record
-            self.actions = np.concatenate([self.actions, np.zeros_like(self.actions)])
-            self.single = np.concatenate([self.single, np.zeros_like(self.single)])
-        self.actions[self.taken] = action
-        self.single[self.taken] = action.dtype == np.float32
-        self.taken += 1
-        return self.env.step(action)
-
-    def state(self) -> dict:
-        return {"reset_seed": self.reset_seed, "reset_rng": self.reset_rng,
-                "actions": self.actions[:self.taken].copy(), "single": self.single[:self.taken].copy()}
-
-    def replay(self, state: dict) -> np.ndarray:
-        """Reset as the episode began and take its actions again; the observation reached."""
-        if state["reset_seed"] is None:
-            self.env.unwrapped.np_random.bit_generator.state = state["reset_rng"]
-        obs, _ = self.reset(seed=state["reset_seed"])
-        for action, single in zip(state["actions"], state["single"]):
-            obs = self.step(action.astype(np.float32) if single else action)[0]
-        return obs
-
-
 # ----------------------------------------------------------------------------- networks (App. D)
 def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...], activation: type[nn.Module]) -> nn.Sequential:
     layers, width = [], in_dim
@@ -412,7 +303,9 @@ def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...], activation: type[nn.
     return nn.Sequential(*layers, nn.Linear(width, out_dim))
 
 
+
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # Spinning Up's clamp of the policy's log std
+
 
 
 class Actor(nn.Module):
@@ -435,6 +328,7 @@ class Actor(nn.Module):
         # change of variables u = tanh(x): log pi(u) = log N(x) - sum log(1 - tanh(x)^2), in a stable form
         log_prob = log_prob - (2 * (math.log(2) - x - F.softplus(-2 * x))).sum(-1)
         return torch.tanh(x), log_prob
+
 
 
 class TwinQNetwork(nn.Module):
@@ -464,6 +358,7 @@ class TwinQNetwork(nn.Module):
             if layer < len(layers) - 1:
                 x = F.relu(x)
         return x.squeeze(-1)
+
 
 
 class ControlModel(nn.Module):
@@ -510,6 +405,7 @@ class Batch(NamedTuple):
 
     def split(self, size: int) -> list[Batch]:
         return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
+
 
 
 class ReplayBuffer:
@@ -620,7 +516,20 @@ class ReplayBuffer:
         self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
 
 
-# ----------------------------------------------------------------------------- target normalisation (Sec. 4)
+# ----------------------------------------------------------------------------- the planned dims and their normalisation (Sec. 4)
+def planning_target_dims(env: gym.Env) -> list[int]:
+    """Observation dims the planner targets: the env's `spp_target_dims` if it declares them, else all."""
+    obs_dim = env.observation_space.shape[0]
+    dims = getattr(env.unwrapped, "spp_target_dims", None)
+    if dims is None:
+        return list(range(obs_dim))
+    dims = [int(i) for i in dims]
+    if not dims or len(set(dims)) != len(dims) or not all(0 <= i < obs_dim for i in dims):
+        fail(f"env declares spp_target_dims {dims}, not distinct indices into its {obs_dim} observation dims")
+    return dims
+
+
+
 class TargetNormalizer:
     """The map between the actor's u in [-1, 1]^K and raw target states z: z = mid + u * half.
 
@@ -756,6 +665,7 @@ class FusedAdam(torch.optim.Adam):
                                [state["exp_avg_sq"] for state in states], [], steps, amsgrad=False, lr=group["lr"],
                                beta1=group["betas"][0], beta2=group["betas"][1],
                                weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
+
 
 
 class SPPSAC:
@@ -961,6 +871,7 @@ class SPPSAC:
             getattr(self, name).load_state_dict(value)
 
 
+
 def update_block(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
     """Alg. 2, "for update steps do": gradient_steps steps of the critics, the actor, lambda, alpha and the targets."""
     stats = {}
@@ -973,6 +884,7 @@ def update_block(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> dict[str, t
     return stats
 
 
+
 def train_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
     """Alg. 2, "if it's time to update CM": cm_update_batches random batches from the whole buffer, cm_update_epochs times."""
     loss = agent.zero
@@ -982,10 +894,12 @@ def train_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
     return loss
 
 
+
 def update_normalizer(agent: SPPSAC, buffer: ReplayBuffer) -> None:
     """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time."""
     new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
     agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
+
 
 
 def pretrain_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
@@ -997,403 +911,7 @@ def pretrain_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor
     return loss
 
 
-# ----------------------------------------------------------------------------- evaluation
-class Evaluation(NamedTuple):
-    returns: list[float]
-    success_rate: Optional[float]  # where the env reports info["success"]
-    trajectory: Optional[dict[str, np.ndarray]]  # every step's s_t, planned z_t, s_{t+1} and episode index
-
-
-def evaluate(agent: SPPSAC, env: gym.Env, episodes: int, trajectories: bool = False,
-             video: Optional[str] = None) -> Evaluation:
-    """The deterministic actor on its own env, `episodes` times; the first episode filmed to `video` (MP4)."""
-    returns, successes, steps = [], [], []
-    for episode in range(episodes):
-        obs, _ = env.reset()
-        film = open_video(video, env) if video and episode == 0 else None
-        if film is not None:
-            film.append_data(env.render())
-        done, total, info = False, 0.0, {}
-        while not done:
-            next_obs, reward, terminated, truncated, info = env.step(agent.act(obs))
-            if trajectories:
-                steps.append((episode, obs, agent.planned_state(obs), next_obs))
-            if film is not None:
-                film.append_data(env.render())
-            obs, total, done = next_obs, total + float(reward), terminated or truncated
-        if film is not None:
-            film.close()
-        if not np.isfinite(total):
-            raise FloatingPointError("non-finite return in evaluation")
-        returns.append(total)
-        if "success" in info:
-            successes.append(float(info["success"]))
-    trajectory = None
-    if trajectories:
-        episode, obs, planned, next_obs = zip(*steps)
-        trajectory = {"episode": np.array(episode, dtype=np.int64), "obs": np.array(obs, dtype=np.float64),
-                      "targets": np.array(planned, dtype=np.float32), "next_obs": np.array(next_obs, dtype=np.float64)}
-    return Evaluation(returns, float(np.mean(successes)) if successes else None, trajectory)
-
-
-def open_video(path: str, env: gym.Env):
-    """An MP4 writer at the env's frame rate (imageio's ffmpeg); frames go to disk as they come, not to memory."""
-    import imageio.v2 as imageio
-
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    return imageio.get_writer(path, fps=env.metadata.get("render_fps", 30), macro_block_size=1)
-
-
-def check_rendering(env: gym.Env, env_id: str) -> None:
-    """--capture-video needs an OpenGL context: say so at the start, not at the first evaluation."""
-    try:
-        with warnings.catch_warnings():  # GLFW warns on its way to failing: the one line below says it all
-            warnings.simplefilter("ignore")
-            env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
-            env.render()
-    except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
-        first_line = (str(error).splitlines() or [""])[0]
-        fail(f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
-             f"set MUJOCO_GL=egl (or osmesa)")
-
-
-# ----------------------------------------------------------------------------- run directory and logs
-def versions() -> dict:
-    import mujoco
-
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
-                                capture_output=True, text=True, timeout=5).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        commit = None
-    return {"python": platform.python_version(), "torch": torch.__version__, "gymnasium": gym.__version__,
-            "mujoco": mujoco.__version__, "numpy": np.__version__, "git_commit": commit}
-
-
-class RunLog:
-    """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
-
-    eval.csv holds only what the seed determines (TensorBoard's events carry the wall time), so a resumed run
-    and an uninterrupted one compare byte for byte.
-    """
-
-    EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
-    RUN_FILES = ["config.json", "eval*.csv", "model*.pt", "checkpoint", "trajectories", "videos", "events.out.tfevents.*"]
-
-    def __init__(self, args: Args, extra: dict):
-        env_name = args.env.replace("/", "_").replace(":", "_")
-        self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
-        if self.resumed:
-            self.lock = DirLock(self.dir)
-        else:
-            self.claim(args, extra)
-
-    def claim(self, args: Args, extra: dict) -> None:
-        """A new run's directory: refused where an earlier run left its files, unless --overwrite says replace them.
-        Other files (a launcher's log, say) are left alone."""
-        try:
-            os.makedirs(self.dir, exist_ok=True)
-        except OSError as error:
-            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
-        self.lock = DirLock(self.dir)  # before anything in it is looked at or replaced
-        here = glob.escape(self.dir)
-        earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
-        if earlier and not args.overwrite:
-            names = dict.fromkeys("events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier)
-            fail(f"run directory {self.dir} already holds a run ({', '.join(names)}); "
-                 f"continue it with --resume {self.dir} or replace it with --overwrite")
-        try:
-            for path in earlier:
-                shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
-            with open(os.path.join(self.dir, "config.json"), "w") as f:
-                json.dump({"args": dataclasses.asdict(args), **extra, "versions": versions()}, f, indent=2)
-        except OSError as error:
-            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
-
-    def open(self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",)) -> None:
-        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step`,
-        and TensorBoard drops the events a killed run logged after it."""
-        from torch.utils.tensorboard import SummaryWriter
-
-        for name in evals:
-            path, rows = os.path.join(self.dir, f"{name}.csv"), []
-            if self.resumed and os.path.exists(path):
-                with open(path, newline="") as f:
-                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
-            write_atomically(path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
-            self.eval_files[name] = open(path, "a", newline="")
-            self.eval_csvs[name] = csv.writer(self.eval_files[name])
-        self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
-        if not self.resumed:
-            with open(os.path.join(self.dir, "config.json")) as f:
-                args = json.load(f)["args"]
-            table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
-            self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
-        self.start = time.time() - elapsed
-
-    def scalars(self, values: dict[str, float], step: int) -> None:
-        for name, value in values.items():
-            self.writer.add_scalar(name, value, step)
-
-    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float], name: str = "eval") -> None:
-        self.eval_csvs[name].writerow([step, float(np.mean(returns)), float(np.std(returns)),
-                                       "" if success_rate is None else success_rate])
-        self.eval_files[name].flush()
-
-    def save_trajectory(self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int]) -> None:
-        os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
-        path = os.path.join(self.dir, "trajectories", f"step_{step:09d}.npz")
-        write_atomically(path, lambda f: np.savez(f, target_dims=np.array(target_dims, dtype=np.int64), **trajectory))
-
-    def video_path(self, step: int) -> str:
-        return os.path.join(self.dir, "videos", f"step_{step:09d}.mp4")
-
-    def save_model(self, model: dict) -> None:
-        write_atomically(os.path.join(self.dir, "model.pt"), lambda f: torch.save(model, f))
-
-    def close(self) -> None:
-        with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
-            if self.writer is not None:
-                self.writer.close()
-            for f in self.eval_files.values():
-                f.close()
-        self.lock.release()
-
-
-class DirLock:
-    """An flock on the run directory itself, held for the run's lifetime: a second process on the same directory
-    (a resume while the run goes on, two launches by hand) refuses in one line before it reads or writes anything
-    there. The kernel releases it when the process ends, however it ends, so a killed run's resume takes it."""
-
-    def __init__(self, path: str):
-        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            holder = lock_holder(path)
-            fail(f"run directory {path} is in use by another run ({f'pid {holder}' if holder else 'it holds the lock'}); "
-                 f"wait for it to end, or stop it (SIGTERM: it checkpoints and exits)", code=1)
-        self.release = weakref.finalize(self, os.close, fd)  # also when a run ends by an exception
-
-
-def lock_holder(path: str) -> Optional[int]:
-    """The pid that holds an flock on `path`, from Linux's /proc/locks; None where that cannot be told."""
-    try:
-        st = os.stat(path)
-        inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
-        with open("/proc/locks") as f:
-            for fields in map(str.split, f):
-                if "FLOCK" in fields and inode in fields:
-                    return int(fields[fields.index(inode) - 1])
-    except (OSError, ValueError):
-        pass
-    return None
-
-
-def csv_text(rows: list[list]) -> str:
-    text = io.StringIO()
-    csv.writer(text).writerows(rows)
-    return text.getvalue()
-
-
-def write_atomically(path: str, write) -> None:
-    """Write to a temporary name, flush it to disk, then rename: `path` is the old file or the new, never half."""
-    temporary = path + ".tmp"
-    with open(temporary, "wb") as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(temporary, path)
-
-
-# ----------------------------------------------------------------------------- checkpoints and exact resume
-# state.pt holds tensors and plain values only, read back with torch.load(weights_only=True): a checkpoint from
-# anywhere (a shared folder, a download) cannot run code on the machine that resumes it. The format names the
-# algorithm, so that another script's checkpoint, or an older format, is refused by name.
-CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 2}
-
-
-class BadCheckpoint(ValueError):
-    """A checkpoint that is not what this script writes, with the first entry that differs."""
-
-
-def to_plain(value):
-    """The checkpoint's form of `value`: numpy arrays (the obs, numpy's RNG state, the episode's actions) become
-    tagged tensors, so that torch.load(weights_only=True) can read everything back."""
-    if isinstance(value, np.ndarray):
-        return {"numpy": torch.from_numpy(np.array(value, copy=True))}
-    if isinstance(value, dict):
-        return {key: to_plain(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(to_plain(item) for item in value)
-    return value
-
-
-def from_plain(value):
-    if isinstance(value, dict):
-        if value.keys() == {"numpy"} and isinstance(value["numpy"], torch.Tensor):
-            return value["numpy"].numpy()
-        return {key: from_plain(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(from_plain(item) for item in value)
-    return value
-
-
-def check_like(value, like, where: str, any_rows: bool = False) -> None:
-    """Raise BadCheckpoint at the first entry of `value` (loaded) that differs in kind from `like` (what this run
-    would save): dict keys, tensor and array dtypes and shapes (any length along dim 0 where `like` has none, or
-    with any_rows), tuple lengths, the types of numbers and strings. A list may have any length, each item like
-    like's first; None on either side stands for an entry that is sometimes empty (a seed, a state not yet set)."""
-    if like is None or value is None:
-        return
-    if isinstance(like, dict):
-        if not isinstance(value, dict):
-            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a dict")
-        if like and value.keys() != like.keys():
-            odd = sorted(map(str, like.keys() - value.keys())) or sorted(map(str, value.keys() - like.keys()))
-            raise BadCheckpoint(f"{where} {'lacks' if like.keys() - value.keys() else 'has an unknown'} entry {odd[0]!r}")
-        for key in like:
-            check_like(value[key], like[key], f"{where}.{key}", any_rows)
-    elif isinstance(like, (torch.Tensor, np.ndarray)):
-        if type(value) is not type(like):
-            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
-        rows = any_rows or (like.ndim > 0 and like.shape[0] == 0)
-        shape, expected = tuple(value.shape), tuple(like.shape)
-        if value.dtype != like.dtype or len(shape) != len(expected) or shape[rows:] != expected[rows:]:
-            raise BadCheckpoint(f"{where} is {value.dtype} {list(shape)}, not {like.dtype} {list(expected)}")
-    elif isinstance(like, tuple):
-        if not isinstance(value, tuple) or len(value) != len(like):
-            raise BadCheckpoint(f"{where} is not a tuple of {len(like)}")
-        for i, (item, template) in enumerate(zip(value, like)):
-            check_like(item, template, f"{where}[{i}]", any_rows)
-    elif isinstance(like, list):
-        if not isinstance(value, list):
-            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a list")
-        for i, item in enumerate(value if like else []):
-            check_like(item, like[0], f"{where}[{i}]", any_rows)
-    elif type(value) is not type(like) and not (type(like) is float and type(value) is int):
-        raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
-
-
-def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> None:
-    """An optimiser's saved moments must have their parameters' shapes and dtypes: torch would cast or fail later."""
-    params = [p for group in optimizer.param_groups for p in group["params"]]
-    for index, moments in saved["state"].items():
-        if not (isinstance(index, int) and 0 <= index < len(params) and isinstance(moments, dict)):
-            raise BadCheckpoint(f"{where}.state has an entry {index!r} for no parameter")
-        for key, moment in moments.items():
-            p = params[index]
-            if not isinstance(moment, torch.Tensor) or moment.ndim and (moment.shape != p.shape or moment.dtype != p.dtype):
-                raise BadCheckpoint(f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}")
-
-
-class Checkpoints:
-    """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
-
-    A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
-    state.pt names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt
-    last, so a crash at any moment leaves the previous checkpoint whole. Loading trusts nothing in them: state.pt
-    is read with weights_only=True and checked against what this run would save, each chunk against the buffer's
-    rows (np.load without pickles), and any difference is refused in one line before the run directory changes.
-    """
-
-    def __init__(self, run_dir: str):
-        self.dir = os.path.join(run_dir, "checkpoint")
-        self.state_path, self.chunk_dir = os.path.join(self.dir, "state.pt"), os.path.join(self.dir, "buffer")
-        self.chunks: dict[str, list[tuple[str, int]]] = {}  # per buffer: (file, transitions stored when written)
-        self.saved_added: dict[str, int] = {}
-        self.step = 0
-
-    def save(self, state: dict, buffers: dict[str, ReplayBuffer]) -> None:
-        os.makedirs(self.chunk_dir, exist_ok=True)
-        for name, buffer in buffers.items():
-            chunks, saved = self.chunks.setdefault(name, []), self.saved_added.get(name, 0)
-            if buffer.added > saved or not chunks:
-                chunk = buffer.rows_since(saved)
-                file = f"{name}-{int(chunk['first']):012d}-{buffer.added:012d}.npz"
-                write_atomically(os.path.join(self.chunk_dir, file), lambda f: np.savez(f, **chunk))
-                chunks.append((file, buffer.added))
-            # a chunk whose every row has been written again since is needed no more
-            self.chunks[name] = [(file, added) for file, added in chunks if buffer.added - added <= buffer.slots]
-        counters = {name: buffer.counters() for name, buffer in buffers.items()}
-        payload = to_plain({"format": CHECKPOINT_FORMAT, **state, "buffers": counters, "chunks": self.chunks})
-        write_atomically(self.state_path, lambda f: torch.save(payload, f))
-        directory = os.open(self.dir, os.O_RDONLY)
-        try:  # the renames themselves reach the disk
-            os.fsync(directory)
-        finally:
-            os.close(directory)
-        self.step, self.saved_added = state["loop"]["step"], {name: b.added for name, b in buffers.items()}
-        needed = {file for chunks in self.chunks.values() for file, _ in chunks}
-        for file in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
-            os.remove(os.path.join(self.chunk_dir, file))
-
-    def load(self, buffers: dict[str, ReplayBuffer], like: Optional[dict] = None) -> Optional[dict]:
-        """The last checkpoint's state, its rows written into `buffers`; None where there is none yet. like: the
-        state this run would save now (what save() is given), which the loaded one must match entry for entry
-        (without it, as analysis/ reads a buffer, only the buffers' part is checked)."""
-        if not os.path.exists(self.state_path):
-            return None
-        try:
-            plain = torch.load(self.state_path, map_location="cpu", weights_only=True)
-        except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
-            if isinstance(error, pickle.UnpicklingError) and zipfile.is_zipfile(self.state_path):  # torch.save's
-                fail(f"checkpoint {self.state_path} holds objects beyond tensors and plain values (a checkpoint of "
-                     f"an older version of this script, or not one it wrote); nothing in it was run. Start the run "
-                     f"again with --overwrite", code=1)
-            fail(f"checkpoint {self.state_path} is unreadable ({type(error).__name__}: {first_line(error)}); start "
-                 f"the run again with --overwrite", code=1)
-        rows_like = {name: buffer.rows_since(buffer.added) for name, buffer in buffers.items()}
-        with self.refusing():
-            written = plain.get("format") if isinstance(plain, dict) else None
-            if written != CHECKPOINT_FORMAT:
-                raise BadCheckpoint(f"its format is {written!r}, not {CHECKPOINT_FORMAT!r}: another script's "
-                                    f"checkpoint, or another version's")
-            template = {"format": CHECKPOINT_FORMAT, **(like or {}),
-                        "buffers": {name: buffer.counters() for name, buffer in buffers.items()},
-                        "chunks": {name: [] for name in buffers}}
-            if like is None:  # a reader of some of the buffers (analysis/): their entries alone
-                only = lambda part: {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
-                plain = {"format": written, "buffers": only(plain.get("buffers")), "chunks": only(plain.get("chunks")),
-                         "loop": plain.get("loop")}
-                template["loop"] = None
-            check_like(plain, to_plain(template), "state")
-            state = from_plain(plain)
-            for name, buffer in buffers.items():
-                counters = state["buffers"][name]
-                if not (0 <= counters["ptr"] < buffer.slots and 0 <= counters["size"] <= min(buffer.slots, counters["added"])
-                        and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])):
-                    raise BadCheckpoint(f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}")
-                buffer.load_counters(counters)
-                for entry in state["chunks"][name]:
-                    if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
-                            and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])):
-                        raise BadCheckpoint(f"state.chunks.{name} names {entry!r}, not a chunk file of its own")
-                    with np.load(os.path.join(self.chunk_dir, entry[0]), allow_pickle=False) as chunk:
-                        rows = dict(chunk)
-                    check_like(rows, rows_like[name], f"chunk {entry[0]}", any_rows=True)
-                    buffer.write_rows(rows)
-            self.chunks, self.step = state["chunks"], state["loop"]["step"]
-        self.saved_added = {name: buffer.added for name, buffer in buffers.items()}
-        return state
-
-    @contextlib.contextmanager
-    def refusing(self) -> Iterator[None]:
-        """Any error while a loaded checkpoint is checked or put back (restore()) refuses it in one line: a foreign,
-        crafted or damaged checkpoint, caught before the run directory changes."""
-        try:
-            yield
-        except Exception as error:
-            fail(f"checkpoint {self.state_path} is not one this version of {os.path.basename(__file__)} resumes "
-                 f"({type(error).__name__}: {first_line(error)}); start the run again with --overwrite", code=1)
-
-
-def first_line(error: BaseException) -> str:
-    return (str(error).splitlines() or [""])[0]
-
-
+# ----------------------------------------------------------------------------- main loop (Alg. 2)
 @dataclass
 class Loop:
     """The main loop's counters, saved in every checkpoint."""
@@ -1409,87 +927,7 @@ class Loop:
     collecting: bool = True
 
 
-def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
-    """Every random stream the run draws from; a training env's own comes back with its episode's replay."""
-    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
-            "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
-            "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs]}
 
-
-def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) -> None:
-    random.setstate(states["python"])
-    np.random.set_state(states["numpy"])
-    torch.set_rng_state(states["torch"])
-    if states["cuda"] is not None:
-        torch.cuda.set_rng_state_all(states["cuda"])
-    for env, state in zip(envs + eval_envs, states["action_spaces"], strict=True):
-        env.action_space.np_random.bit_generator.state = state
-    for env, state in zip(eval_envs, states["eval_envs"], strict=True):
-        env.unwrapped.np_random.bit_generator.state = state
-
-
-def checkpoint_state(loop: Loop, obs: np.ndarray, agent: SPPSAC, env: EpisodeRecorder, eval_env: gym.Env,
-                     elapsed: float, finished: bool = False) -> dict:
-    """What a checkpoint holds besides the buffer; at a resume, what the loaded one is checked against."""
-    return {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": elapsed,
-            "agent": agent.checkpoint_state(), "episode": env.state(), "rng": rng_states([env], [eval_env])}
-
-
-def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent: SPPSAC, buffer: ReplayBuffer,
-                    env: EpisodeRecorder, eval_env: gym.Env, run: RunLog, finished: bool = False) -> None:
-    state = checkpoint_state(loop, obs, agent, env, eval_env, time.time() - run.start, finished)
-    checkpoints.save(state, {"replay": buffer})
-
-
-def restore(state: dict, agent: SPPSAC, env: EpisodeRecorder, eval_env: gym.Env, env_id: str) -> tuple[np.ndarray, Loop]:
-    """Bring agent, envs and random streams back to the checkpoint (the buffer is back already)."""
-    agent.load_checkpoint_state(state["agent"])
-    obs = env.replay(state["episode"])
-    if not np.array_equal(obs, state["obs"]):
-        fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "
-             f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume "
-             f"exactly", code=1)
-    set_rng_states(state["rng"], [env], [eval_env])
-    return obs, Loop(**state["loop"])
-
-
-class StopRequests:
-    """SIGTERM, SIGUSR1 (what SLURM sends before it preempts a job) and Ctrl-C ask the run to stop after the
-    current env step with a checkpoint, rather than die mid-write. A second Ctrl-C stops at once."""
-
-    SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT)
-
-    def __init__(self):
-        self.signal: Optional[signal.Signals] = None
-        self.previous = {}
-        with contextlib.suppress(ValueError):  # signal handlers can only be set from the main thread
-            self.previous = {sig: signal.signal(sig, self.handle) for sig in self.SIGNALS}
-        if self.previous:
-            self.watch_launcher()
-
-    def watch_launcher(self) -> None:
-        """benchmark.py's local launchers give their pid in SPP_LAUNCHER_PID: the kernel then sends this run SIGTERM
-        when that process dies, even by SIGKILL (Linux's parent-death signal), and the run checkpoints and exits as
-        on any SIGTERM rather than train on with no one to report to."""
-        launcher = os.environ.get("SPP_LAUNCHER_PID", "")
-        if not launcher.isdigit() or not sys.platform.startswith("linux"):
-            return
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
-        if os.getppid() != int(launcher):  # it died before the request was made
-            self.signal = signal.SIGTERM
-
-    def handle(self, signum: int, frame) -> None:
-        if signum == signal.SIGINT and self.signal == signal.SIGINT:
-            raise KeyboardInterrupt
-        self.signal = signal.Signals(signum)
-
-    def restore(self) -> None:
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
-
-
-# ----------------------------------------------------------------------------- main loop (Alg. 2)
 def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray,
              step: int) -> tuple[np.ndarray, float, bool]:
     """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D (Alg. 2).
@@ -1506,6 +944,7 @@ def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.nda
     return next_obs, float(reward), terminated or truncated
 
 
+
 def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> ReplayBuffer:
     """D for the run's schedule. --schedule episodes: the authors' ring, which their loop stops filling only at an
     episode start, so it is --buffer-size + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET) and a last episode that
@@ -1515,14 +954,6 @@ def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device)
         return ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
     return ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
 
-
-def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-    env.action_space.seed(seed)
-    eval_env.action_space.seed(seed + 1)
-    eval_env.reset(seed=seed + 1)  # later evaluation resets continue from this seed's stream
 
 
 def train(args: Args) -> str:
@@ -1667,9 +1098,655 @@ def train(args: Args) -> str:
     return run.dir
 
 
+# =============================================================================================================
+# The harness: what a run does beyond the algorithm. The command line, the envs and the replay of an episode,
+# evaluation and video, the run directory and its logs, checkpoints and exact resume, signals. This block is the
+# same in spp_ddpg.py, spp_td3.py and spp_sac.py but for the agent's class name and the algorithm's name and
+# number (test_harness_sync.py holds them to it): a change here is made in all three.
+# =============================================================================================================
+
+
+# ----------------------------------------------------------------------------- command line
+def fail(message: str, code: int = 2) -> NoReturn:
+    """Bad input ends the run with one line on stderr, never a traceback."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+
+# Flags a resumed run may change: none of them alters what the run computes.
+RESUME_MAY_CHANGE = {"resume", "run_dir", "overwrite", "quiet"}
+
+
+
+def parse_cli(argv: list[str], default: Optional[Args] = None) -> Args:
+    """tyro's parse, its boxed usage errors turned into one `error:` line."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(Args, args=argv, default=default)
+    except SystemExit as exit_:
+        if not exit_.code:  # --help
+            raise
+        box = [line.strip().strip("\u2502").strip() for line in captured.getvalue().splitlines()[1:]]
+        message = []
+        for line in box:  # the message runs from below the title to the box's first rule
+            if not line or set(line) <= set("\u2500\u2570\u256f"):
+                break
+            message.append(line)
+        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
+
+
+
+def parse_args(argv: list[str]) -> Args:
+    """The command line. With --resume DIR the defaults are DIR's config: a flag left out keeps the run's value,
+    and a flag that contradicts it is refused, so a resumed run computes what the uninterrupted one would."""
+    resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
+    resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
+    if resume is None:
+        return resolve_args(parse_cli(argv))
+    saved = load_run_args(resume)
+    args = resolve_args(parse_cli(argv, default=saved))
+    differing = [f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
+                 for f in dataclasses.fields(Args)
+                 if f.name not in RESUME_MAY_CHANGE and getattr(args, f.name) != getattr(saved, f.name)]
+    if differing:
+        fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
+    return dataclasses.replace(args, resume=resume, run_dir=resume)
+
+
+
+def load_run_args(run_dir: str) -> Args:
+    """The resolved Args a run recorded in its config.json."""
+    if not os.path.isdir(run_dir):
+        fail(f"--resume {run_dir}: no such run directory")
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        fail(f"--resume {run_dir}: no run there (it has no config.json)")
+    try:
+        with open(path) as f:
+            return Args(**json.load(f)["args"])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
+
+
+# ----------------------------------------------------------------------------- environment and episode replay
+def make_env(env_id: str, render_mode: Optional[str] = None) -> gym.Env:
+    """gym.make with a one-line error for unknown ids and for spaces SPP cannot plan in."""
+    try:
+        env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))  # not every env takes it
+    except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
+        close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
+        hint = f"; close ids: {', '.join(close)}" if close else ""
+        fail(f"cannot make env {env_id!r}: {str(error).splitlines()[0]}{hint}")
+    obs_space, act_space = env.observation_space, env.action_space
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        fail(f"env {env_id!r} has observation space {obs_space}; SPP needs a flat Box")
+    if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
+        fail(f"env {env_id!r} has action space {act_space}; SAC needs a flat Box")
+    if not (np.isfinite(act_space.low).all() and np.isfinite(act_space.high).all()):
+        fail(f"env {env_id!r} has unbounded actions {act_space}; the actor needs finite bounds")
+    return env
+
+
+
+class EpisodeRecorder(gym.Wrapper):
+    """Records what brings the env back to this point of its episode: its RNG state before the episode's reset
+    and the actions taken since. A resumed run replays them, which is exact for any env that is deterministic
+    given its seed and actions (MuJoCo is) and reaches what a copy of the simulator's arrays would miss: the
+    solver's warm start, the time limit's counter, an env's own Python state.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.reset_seed, self.reset_rng = None, None
+        self.actions = np.zeros((1024, env.action_space.shape[0]), dtype=np.float64)
+        self.single = np.zeros(1024, dtype=bool)  # the action came as float32 (an env may compute in its dtype)
+        self.taken = 0
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        if options is not None:
+            raise ValueError("EpisodeRecorder replays resets without options only")
+        self.reset_seed = seed
+        self.reset_rng = None if seed is not None else self.env.unwrapped.np_random.bit_generator.state
+        self.taken = 0
+        return self.env.reset(seed=seed)
+
+    def step(self, action: np.ndarray):
+        if self.taken == len(self.actions):  # a longer episode than any before: double the record
+            self.actions = np.concatenate([self.actions, np.zeros_like(self.actions)])
+            self.single = np.concatenate([self.single, np.zeros_like(self.single)])
+        self.actions[self.taken] = action
+        self.single[self.taken] = action.dtype == np.float32
+        self.taken += 1
+        return self.env.step(action)
+
+    def state(self) -> dict:
+        return {"reset_seed": self.reset_seed, "reset_rng": self.reset_rng,
+                "actions": self.actions[:self.taken].copy(), "single": self.single[:self.taken].copy()}
+
+    def replay(self, state: dict) -> np.ndarray:
+        """Reset as the episode began and take its actions again; the observation reached."""
+        if state["reset_seed"] is None:
+            self.env.unwrapped.np_random.bit_generator.state = state["reset_rng"]
+        obs, _ = self.reset(seed=state["reset_seed"])
+        for action, single in zip(state["actions"], state["single"]):
+            obs = self.step(action.astype(np.float32) if single else action)[0]
+        return obs
+
+
+
+def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    env.action_space.seed(seed)
+    eval_env.action_space.seed(seed + 1)
+    eval_env.reset(seed=seed + 1)  # later evaluation resets continue from this seed's stream
+
+
+# ----------------------------------------------------------------------------- evaluation and video
+class Evaluation(NamedTuple):
+    returns: list[float]
+    success_rate: Optional[float]  # where the env reports info["success"]
+    trajectory: Optional[dict[str, np.ndarray]]  # every step's s_t, planned z_t, s_{t+1} and episode index
+
+
+
+def evaluate(agent: SPPSAC, env: gym.Env, episodes: int, trajectories: bool = False,
+             video: Optional[str] = None) -> Evaluation:
+    """The deterministic actor on its own env, `episodes` times; the first episode filmed to `video` (MP4)."""
+    returns, successes, steps = [], [], []
+    for episode in range(episodes):
+        obs, _ = env.reset()
+        film = open_video(video, env) if video and episode == 0 else None
+        if film is not None:
+            film.append_data(env.render())
+        done, total, info = False, 0.0, {}
+        while not done:
+            next_obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+            if trajectories:
+                steps.append((episode, obs, agent.planned_state(obs), next_obs))
+            if film is not None:
+                film.append_data(env.render())
+            obs, total, done = next_obs, total + float(reward), terminated or truncated
+        if film is not None:
+            film.close()
+        if not np.isfinite(total):
+            raise FloatingPointError("non-finite return in evaluation")
+        returns.append(total)
+        if "success" in info:
+            successes.append(float(info["success"]))
+    trajectory = None
+    if trajectories:
+        episode, obs, planned, next_obs = zip(*steps)
+        trajectory = {"episode": np.array(episode, dtype=np.int64), "obs": np.array(obs, dtype=np.float64),
+                      "targets": np.array(planned, dtype=np.float32), "next_obs": np.array(next_obs, dtype=np.float64)}
+    return Evaluation(returns, float(np.mean(successes)) if successes else None, trajectory)
+
+
+
+def open_video(path: str, env: gym.Env):
+    """An MP4 writer at the env's frame rate (imageio's ffmpeg); frames go to disk as they come, not to memory."""
+    import imageio.v2 as imageio
+
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    return imageio.get_writer(path, fps=env.metadata.get("render_fps", 30), macro_block_size=1)
+
+
+
+def check_rendering(env: gym.Env, env_id: str) -> None:
+    """--capture-video needs an OpenGL context: say so at the start, not at the first evaluation."""
+    try:
+        with warnings.catch_warnings():  # GLFW warns on its way to failing: the one line below says it all
+            warnings.simplefilter("ignore")
+            env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
+            env.render()
+    except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
+        first_line = (str(error).splitlines() or [""])[0]
+        fail(f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
+             f"set MUJOCO_GL=egl (or osmesa)")
+
+
+# ----------------------------------------------------------------------------- run directory and logs
+def versions() -> dict:
+    import mujoco
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
+                                capture_output=True, text=True, timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"python": platform.python_version(), "torch": torch.__version__, "gymnasium": gym.__version__,
+            "mujoco": mujoco.__version__, "numpy": np.__version__, "git_commit": commit}
+
+
+
+class RunLog:
+    """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
+
+    eval.csv holds only what the seed determines (TensorBoard's events carry the wall time), so a resumed run
+    and an uninterrupted one compare byte for byte.
+    """
+
+    EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
+    RUN_FILES = ["config.json", "eval*.csv", "model*.pt", "checkpoint", "trajectories", "videos", "events.out.tfevents.*"]
+
+    def __init__(self, args: Args, extra: dict):
+        env_name = args.env.replace("/", "_").replace(":", "_")
+        self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
+        if self.resumed:
+            self.lock = DirLock(self.dir)
+        else:
+            self.claim(args, extra)
+
+    def claim(self, args: Args, extra: dict) -> None:
+        """A new run's directory: refused where an earlier run left its files, unless --overwrite says replace them.
+        Other files (a launcher's log, say) are left alone."""
+        try:
+            os.makedirs(self.dir, exist_ok=True)
+        except OSError as error:
+            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+        self.lock = DirLock(self.dir)  # before anything in it is looked at or replaced
+        here = glob.escape(self.dir)
+        earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
+        if earlier and not args.overwrite:
+            names = dict.fromkeys("events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier)
+            fail(f"run directory {self.dir} already holds a run ({', '.join(names)}); "
+                 f"continue it with --resume {self.dir} or replace it with --overwrite")
+        try:
+            for path in earlier:
+                shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
+            with open(os.path.join(self.dir, "config.json"), "w") as f:
+                json.dump({"args": dataclasses.asdict(args), **extra, "versions": versions()}, f, indent=2)
+        except OSError as error:
+            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+
+    def open(self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",)) -> None:
+        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step`,
+        and TensorBoard drops the events a killed run logged after it."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        for name in evals:
+            path, rows = os.path.join(self.dir, f"{name}.csv"), []
+            if self.resumed and os.path.exists(path):
+                with open(path, newline="") as f:
+                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
+            write_atomically(path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
+            self.eval_files[name] = open(path, "a", newline="")
+            self.eval_csvs[name] = csv.writer(self.eval_files[name])
+        self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
+        if not self.resumed:
+            with open(os.path.join(self.dir, "config.json")) as f:
+                args = json.load(f)["args"]
+            table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
+            self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
+        self.start = time.time() - elapsed
+
+    def scalars(self, values: dict[str, float], step: int) -> None:
+        for name, value in values.items():
+            self.writer.add_scalar(name, value, step)
+
+    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float], name: str = "eval") -> None:
+        self.eval_csvs[name].writerow([step, float(np.mean(returns)), float(np.std(returns)),
+                                       "" if success_rate is None else success_rate])
+        self.eval_files[name].flush()
+
+    def save_trajectory(self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int]) -> None:
+        os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
+        path = os.path.join(self.dir, "trajectories", f"step_{step:09d}.npz")
+        write_atomically(path, lambda f: np.savez(f, target_dims=np.array(target_dims, dtype=np.int64), **trajectory))
+
+    def video_path(self, step: int) -> str:
+        return os.path.join(self.dir, "videos", f"step_{step:09d}.mp4")
+
+    def save_model(self, model: dict, name: str = "model.pt") -> None:
+        write_atomically(os.path.join(self.dir, name), lambda f: torch.save(model, f))
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
+            if self.writer is not None:
+                self.writer.close()
+            for f in self.eval_files.values():
+                f.close()
+        self.lock.release()
+
+
+
+class DirLock:
+    """An flock on the run directory itself, held for the run's lifetime: a second process on the same directory
+    (a resume while the run goes on, two launches by hand) refuses in one line before it reads or writes anything
+    there. The kernel releases it when the process ends, however it ends, so a killed run's resume takes it."""
+
+    def __init__(self, path: str):
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            holder = lock_holder(path)
+            fail(f"run directory {path} is in use by another run ({f'pid {holder}' if holder else 'it holds the lock'}); "
+                 f"wait for it to end, or stop it (SIGTERM: it checkpoints and exits)", code=1)
+        self.release = weakref.finalize(self, os.close, fd)  # also when a run ends by an exception
+
+
+
+def lock_holder(path: str) -> Optional[int]:
+    """The pid that holds an flock on `path`, from Linux's /proc/locks; None where that cannot be told."""
+    try:
+        st = os.stat(path)
+        inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+        with open("/proc/locks") as f:
+            for fields in map(str.split, f):
+                if "FLOCK" in fields and inode in fields:
+                    return int(fields[fields.index(inode) - 1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+
+def csv_text(rows: list[list]) -> str:
+    text = io.StringIO()
+    csv.writer(text).writerows(rows)
+    return text.getvalue()
+
+
+
+def write_atomically(path: str, write) -> None:
+    """Write to a temporary name, flush it to disk, then rename: `path` is the old file or the new, never half."""
+    temporary = path + ".tmp"
+    with open(temporary, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(temporary, path)
+
+
+# ----------------------------------------------------------------------------- checkpoints and exact resume
+# state.pt holds tensors and plain values only, read back with torch.load(weights_only=True): a checkpoint from
+# anywhere (a shared folder, a download) cannot run code on the machine that resumes it. The format names the
+# algorithm, so that another script's checkpoint, or an older format, is refused by name.
+CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 2}
+
+
+
+class BadCheckpoint(ValueError):
+    """A checkpoint that is not what this script writes, with the first entry that differs."""
+
+
+
+def to_plain(value):
+    """The checkpoint's form of `value`: numpy arrays (the obs, numpy's RNG state, the episode's actions) become
+    tagged tensors, so that torch.load(weights_only=True) can read everything back."""
+    if isinstance(value, np.ndarray):
+        return {"numpy": torch.from_numpy(np.array(value, copy=True))}
+    if isinstance(value, dict):
+        return {key: to_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(to_plain(item) for item in value)
+    return value
+
+
+
+def from_plain(value):
+    if isinstance(value, dict):
+        if value.keys() == {"numpy"} and isinstance(value["numpy"], torch.Tensor):
+            return value["numpy"].numpy()
+        return {key: from_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(from_plain(item) for item in value)
+    return value
+
+
+
+def check_like(value, like, where: str, any_rows: bool = False) -> None:
+    """Raise BadCheckpoint at the first entry of `value` (loaded) that differs in kind from `like` (what this run
+    would save): dict keys, tensor and array dtypes and shapes (any length along dim 0 where `like` has none, or
+    with any_rows), tuple lengths, the types of numbers and strings. A list may have any length, each item like
+    like's first; None on either side stands for an entry that is sometimes empty (a seed, a state not yet set)."""
+    if like is None or value is None:
+        return
+    if isinstance(like, dict):
+        if not isinstance(value, dict):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a dict")
+        if like and value.keys() != like.keys():
+            odd = sorted(map(str, like.keys() - value.keys())) or sorted(map(str, value.keys() - like.keys()))
+            raise BadCheckpoint(f"{where} {'lacks' if like.keys() - value.keys() else 'has an unknown'} entry {odd[0]!r}")
+        for key in like:
+            check_like(value[key], like[key], f"{where}.{key}", any_rows)
+    elif isinstance(like, (torch.Tensor, np.ndarray)):
+        if type(value) is not type(like):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
+        rows = any_rows or (like.ndim > 0 and like.shape[0] == 0)
+        shape, expected = tuple(value.shape), tuple(like.shape)
+        if value.dtype != like.dtype or len(shape) != len(expected) or shape[rows:] != expected[rows:]:
+            raise BadCheckpoint(f"{where} is {value.dtype} {list(shape)}, not {like.dtype} {list(expected)}")
+    elif isinstance(like, tuple):
+        if not isinstance(value, tuple) or len(value) != len(like):
+            raise BadCheckpoint(f"{where} is not a tuple of {len(like)}")
+        for i, (item, template) in enumerate(zip(value, like)):
+            check_like(item, template, f"{where}[{i}]", any_rows)
+    elif isinstance(like, list):
+        if not isinstance(value, list):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a list")
+        for i, item in enumerate(value if like else []):
+            check_like(item, like[0], f"{where}[{i}]", any_rows)
+    elif type(value) is not type(like) and not (type(like) is float and type(value) is int):
+        raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
+
+
+
+def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> None:
+    """An optimiser's saved moments must have their parameters' shapes and dtypes: torch would cast or fail later."""
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    for index, moments in saved["state"].items():
+        if not (isinstance(index, int) and 0 <= index < len(params) and isinstance(moments, dict)):
+            raise BadCheckpoint(f"{where}.state has an entry {index!r} for no parameter")
+        for key, moment in moments.items():
+            p = params[index]
+            if not isinstance(moment, torch.Tensor) or moment.ndim and (moment.shape != p.shape or moment.dtype != p.dtype):
+                raise BadCheckpoint(f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}")
+
+
+
+class Checkpoints:
+    """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
+
+    A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
+    state.pt names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt
+    last, so a crash at any moment leaves the previous checkpoint whole. Loading trusts nothing in them: state.pt
+    is read with weights_only=True and checked against what this run would save, each chunk against the buffer's
+    rows (np.load without pickles), and any difference is refused in one line before the run directory changes.
+    """
+
+    def __init__(self, run_dir: str):
+        self.dir = os.path.join(run_dir, "checkpoint")
+        self.state_path, self.chunk_dir = os.path.join(self.dir, "state.pt"), os.path.join(self.dir, "buffer")
+        self.chunks: dict[str, list[tuple[str, int]]] = {}  # per buffer: (file, transitions stored when written)
+        self.saved_added: dict[str, int] = {}
+        self.step = 0
+
+    def save(self, state: dict, buffers: dict[str, ReplayBuffer]) -> None:
+        os.makedirs(self.chunk_dir, exist_ok=True)
+        for name, buffer in buffers.items():
+            chunks, saved = self.chunks.setdefault(name, []), self.saved_added.get(name, 0)
+            if buffer.added > saved or not chunks:
+                chunk = buffer.rows_since(saved)
+                file = f"{name}-{int(chunk['first']):012d}-{buffer.added:012d}.npz"
+                write_atomically(os.path.join(self.chunk_dir, file), lambda f: np.savez(f, **chunk))
+                chunks.append((file, buffer.added))
+            # a chunk whose every row has been written again since is needed no more
+            self.chunks[name] = [(file, added) for file, added in chunks if buffer.added - added <= buffer.slots]
+        counters = {name: buffer.counters() for name, buffer in buffers.items()}
+        payload = to_plain({"format": CHECKPOINT_FORMAT, **state, "buffers": counters, "chunks": self.chunks})
+        write_atomically(self.state_path, lambda f: torch.save(payload, f))
+        directory = os.open(self.dir, os.O_RDONLY)
+        try:  # the renames themselves reach the disk
+            os.fsync(directory)
+        finally:
+            os.close(directory)
+        self.step, self.saved_added = state["loop"]["step"], {name: b.added for name, b in buffers.items()}
+        needed = {file for chunks in self.chunks.values() for file, _ in chunks}
+        for file in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
+            os.remove(os.path.join(self.chunk_dir, file))
+
+    def load(self, buffers: dict[str, ReplayBuffer], like: Optional[dict] = None) -> Optional[dict]:
+        """The last checkpoint's state, its rows written into `buffers`; None where there is none yet. like: the
+        state this run would save now (what save() is given), which the loaded one must match entry for entry
+        (without it, as analysis/ reads a buffer, only the buffers' part is checked)."""
+        if not os.path.exists(self.state_path):
+            return None
+        try:
+            plain = torch.load(self.state_path, map_location="cpu", weights_only=True)
+        except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
+            if isinstance(error, pickle.UnpicklingError) and zipfile.is_zipfile(self.state_path):  # torch.save's
+                fail(f"checkpoint {self.state_path} holds objects beyond tensors and plain values (a checkpoint of "
+                     f"an older version of this script, or not one it wrote); nothing in it was run. Start the run "
+                     f"again with --overwrite", code=1)
+            fail(f"checkpoint {self.state_path} is unreadable ({type(error).__name__}: {first_line(error)}); start "
+                 f"the run again with --overwrite", code=1)
+        rows_like = {name: buffer.rows_since(buffer.added) for name, buffer in buffers.items()}
+        with self.refusing():
+            written = plain.get("format") if isinstance(plain, dict) else None
+            if written != CHECKPOINT_FORMAT:
+                raise BadCheckpoint(f"its format is {written!r}, not {CHECKPOINT_FORMAT!r}: another script's "
+                                    f"checkpoint, or another version's")
+            template = {"format": CHECKPOINT_FORMAT, **(like or {}),
+                        "buffers": {name: buffer.counters() for name, buffer in buffers.items()},
+                        "chunks": {name: [] for name in buffers}}
+            if like is None:  # a reader of some of the buffers (analysis/): their entries alone
+                only = lambda part: {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
+                plain = {"format": written, "buffers": only(plain.get("buffers")), "chunks": only(plain.get("chunks")),
+                         "loop": plain.get("loop")}
+                template["loop"] = None
+            check_like(plain, to_plain(template), "state")
+            state = from_plain(plain)
+            for name, buffer in buffers.items():
+                counters = state["buffers"][name]
+                if not (0 <= counters["ptr"] < buffer.slots and 0 <= counters["size"] <= min(buffer.slots, counters["added"])
+                        and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])):
+                    raise BadCheckpoint(f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}")
+                buffer.load_counters(counters)
+                for entry in state["chunks"][name]:
+                    if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
+                            and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])):
+                        raise BadCheckpoint(f"state.chunks.{name} names {entry!r}, not a chunk file of its own")
+                    with np.load(os.path.join(self.chunk_dir, entry[0]), allow_pickle=False) as chunk:
+                        rows = dict(chunk)
+                    check_like(rows, rows_like[name], f"chunk {entry[0]}", any_rows=True)
+                    buffer.write_rows(rows)
+            self.chunks, self.step = state["chunks"], state["loop"]["step"]
+        self.saved_added = {name: buffer.added for name, buffer in buffers.items()}
+        return state
+
+    @contextlib.contextmanager
+    def refusing(self) -> Iterator[None]:
+        """Any error while a loaded checkpoint is checked or put back (restore()) refuses it in one line: a foreign,
+        crafted or damaged checkpoint, caught before the run directory changes."""
+        try:
+            yield
+        except Exception as error:
+            fail(f"checkpoint {self.state_path} is not one this version of {os.path.basename(__file__)} resumes "
+                 f"({type(error).__name__}: {first_line(error)}); start the run again with --overwrite", code=1)
+
+
+
+def first_line(error: BaseException) -> str:
+    return (str(error).splitlines() or [""])[0]
+
+
+
+def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
+    """Every random stream the run draws from; a training env's own comes back with its episode's replay."""
+    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
+            "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
+            "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs]}
+
+
+
+def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) -> None:
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])
+    torch.set_rng_state(states["torch"])
+    if states["cuda"] is not None:
+        torch.cuda.set_rng_state_all(states["cuda"])
+    for env, state in zip(envs + eval_envs, states["action_spaces"], strict=True):
+        env.action_space.np_random.bit_generator.state = state
+    for env, state in zip(eval_envs, states["eval_envs"], strict=True):
+        env.unwrapped.np_random.bit_generator.state = state
+
+
+
+def checkpoint_state(loop: Loop, obs: np.ndarray, agent: SPPSAC, env: EpisodeRecorder, eval_env: gym.Env,
+                     elapsed: float, finished: bool = False) -> dict:
+    """What a checkpoint holds besides the buffer; at a resume, what the loaded one is checked against."""
+    return {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": elapsed,
+            "agent": agent.checkpoint_state(), "episode": env.state(), "rng": rng_states([env], [eval_env])}
+
+
+
+def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent: SPPSAC, buffer: ReplayBuffer,
+                    env: EpisodeRecorder, eval_env: gym.Env, run: RunLog, finished: bool = False) -> None:
+    state = checkpoint_state(loop, obs, agent, env, eval_env, time.time() - run.start, finished)
+    checkpoints.save(state, {"replay": buffer})
+
+
+
+def restore(state: dict, agent: SPPSAC, env: EpisodeRecorder, eval_env: gym.Env, env_id: str) -> tuple[np.ndarray, Loop]:
+    """Bring agent, envs and random streams back to the checkpoint (the buffer is back already)."""
+    agent.load_checkpoint_state(state["agent"])
+    obs = env.replay(state["episode"])
+    if not np.array_equal(obs, state["obs"]):
+        fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "
+             f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume "
+             f"exactly", code=1)
+    set_rng_states(state["rng"], [env], [eval_env])
+    return obs, Loop(**state["loop"])
+
+
+# ----------------------------------------------------------------------------- signals
+class StopRequests:
+    """SIGTERM, SIGUSR1 (what SLURM sends before it preempts a job) and Ctrl-C ask the run to stop after the
+    current env step with a checkpoint, rather than die mid-write. A second Ctrl-C stops at once."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT)
+
+    def __init__(self):
+        self.signal: Optional[signal.Signals] = None
+        self.previous = {}
+        with contextlib.suppress(ValueError):  # signal handlers can only be set from the main thread
+            self.previous = {sig: signal.signal(sig, self.handle) for sig in self.SIGNALS}
+        if self.previous:
+            self.watch_launcher()
+
+    def watch_launcher(self) -> None:
+        """benchmark.py's local launchers give their pid in SPP_LAUNCHER_PID: the kernel then sends this run SIGTERM
+        when that process dies, even by SIGKILL (Linux's parent-death signal), and the run checkpoints and exits as
+        on any SIGTERM rather than train on with no one to report to."""
+        launcher = os.environ.get("SPP_LAUNCHER_PID", "")
+        if not launcher.isdigit() or not sys.platform.startswith("linux"):
+            return
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
+        if os.getppid() != int(launcher):  # it died before the request was made
+            self.signal = signal.SIGTERM
+
+    def handle(self, signum: int, frame) -> None:
+        if signum == signal.SIGINT and self.signal == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum)
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
 if __name__ == "__main__":
     args = parse_args(sys.argv[1:])
     validate(args)
     run_dir = train(args)
     if not args.quiet:
         print(f"run written to {run_dir}")
+
