@@ -17,9 +17,8 @@ Where to change what (the algorithm comes first, top to bottom; the harness is t
 - the actor: `Actor`; the plan's normalisation: `TargetNormalizer`, `planning_target_dims`;
 - the critics: `QNetwork` and `SPPDDPG.td_target`, `SPPDDPG.update_critics`;
 - the schedule (random phase, updates, evaluations, the authors' epochs): `train`, the main loop;
-- a new network or tensor on the agent: a module or parameter attribute of `SPPDDPG` is saved in model.pt only
-  if `SPPDDPG.state_dict` names it, and a resume restores what `SPPDDPG.checkpoint_state` holds (every optimiser
-  attribute is found by type; a module or tensor must be named in `state_dict`);
+- a new network, optimiser or learnable tensor on the agent: an attribute of `SPPDDPG` is checkpointed and
+  restored on resume by its type (`agent_state` in the harness); model.pt holds what `SPPDDPG.state_dict` names;
 - hyperparameters: `Args` (each field's help names its table), the presets below it, `validate`.
 """
 
@@ -503,6 +502,15 @@ class TargetNormalizer:
         self.update_map()
         self.forget()
 
+    def state_dict(self) -> dict:
+        """The bounds: all a resume needs (what lies beyond them is read back from the restored buffer)."""
+        return {"lo": self.lo.cpu(), "hi": self.hi.cpu()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.lo, self.hi = state["lo"].to(self.lo.device), state["hi"].to(self.hi.device)
+        self.update_map()
+        self.forget()  # its next update reads the restored buffer whole
+
     def forget(self) -> None:
         """Drop what was read of D (after a resume: the next update reads all of the restored buffer once)."""
         # per end and dim, D's values beyond the bound with the transition t of each, oldest first; the top
@@ -780,28 +788,6 @@ class SPPDDPG:
             model["normalizer"] = {"lo": self.normalizer.lo.cpu(), "hi": self.normalizer.hi.cpu()}
             model["lambda_param"] = self.lambda_param.detach().cpu()
         return model
-
-    def checkpoint_state(self) -> dict:
-        """state_dict() and what training goes on from: every optimiser's moments."""
-        optimizers = {name: value.state_dict() for name, value in vars(self).items()
-                      if isinstance(value, torch.optim.Optimizer)}
-        return {"model": self.state_dict(), "optimizers": optimizers}
-
-    @torch.no_grad()
-    def load_checkpoint_state(self, state: dict) -> None:
-        for name, value in state["model"].items():
-            if name == "normalizer":
-                self.normalizer.lo, self.normalizer.hi = value["lo"].to(self.device), value["hi"].to(self.device)
-                self.normalizer.update_map()
-                self.normalizer.forget()  # its next update reads the restored buffer whole
-            elif isinstance(getattr(self, name, None), nn.Module):
-                getattr(self, name).load_state_dict(value)
-            elif isinstance(getattr(self, name, None), torch.Tensor):  # lambda's p (SAC: log alpha), in place
-                getattr(self, name).copy_(value)
-        for name, value in state["optimizers"].items():
-            check_moments(getattr(self, name), value, f"state.agent.optimizers.{name}")
-            getattr(self, name).load_state_dict(value)
-
 
 
 def update_block(agent: SPPDDPG, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
@@ -1399,7 +1385,7 @@ def write_atomically(path: str, write) -> None:
 # state.pt holds tensors and plain values only, read back with torch.load(weights_only=True): a checkpoint from
 # anywhere (a shared folder, a download) cannot run code on the machine that resumes it. The format names the
 # algorithm, so that another script's checkpoint, or an older format, is refused by name.
-CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 2}
+CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 3}
 
 
 
@@ -1611,11 +1597,44 @@ def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) 
 
 
 
+def agent_state(agent) -> dict:
+    """What a resume brings back of the agent, found by type over its attributes, so that a network, optimiser or
+    learnable tensor added to the agent is checkpointed without being named anywhere: the state_dict of every
+    module, optimiser and other object that has one (the normaliser), every tensor that requires grad (lambda's p,
+    SAC's log alpha), every int counter (TD3's critic steps). Constants and scratch tensors the constructor
+    rebuilds. (model.pt, the networks a user loads, is the agent's own state_dict().)"""
+    state = {"modules": {}, "optimizers": {}, "tensors": {}, "counters": {}}
+    for name, value in vars(agent).items():
+        if isinstance(value, torch.optim.Optimizer):
+            state["optimizers"][name] = value.state_dict()
+        elif isinstance(value, nn.Module) or hasattr(value, "load_state_dict"):
+            state["modules"][name] = value.state_dict()
+        elif isinstance(value, torch.Tensor) and value.requires_grad:
+            state["tensors"][name] = value.detach().cpu().clone()
+        elif type(value) is int:
+            state["counters"][name] = value
+    return state
+
+
+@torch.no_grad()
+def load_agent_state(agent, state: dict) -> None:
+    """Put agent_state() back (its names were checked against this agent's own by Checkpoints.load)."""
+    for name, value in state["modules"].items():
+        getattr(agent, name).load_state_dict(value)
+    for name, value in state["tensors"].items():
+        getattr(agent, name).copy_(value)  # in place: the optimiser holds this tensor
+    for name, value in state["optimizers"].items():
+        check_moments(getattr(agent, name), value, f"state.agent.optimizers.{name}")
+        getattr(agent, name).load_state_dict(value)
+    for name, value in state["counters"].items():
+        setattr(agent, name, value)
+
+
 def checkpoint_state(loop: Loop, obs: np.ndarray, agent: SPPDDPG, env: EpisodeRecorder, eval_env: gym.Env,
                      elapsed: float, finished: bool = False) -> dict:
     """What a checkpoint holds besides the buffer; at a resume, what the loaded one is checked against."""
     return {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": elapsed,
-            "agent": agent.checkpoint_state(), "episode": env.state(), "rng": rng_states([env], [eval_env])}
+            "agent": agent_state(agent), "episode": env.state(), "rng": rng_states([env], [eval_env])}
 
 
 
@@ -1628,7 +1647,7 @@ def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent
 
 def restore(state: dict, agent: SPPDDPG, env: EpisodeRecorder, eval_env: gym.Env, env_id: str) -> tuple[np.ndarray, Loop]:
     """Bring agent, envs and random streams back to the checkpoint (the buffer is back already)."""
-    agent.load_checkpoint_state(state["agent"])
+    load_agent_state(agent, state["agent"])
     obs = env.replay(state["episode"])
     if not np.array_equal(obs, state["obs"]):
         fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "

@@ -308,7 +308,7 @@ def damage_state(d, change):
 
 
 def first_weight(state):
-    return next(iter(state["agent"]["model"]["actor"]))
+    return next(iter(state["agent"]["modules"]["actor"]))
 
 
 def damage_chunk(d, change):
@@ -321,10 +321,10 @@ def damage_chunk(d, change):
 
 
 DAMAGES = {
-    "a wrong shape": lambda d: damage_state(d, lambda s: s["agent"]["model"]["actor"].__setitem__(
+    "a wrong shape": lambda d: damage_state(d, lambda s: s["agent"]["modules"]["actor"].__setitem__(
         first_weight(s), torch.zeros(3, 3))),
-    "a wrong dtype": lambda d: damage_state(d, lambda s: s["agent"]["model"]["actor"].__setitem__(
-        first_weight(s), s["agent"]["model"]["actor"][first_weight(s)].double())),
+    "a wrong dtype": lambda d: damage_state(d, lambda s: s["agent"]["modules"]["actor"].__setitem__(
+        first_weight(s), s["agent"]["modules"]["actor"][first_weight(s)].double())),
     "a missing key": lambda d: damage_state(d, lambda s: s.pop("rng")),
     "an unknown key": lambda d: damage_state(d, lambda s: s.__setitem__("extra", 1)),
     "another version's format": lambda d: damage_state(d, lambda s: s["format"].__setitem__("version", 1)),
@@ -419,3 +419,41 @@ def test_a_second_process_on_a_run_directory_refuses_until_the_first_is_gone(tmp
     code, _, err = run("spp_td3.py", "--resume", str(d))
     assert code == 0, err
     assert_same_run(references("spp_td3.py", "spp"), d)
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_a_module_added_to_the_agent_is_checkpointed_without_being_named(script, tmp_path):
+    """The checkpoint finds modules, optimisers and learnable tensors by type: a network added to the agent is
+    restored on resume (not silently left at its fresh initialisation), and a checkpoint without it is refused."""
+    spp = SCRIPTS[script]
+    args = spp.resolve_args(spp.Args(env="Pendulum-v1", total_timesteps=1000, random_samples=300))
+    env = spp.make_env(args.env)
+
+    def agent_with_extra(seed):
+        torch.manual_seed(seed)
+        agent = getattr(spp, {"spp_td3.py": "SPPTD3", "spp_ddpg.py": "SPPDDPG", "spp_sac.py": "SPPSAC"}[script])(
+            args, 3, env.action_space, spp.planning_target_dims(env), torch.device("cpu"))
+        agent.extra = torch.nn.Linear(3, 4)
+        agent.extra_optimizer = torch.optim.Adam(agent.extra.parameters())
+        agent.extra_scale = torch.ones(4, requires_grad=True)
+        agent.extra_steps = 7 * seed
+        return agent
+
+    trained = agent_with_extra(1)
+    trained.extra(torch.ones(3)).sum().backward()
+    trained.extra_optimizer.step()
+    with torch.no_grad():
+        trained.extra_scale.mul_(3)
+    path = tmp_path / "agent.pt"
+    torch.save(spp.to_plain(spp.agent_state(trained)), path)
+    fresh = agent_with_extra(2)
+    assert not torch.equal(fresh.extra.weight, trained.extra.weight)
+    saved = torch.load(path, weights_only=True)
+    spp.check_like(saved, spp.to_plain(spp.agent_state(fresh)), "state.agent")
+    spp.load_agent_state(fresh, spp.from_plain(saved))
+    assert torch.equal(fresh.extra.weight, trained.extra.weight) and torch.equal(fresh.extra_scale, trained.extra_scale)
+    assert fresh.extra_steps == 7 and fresh.extra_optimizer.state_dict()["state"][0]["step"] == 1
+    without = agent_with_extra(3)
+    del without.extra, without.extra_optimizer
+    with pytest.raises(spp.BadCheckpoint, match="unknown entry 'extra'"):
+        spp.check_like(saved, spp.to_plain(spp.agent_state(without)), "state.agent")
