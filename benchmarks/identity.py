@@ -1,0 +1,81 @@
+"""Prove that a change did not change results: a fixed set of small runs, made by an earlier commit and by this
+working tree, compared byte for byte (eval.csv and model.pt).
+
+    python benchmarks/identity.py --against eda369e
+
+The set: each script (spp_ddpg, spp_td3, spp_sac) in SPP and vanilla mode under both protocols (paper,
+authors), 1500 steps of InvertedPendulum-v5 with a 300-step random phase and an evaluation every 500, one torch
+thread: 24 runs per tree, about 10 s each here. The earlier commit is checked out in a temporary git worktree;
+both trees run with this Python. Exits 1 if any file differs.
+"""
+
+from __future__ import annotations
+
+import filecmp
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from typing import Optional
+
+import tyro
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FLAGS = ["--env", "InvertedPendulum-v5", "--total-timesteps", "1500", "--random-samples", "300", "--eval-every", "500",
+         "--normalize-every", "500", "--eval-episodes", "2", "--batch-size", "32", "--cm-batch-size", "32",
+         "--gradient-steps", "5", "--quiet", "--torch-threads", "1"]
+RUNS = [(script, vanilla, protocol) for script in ("spp_ddpg", "spp_td3", "spp_sac") for vanilla in (False, True)
+        for protocol in ("paper", "authors")]
+
+
+@dataclass
+class Args:
+    """Compare the fixed small runs of an earlier commit and of this working tree, byte for byte."""
+
+    against: str
+    """the commit (or branch, tag) whose runs are the reference"""
+    out: Optional[str] = None
+    """where both sets of runs go; default a temporary directory"""
+
+
+def make_runs(tree: str, out: str) -> list[str]:
+    names = []
+    for script, vanilla, protocol in RUNS:
+        name = f"{script}{'_vanilla' if vanilla else ''}_{protocol}"
+        cmd = [sys.executable, os.path.join(tree, f"{script}.py"), *FLAGS, "--protocol", protocol,
+               *(["--vanilla"] if vanilla else []), "--run-dir", os.path.join(out, name)]
+        result = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
+        if result.returncode != 0:
+            sys.exit(f"error: {name} failed in {tree}: {result.stderr.strip().splitlines()[-1:]}")
+        names.append(name)
+    return names
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(Args, args=argv)
+    out = args.out or tempfile.mkdtemp(prefix="identity-")
+    tree = os.path.join(out, "tree")
+    added = subprocess.run(["git", "-C", ROOT, "worktree", "add", "--detach", tree, args.against], capture_output=True,
+                           text=True)
+    if added.returncode != 0:
+        sys.exit(f"error: cannot check out {args.against}: {added.stderr.strip().splitlines()[-1:]}")
+    try:
+        names = make_runs(tree, os.path.join(out, "before"))
+        make_runs(ROOT, os.path.join(out, "after"))
+    finally:
+        subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", tree], capture_output=True)
+    differing = 0
+    for name in names:
+        for file in ("eval.csv", "model.pt"):
+            same = filecmp.cmp(os.path.join(out, "before", name, file), os.path.join(out, "after", name, file),
+                               shallow=False)
+            differing += not same
+            print(f"{'same     ' if same else 'DIFFERENT'} {name}/{file}")
+    print(f"{len(names)} runs, {2 * len(names) - differing} of {2 * len(names)} files byte-identical to {args.against}; "
+          f"runs in {out}")
+    return 1 if differing else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
