@@ -608,7 +608,9 @@ class FusedAdam(torch.optim.Adam):
 
     The same kernel with the same arguments and the same state (checkpoints are torch.optim.Adam's), but
     without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
-    at these network sizes costs about as much as the kernel: 6% of an update block, 17% of a CM update here.
+    at these network sizes costs about as much as the kernel. Why not the plain form: one update block's
+    optimiser steps (50 critic, 25 actor, 200 CM) take 84 ms with it and 105 ms with Adam(fused=True) here, the
+    parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it).
     """
 
     def __init__(self, params, lr: float):

@@ -341,7 +341,9 @@ class TwinQNetwork(nn.Module):
     """Q_phi1(s, a), Q_phi2(s, a): each (S + A) -> 256 ReLU -> 256 ReLU -> 1, on the executed env action (eq. 3).
 
     The twins are one batched network: a layer holds both critics' weights as one (2, in, out) tensor, so it
-    costs one batched matmul instead of two. Each critic starts as nn.Linear layers would, U(+-1/sqrt(fan_in)).
+    costs one batched matmul instead of two. It computes what two `mlp(S + A, 1, (256, 256), nn.ReLU)` critics
+    would, each starting as nn.Linear layers do, U(+-1/sqrt(fan_in)): critic i's layer l is
+    x @ weights[l][i] + biases[l][i] (weights[l][i] is an nn.Linear weight transposed).
     """
 
     def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (256, 256), critics: int = 2):
@@ -662,7 +664,9 @@ class FusedAdam(torch.optim.Adam):
 
     The same kernel with the same arguments and the same state (checkpoints are torch.optim.Adam's), but
     without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
-    at these network sizes costs about as much as the kernel: 6% of an update block, 17% of a CM update here.
+    at these network sizes costs about as much as the kernel. Why not the plain form: one update block's
+    optimiser steps (50 critic, 25 actor, 200 CM) take 84 ms with it and 105 ms with Adam(fused=True) here, the
+    parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it).
     """
 
     def __init__(self, params, lr: float):
