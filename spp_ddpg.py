@@ -875,9 +875,43 @@ def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device)
 
 
 
-def train(args: Args) -> str:
-    torch.set_num_threads(args.torch_threads)
-    device = torch.device(args.device)
+@dataclass
+class Learner:
+    """One agent of the run with what it collects on and is evaluated on (the loop runs over a list of them:
+    here one; spp_td3.py's --shadow runs three)."""
+
+    name: str  # "spp_ddpg" or "ddpg"
+    agent: SPPDDPG
+    eval_env: gym.Env
+    env: Optional[EpisodeRecorder] = None  # None: a learner that collects nothing (spp_td3.py's shadow)
+    buffer: Optional[ReplayBuffer] = None
+    obs: Optional[np.ndarray] = None
+    loop: Loop = dataclasses.field(default_factory=Loop)
+    files: str = ""  # the suffix of its eval and model files: eval.csv and model.pt for the first, eval_td3.csv, ...
+
+    def scalars(self, run: RunLog, values: dict[str, float], step: int) -> None:
+        prefix = f"{self.name}/" if self.files else ""
+        run.scalars({prefix + k: v for k, v in values.items()}, step)
+
+
+def evaluate_learner(l: Learner, run: RunLog, args: Args, shown: int, step: int, target_dims: list[int]) -> None:
+    """The evaluation of one learner (10 episodes of its deterministic policy), into its eval file and scalars."""
+    try:
+        result = evaluate(l.agent, l.eval_env, args.eval_episodes, args.save_eval_trajectories,
+                          run.video_path(shown, l.files) if args.capture_video else None)
+    except FloatingPointError as error:
+        raise FloatingPointError(f"{error} at env step {step}") from None
+    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{l.files}")
+    l.loop.last_eval = float(np.mean(result.returns))
+    l.scalars(run, {"charts/eval_return": l.loop.last_eval}, shown)
+    if result.success_rate is not None:
+        l.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
+    if args.save_eval_trajectories:
+        run.save_trajectory(shown, result.trajectory, target_dims, l.files)
+
+
+def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list[int]]:
+    """The run's agent with its env, replay buffer D and evaluation env."""
     env = EpisodeRecorder(make_env(args.env))
     eval_env = make_env(args.env, render_mode="rgb_array" if args.capture_video else None)
     if args.capture_video:
@@ -885,79 +919,95 @@ def train(args: Args) -> str:
     target_dims = planning_target_dims(env)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     seed_everything(args.seed, env, eval_env)
-    run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     agent = SPPDDPG(args, obs_dim, env.action_space, target_dims, device)
     buffer = make_buffer(args, obs_dim, action_dim, device)
-    checkpoints = Checkpoints(run.dir)
     obs, _ = env.reset(seed=args.seed)
-    loop, elapsed = Loop(), 0.0
+    return [Learner("ddpg" if args.vanilla else "spp_ddpg", agent, eval_env, env, buffer, obs)], target_dims
+
+
+def train(args: Args) -> str:
+    """Alg. 1 (SPP-DDPG, or DDPG with --vanilla), one loop over the run's learners."""
+    torch.set_num_threads(args.torch_threads)
+    learners, target_dims = make_learners(args, torch.device(args.device))
+    first, collectors = learners[0], [l for l in learners if l.env is not None]
+    obs_dim, action_dim = first.env.observation_space.shape[0], first.env.action_space.shape[0]
+    run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
+    checkpoints = Checkpoints(run.dir)
+    elapsed = 0.0
     # --frame-budget after-pretraining: the CM pre-training steps are no frames of the budget or the x axis
     offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
     episodes = args.schedule == "episodes"
     if args.resume:
-        state = checkpoints.load({"replay": buffer}, like=checkpoint_state(loop, obs, agent, env, eval_env, 0.0))
+        state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
         if state is not None and state["finished"]:
-            print(f"the run in {run.dir} finished at env step {state['loop']['step']}; nothing to resume")
+            print(f"the run in {run.dir} finished at env step {state['step']}; nothing to resume")
             return run.dir
         if state is not None:
             with checkpoints.refusing():
-                obs, loop = restore(state, agent, env, eval_env, args.env)
+                restore(state, learners, args.env)
             elapsed = state["elapsed"]
         else:
             print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
-    finished = False
+    finished, step = False, first.loop.step
     try:
-        run.open(max(loop.step - offset, 0), elapsed)
+        run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{l.files}" for l in learners))
         if not args.quiet:
             from tqdm import tqdm
 
-            progress = tqdm(total=offset + args.total_timesteps, initial=loop.step, unit="step", dynamic_ncols=True,
+            progress = tqdm(total=offset + args.total_timesteps, initial=step, unit="step", dynamic_ncols=True,
                             file=sys.stderr)
-        step = loop.step
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
             random_phase = step <= args.random_samples
-            done = False
-            if random_phase or (loop.collecting if episodes else not buffer.full):
-                # Alg. 1, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
-                action = env.action_space.sample() if random_phase else agent.explore(obs)
-                obs, reward, done = env_step(env, buffer, obs, action, step)
-                loop.episode_return += reward
-                loop.episode_length += 1
-                if done:
-                    run.scalars({"charts/episodic_return": loop.episode_return,
-                                 "charts/episodic_length": loop.episode_length}, shown)
-                    loop.episode_return, loop.episode_length = 0.0, 0
-                    # the authors' loop decides at each episode start whether to collect it (a stop buffer that
-                    # holds --buffer-size transitions ends collecting)
-                    loop.collecting = args.buffer_mode == "fifo" or buffer.added < args.buffer_size
+            ended = {}
+            for c in collectors:  # each collects its own experience, on its own env
+                ended[c.name] = False
+                if random_phase or (c.loop.collecting if episodes else not c.buffer.full):
+                    # Alg. 1, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
+                    action = c.env.action_space.sample() if random_phase else c.agent.explore(c.obs)
+                    c.obs, reward, ended[c.name] = env_step(c.env, c.buffer, c.obs, action, step)
+                    c.loop.episode_return += reward
+                    c.loop.episode_length += 1
+                    if ended[c.name]:
+                        c.scalars(run, {"charts/episodic_return": c.loop.episode_return,
+                                        "charts/episodic_length": c.loop.episode_length}, shown)
+                        c.loop.episode_return, c.loop.episode_length = 0.0, 0
+                        # the authors' loop decides at each episode start whether to collect it (a stop buffer
+                        # that holds --buffer-size transitions ends collecting)
+                        c.loop.collecting = args.buffer_mode == "fifo" or c.buffer.added < args.buffer_size
 
-            if step == args.random_samples and not args.vanilla:
-                # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
-                cm_loss = pretrain_cm(agent, buffer, args)
-                update_normalizer(agent, buffer)
-                loop.normalized_at = buffer.added
-                run.scalars({"losses/cm_loss": cm_loss.item()}, shown)
+            for l in learners:
+                if step == args.random_samples and not l.agent.vanilla:
+                    # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
+                    cm_loss = pretrain_cm(l.agent, l.buffer, args)
+                    update_normalizer(l.agent, l.buffer)
+                    l.loop.normalized_at = l.buffer.added
+                    l.scalars(run, {"losses/cm_loss": cm_loss.item()}, shown)
             # Alg. 1, second loop: "repeat ... until convergence" (the authors' vanilla runs update during their
             # random phase too)
-            if step > args.random_samples or (episodes and args.vanilla):
-                cm_due = not args.vanilla and frame % args.cm_update_every == 0
-                if cm_due and (loop.epochs > 0 or not episodes):  # the authors' CM waits for the first epoch's end
-                    run.scalars({"losses/cm_loss": train_cm(agent, buffer, args).item()}, shown)
-                if frame % args.update_every == 0 and buffer.size > args.batch_size:
-                    stats = update_block(agent, buffer, args)
+            for l in learners:
+                if not (step > args.random_samples or (episodes and l.agent.vanilla)):
+                    continue
+                cm_due = not l.agent.vanilla and frame % args.cm_update_every == 0
+                if cm_due and (l.loop.epochs > 0 or not episodes):  # the authors' CM waits for the first epoch's end
+                    l.scalars(run, {"losses/cm_loss": train_cm(l.agent, l.buffer, args).item()}, shown)
+                if frame % args.update_every == 0 and l.buffer.size > args.batch_size:
+                    stats = update_block(l.agent, l.buffer, args)
                     stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
                     if not all(np.isfinite(v) for v in stats.values()):
-                        raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
-                    if args.vanilla:
+                        raise FloatingPointError(f"non-finite loss{' of ' + l.name if l.files else ''} at env "
+                                                 f"step {step}: {stats}")
+                    if l.agent.vanilla:
                         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
                     stats["charts/SPS"] = step / (time.time() - run.start)
-                    run.scalars(stats, shown)
+                    l.scalars(run, stats, shown)
+            loop = first.loop  # the schedule: the first learner's epochs (--shadow runs the paper's steps only)
             if episodes:
                 loop.epoch_frames += frame > 0
-                epoch_end = frame > 0 and loop.epoch_frames >= args.normalize_every and (done or not loop.collecting)
+                epoch_end = frame > 0 and loop.epoch_frames >= args.normalize_every and (
+                    ended[first.name] or not loop.collecting)
                 evaluating = epoch_end and (loop.epochs % (args.eval_every // args.normalize_every) == 0
                                             or frame >= args.total_timesteps)
                 if epoch_end:
@@ -968,32 +1018,26 @@ def train(args: Args) -> str:
                 evaluating = step >= args.random_samples and (frame % args.eval_every == 0 and (frame > 0 or not offset)
                                                               or frame == args.total_timesteps)
                 finished = frame == args.total_timesteps
-            if not args.vanilla and epoch_end and step > args.random_samples and buffer.added != loop.normalized_at:
-                # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                update_normalizer(agent, buffer)
-                loop.normalized_at = buffer.added
-            if evaluating:
-                try:
-                    result = evaluate(agent, eval_env, args.eval_episodes, args.save_eval_trajectories,
-                                      run.video_path(shown) if args.capture_video else None)
-                except FloatingPointError as error:
-                    raise FloatingPointError(f"{error} at env step {step}") from None
-                run.eval_row(shown, result.returns, result.success_rate)
-                loop.last_eval = float(np.mean(result.returns))
-                run.scalars({"charts/eval_return": loop.last_eval}, shown)
-                if result.success_rate is not None:
-                    run.scalars({"charts/eval_success_rate": result.success_rate}, shown)
-                if args.save_eval_trajectories:
-                    run.save_trajectory(shown, result.trajectory, target_dims)
+            for l in learners:
+                due = epoch_end and step > args.random_samples and not l.agent.vanilla
+                if due and l.buffer.added != l.loop.normalized_at:
+                    # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
+                    update_normalizer(l.agent, l.buffer)
+                    l.loop.normalized_at = l.buffer.added
+            for l in learners if evaluating else []:
+                evaluate_learner(l, run, args, shown, step, target_dims)
             if progress is not None and (step % args.update_every == 0 or finished):
                 progress.update(step - progress.n)
-                progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False)
-            loop.step = step
+                progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}",
+                                     refresh=False)
+            for l in learners:
+                l.loop.step = step
             if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
-                save_checkpoint(checkpoints, loop, obs, agent, buffer, env, eval_env, run)
+                save_checkpoint(checkpoints, learners, run)
         if finished:
-            run.save_model(agent.state_dict())
-            save_checkpoint(checkpoints, loop, obs, agent, buffer, env, eval_env, run, finished=True)
+            for l in learners:
+                run.save_model(l.agent.state_dict(), f"model{l.files}.pt")
+            save_checkpoint(checkpoints, learners, run, finished=True)
     except FloatingPointError as error:
         stopped = (f"{error}; stopped", 1)
     except KeyboardInterrupt:
@@ -1005,13 +1049,15 @@ def train(args: Args) -> str:
         stop.restore()
         if progress is not None:
             progress.close()
-        env.close()
-        eval_env.close()
+        for l in learners:
+            l.eval_env.close()
+            if l.env is not None:
+                l.env.close()
         run.close()
     if stopped:
         fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
     if stop.signal is not None:
-        print(f"stopped by {stop.signal.name} at env step {loop.step} with a checkpoint; continue with: "
+        print(f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
               f"python {os.path.basename(__file__)} --resume {run.dir}", file=sys.stderr)
         sys.exit(128 + stop.signal.value)
     return run.dir
@@ -1312,13 +1358,14 @@ class RunLog:
                                        "" if success_rate is None else success_rate])
         self.eval_files[name].flush()
 
-    def save_trajectory(self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int]) -> None:
+    def save_trajectory(self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int],
+                        files: str = "") -> None:
         os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
-        path = os.path.join(self.dir, "trajectories", f"step_{step:09d}.npz")
+        path = os.path.join(self.dir, "trajectories", f"step_{step:09d}{files}.npz")
         write_atomically(path, lambda f: np.savez(f, target_dims=np.array(target_dims, dtype=np.int64), **trajectory))
 
-    def video_path(self, step: int) -> str:
-        return os.path.join(self.dir, "videos", f"step_{step:09d}.mp4")
+    def video_path(self, step: int, files: str = "") -> str:
+        return os.path.join(self.dir, "videos", f"step_{step:09d}{files}.mp4")
 
     def save_model(self, model: dict, name: str = "model.pt") -> None:
         write_atomically(os.path.join(self.dir, name), lambda f: torch.save(model, f))
@@ -1387,7 +1434,7 @@ def write_atomically(path: str, write) -> None:
 # state.pt holds tensors and plain values only, read back with torch.load(weights_only=True): a checkpoint from
 # anywhere (a shared folder, a download) cannot run code on the machine that resumes it. The format names the
 # algorithm, so that another script's checkpoint, or an older format, is refused by name.
-CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 3}
+CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 4}
 
 
 
@@ -1506,7 +1553,7 @@ class Checkpoints:
             os.fsync(directory)
         finally:
             os.close(directory)
-        self.step, self.saved_added = state["loop"]["step"], {name: b.added for name, b in buffers.items()}
+        self.step, self.saved_added = state["step"], {name: b.added for name, b in buffers.items()}
         needed = {file for chunks in self.chunks.values() for file, _ in chunks}
         for file in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
             os.remove(os.path.join(self.chunk_dir, file))
@@ -1538,8 +1585,8 @@ class Checkpoints:
             if like is None:  # a reader of some of the buffers (analysis/): their entries alone
                 only = lambda part: {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
                 plain = {"format": written, "buffers": only(plain.get("buffers")), "chunks": only(plain.get("chunks")),
-                         "loop": plain.get("loop")}
-                template["loop"] = None
+                         "step": plain.get("step")}
+                template["step"] = 0
             check_like(plain, to_plain(template), "state")
             state = from_plain(plain)
             for name, buffer in buffers.items():
@@ -1556,7 +1603,7 @@ class Checkpoints:
                         rows = dict(chunk)
                     check_like(rows, rows_like[name], f"chunk {entry[0]}", any_rows=True)
                     buffer.write_rows(rows)
-            self.chunks, self.step = state["chunks"], state["loop"]["step"]
+            self.chunks, self.step = state["chunks"], state["step"]
         self.saved_added = {name: buffer.added for name, buffer in buffers.items()}
         return state
 
@@ -1632,31 +1679,39 @@ def load_agent_state(agent, state: dict) -> None:
         setattr(agent, name, value)
 
 
-def checkpoint_state(loop: Loop, obs: np.ndarray, agent: SPPDDPG, env: EpisodeRecorder, eval_env: gym.Env,
-                     elapsed: float, finished: bool = False) -> dict:
-    """What a checkpoint holds besides the buffer; at a resume, what the loaded one is checked against."""
-    return {"loop": dataclasses.asdict(loop), "obs": obs, "finished": finished, "elapsed": elapsed,
-            "agent": agent_state(agent), "episode": env.state(), "rng": rng_states([env], [eval_env])}
+def buffers_of(learners: list) -> dict:
+    """The replay buffers a checkpoint saves, by name: "replay" for a run's one, else each collector's name."""
+    collectors = [l for l in learners if l.env is not None]
+    return {("replay" if len(collectors) == 1 else l.name): l.buffer for l in collectors}
 
 
+def checkpoint_state(learners: list, elapsed: float, finished: bool = False) -> dict:
+    """What a checkpoint holds besides the buffers; at a resume, what the loaded one is checked against."""
+    collectors = [l for l in learners if l.env is not None]
+    saved = {l.name: {"agent": agent_state(l.agent), "loop": dataclasses.asdict(l.loop), "obs": l.obs,
+                      "episode": l.env.state() if l.env is not None else None} for l in learners}
+    return {"step": learners[0].loop.step, "finished": finished, "elapsed": elapsed, "learners": saved,
+            "rng": rng_states([l.env for l in collectors], [l.eval_env for l in learners])}
 
-def save_checkpoint(checkpoints: Checkpoints, loop: Loop, obs: np.ndarray, agent: SPPDDPG, buffer: ReplayBuffer,
-                    env: EpisodeRecorder, eval_env: gym.Env, run: RunLog, finished: bool = False) -> None:
-    state = checkpoint_state(loop, obs, agent, env, eval_env, time.time() - run.start, finished)
-    checkpoints.save(state, {"replay": buffer})
+
+def save_checkpoint(checkpoints: Checkpoints, learners: list, run: RunLog, finished: bool = False) -> None:
+    checkpoints.save(checkpoint_state(learners, time.time() - run.start, finished), buffers_of(learners))
 
 
-
-def restore(state: dict, agent: SPPDDPG, env: EpisodeRecorder, eval_env: gym.Env, env_id: str) -> tuple[np.ndarray, Loop]:
-    """Bring agent, envs and random streams back to the checkpoint (the buffer is back already)."""
-    load_agent_state(agent, state["agent"])
-    obs = env.replay(state["episode"])
-    if not np.array_equal(obs, state["obs"]):
-        fail(f"replaying the episode's {len(state['episode']['actions'])} actions did not bring {env_id} back to its "
-             f"checkpointed state: the env is not deterministic given its seed and actions, so it cannot resume "
-             f"exactly", code=1)
-    set_rng_states(state["rng"], [env], [eval_env])
-    return obs, Loop(**state["loop"])
+def restore(state: dict, learners: list, env_id: str) -> None:
+    """Bring agents, envs and random streams back to the checkpoint (the buffers are back already)."""
+    for learner in learners:
+        saved = state["learners"][learner.name]
+        load_agent_state(learner.agent, saved["agent"])
+        learner.loop = Loop(**saved["loop"])
+        if learner.env is not None:
+            learner.obs = learner.env.replay(saved["episode"])
+            if not np.array_equal(learner.obs, saved["obs"]):
+                fail(f"replaying the episode's {len(saved['episode']['actions'])} actions did not bring {env_id} "
+                     f"back to its checkpointed state: the env is not deterministic given its seed and actions, so "
+                     f"it cannot resume exactly", code=1)
+    collectors = [l for l in learners if l.env is not None]
+    set_rng_states(state["rng"], [l.env for l in collectors], [l.eval_env for l in learners])
 
 
 # ----------------------------------------------------------------------------- signals

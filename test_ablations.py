@@ -141,6 +141,23 @@ def test_a_shadow_run_evaluates_three_agents_and_resumes_exactly(tmp_path):
     assert all(runs[label].returns[-1] == value for label, value in last.items())
 
 
+def test_a_shadow_run_has_the_features_of_a_plain_run(tmp_path):
+    """One loop for both: the progress bar, charts/SPS and the saved trajectories reach all three learners."""
+    d = tmp_path / "run"
+    code, _, err = run("spp_td3.py", "--env", "InvertedPendulum-v5", "--total-timesteps", "600", "--random-samples",
+                       "300", "--eval-every", "300", "--eval-episodes", "1", "--batch-size", "32", "--cm-batch-size",
+                       "32", "--gradient-steps", "5", "--shadow", "--save-eval-trajectories", "--run-dir", str(d))
+    assert code == 0, err
+    assert "600/600" in err  # tqdm's bar, which --quiet leaves out
+    names = sorted(p.name for p in (d / "trajectories").iterdir())
+    assert names == [f"step_000000{s}{suffix}.npz" for s in (300, 600) for suffix in ("", "_shadow", "_td3")]
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags = EventAccumulator(str(d)).Reload().Tags()["scalars"]
+    assert {"charts/SPS", "td3/charts/SPS", "shadow/charts/SPS", "charts/eval_return", "td3/charts/eval_return",
+            "shadow/charts/eval_return"} <= set(tags)
+
+
 def test_benchmark_suites_fig6_and_fig7_name_each_variant_and_its_flags(tmp_path):
     result = subprocess.run([sys.executable, "benchmark.py", "--suite", "fig7", "--seeds", "1", "--envs", "Ant-v4",
                              "--out", str(tmp_path), "--dry-run"], cwd=HERE, capture_output=True, text=True)

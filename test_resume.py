@@ -307,8 +307,12 @@ def damage_state(d, change):
     torch.save(state, d / "checkpoint" / "state.pt")
 
 
+def agent_of(state):
+    return next(iter(state["learners"].values()))["agent"]
+
+
 def first_weight(state):
-    return next(iter(state["agent"]["modules"]["actor"]))
+    return next(iter(agent_of(state)["modules"]["actor"]))
 
 
 def damage_chunk(d, change):
@@ -321,15 +325,15 @@ def damage_chunk(d, change):
 
 
 DAMAGES = {
-    "a wrong shape": lambda d: damage_state(d, lambda s: s["agent"]["modules"]["actor"].__setitem__(
+    "a wrong shape": lambda d: damage_state(d, lambda s: agent_of(s)["modules"]["actor"].__setitem__(
         first_weight(s), torch.zeros(3, 3))),
-    "a wrong dtype": lambda d: damage_state(d, lambda s: s["agent"]["modules"]["actor"].__setitem__(
-        first_weight(s), s["agent"]["modules"]["actor"][first_weight(s)].double())),
+    "a wrong dtype": lambda d: damage_state(d, lambda s: agent_of(s)["modules"]["actor"].__setitem__(
+        first_weight(s), agent_of(s)["modules"]["actor"][first_weight(s)].double())),
     "a missing key": lambda d: damage_state(d, lambda s: s.pop("rng")),
     "an unknown key": lambda d: damage_state(d, lambda s: s.__setitem__("extra", 1)),
     "another version's format": lambda d: damage_state(d, lambda s: s["format"].__setitem__("version", 1)),
     "an optimiser moment of the wrong shape": lambda d: damage_state(d, lambda s: next(iter(
-        next(iter(s["agent"]["optimizers"].values()))["state"].values())).__setitem__("exp_avg", torch.zeros(2))),
+        next(iter(agent_of(s)["optimizers"].values()))["state"].values())).__setitem__("exp_avg", torch.zeros(2))),
     "a chunk name outside the checkpoint": lambda d: damage_state(d, lambda s: s["chunks"].__setitem__(
         "replay", [("../../eval.csv", 500)])),
     "a chunk of another dtype": lambda d: damage_chunk(d, lambda a: a.__setitem__("rows", a["rows"].astype(np.float64))),
@@ -358,7 +362,8 @@ def test_another_scripts_checkpoint_and_the_old_format_are_refused(tmp_path, kil
     # the format before this one pickled numpy arrays (the observation, numpy's RNG state)
     damage_state(d, lambda s: None)
     state = torch.load(killed("spp_td3.py") / "checkpoint" / "state.pt", weights_only=True)
-    state["obs"] = state["obs"]["numpy"].numpy()
+    learner = next(iter(state["learners"].values()))
+    learner["obs"] = learner["obs"]["numpy"].numpy()
     torch.save(state, d / "checkpoint" / "state.pt")
     code, err = refused("spp_td3.py", d)
     assert code == 1 and "an older version of this script" in err

@@ -341,9 +341,9 @@ def test_checkpointed_buffer_comes_back_exactly_from_its_chunks(spp, tmp_path, m
             ended = k % episode_length == episode_length - 1
             buffer.add([k, -k], [rng.normal()], float(k), [k + 0.5 if ended else k + 1, 0.0], ended, False)
             k += 1
-        checkpoints.save({"loop": {"step": k}}, {"replay": buffer})
+        checkpoints.save({"step": k}, {"replay": buffer})
         rebuilt = spp.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
-        assert spp.Checkpoints(str(tmp_path)).load({"replay": rebuilt})["loop"]["step"] == k
+        assert spp.Checkpoints(str(tmp_path)).load({"replay": rebuilt})["step"] == k
         assert rebuilt.counters() == buffer.counters()
         assert torch.equal(rebuilt.rows, buffer.rows) and np.array_equal(rebuilt.final_host, buffer.final_host)
         assert torch.equal(rebuilt.final_of, buffer.final_of)

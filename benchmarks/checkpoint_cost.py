@@ -69,7 +69,7 @@ def main(args: Args) -> None:
             ended = (buffer.added + 1) % 1000 == 0
             buffer.add(block_obs[k], block_actions[k], 0.0, block_obs[(k + 1) % args.every], ended, False)
         began = time.perf_counter()
-        state = {"loop": {"step": buffer.added}, "agent": spp.agent_state(agent),
+        state = {"step": buffer.added, "agent": spp.agent_state(agent),
                  "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}}
         checkpoints.save(state, {"replay": buffer})
         seconds = time.perf_counter() - began

@@ -64,7 +64,7 @@ def launch(script: str, flags: list[str]) -> subprocess.Popen:
 
 def checkpoint_step(run_dir: str) -> int:
     path = os.path.join(run_dir, "checkpoint", "state.pt")
-    return torch.load(path, weights_only=True)["loop"]["step"] if os.path.exists(path) else 0
+    return torch.load(path, weights_only=True)["step"] if os.path.exists(path) else 0
 
 
 def same_models(a: str, b: str) -> bool:
@@ -100,7 +100,10 @@ def torment(args: Args, script: str, mode: str, out: str, rng: random.Random) ->
                 process.wait()
                 kills += 1
                 resumed_from.append(checkpoint_step(faulty))
-                flags = ["--resume", faulty]
+                # a kill before the run wrote its config.json leaves nothing to resume: it starts afresh (as
+                # benchmark.py's relaunch would), over whatever it left
+                started = os.path.exists(os.path.join(faulty, "config.json"))
+                flags = ["--resume", faulty] if started else [*run_flags(args, mode), "--run-dir", faulty, "--overwrite"]
                 continue
         if process.wait() != 0:
             sys.exit(f"{script} {mode}: a resumed run failed: {process.stderr.read().strip()}")

@@ -4,8 +4,9 @@ working tree, compared byte for byte (eval.csv and model.pt).
     python benchmarks/identity.py --against eda369e
 
 The set: each script (spp_ddpg, spp_td3, spp_sac) in SPP and vanilla mode under both protocols (paper,
-authors), 1500 steps of InvertedPendulum-v5 with a 300-step random phase and an evaluation every 500, one torch
-thread: 24 runs per tree, about 10 s each here. The earlier commit is checked out in a temporary git worktree;
+authors), and a spp_td3 --shadow run (SPP-TD3, TD3 and the shadow: three eval files and three models), 1500
+steps of InvertedPendulum-v5 with a 300-step random phase and an evaluation every 500, one torch thread: 13
+runs per tree, about 10 s each here; every eval*.csv and model*.pt a run writes is compared. The earlier commit is checked out in a temporary git worktree;
 both trees run with this Python. Exits 1 if any file differs.
 """
 
@@ -25,8 +26,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FLAGS = ["--env", "InvertedPendulum-v5", "--total-timesteps", "1500", "--random-samples", "300", "--eval-every", "500",
          "--normalize-every", "500", "--eval-episodes", "2", "--batch-size", "32", "--cm-batch-size", "32",
          "--gradient-steps", "5", "--quiet", "--torch-threads", "1"]
-RUNS = [(script, vanilla, protocol) for script in ("spp_ddpg", "spp_td3", "spp_sac") for vanilla in (False, True)
-        for protocol in ("paper", "authors")]
+RUNS = [(script, flags, protocol) for script in ("spp_ddpg", "spp_td3", "spp_sac") for flags in ((), ("--vanilla",))
+        for protocol in ("paper", "authors")] + [("spp_td3", ("--shadow",), "paper")]
 
 
 @dataclass
@@ -41,10 +42,10 @@ class Args:
 
 def make_runs(tree: str, out: str) -> list[str]:
     names = []
-    for script, vanilla, protocol in RUNS:
-        name = f"{script}{'_vanilla' if vanilla else ''}_{protocol}"
-        cmd = [sys.executable, os.path.join(tree, f"{script}.py"), *FLAGS, "--protocol", protocol,
-               *(["--vanilla"] if vanilla else []), "--run-dir", os.path.join(out, name)]
+    for script, flags, protocol in RUNS:
+        name = f"{script}{''.join('_' + f.strip('-') for f in flags)}_{protocol}"
+        cmd = [sys.executable, os.path.join(tree, f"{script}.py"), *FLAGS, "--protocol", protocol, *flags,
+               "--run-dir", os.path.join(out, name)]
         result = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
         if result.returncode != 0:
             sys.exit(f"error: {name} failed in {tree}: {result.stderr.strip().splitlines()[-1:]}")
@@ -65,15 +66,16 @@ def main(argv: list[str]) -> int:
         make_runs(ROOT, os.path.join(out, "after"))
     finally:
         subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", tree], capture_output=True)
-    differing = 0
+    differing, files = 0, 0
     for name in names:
-        for file in ("eval.csv", "model.pt"):
-            same = filecmp.cmp(os.path.join(out, "before", name, file), os.path.join(out, "after", name, file),
-                               shallow=False)
-            differing += not same
+        before, after = (os.path.join(out, side, name) for side in ("before", "after"))
+        written = sorted(f for f in os.listdir(before) if f.startswith(("eval", "model")) and f.endswith((".csv", ".pt")))
+        for file in written:
+            same = os.path.exists(os.path.join(after, file)) and filecmp.cmp(os.path.join(before, file),
+                                                                             os.path.join(after, file), shallow=False)
+            differing, files = differing + (not same), files + 1
             print(f"{'same     ' if same else 'DIFFERENT'} {name}/{file}")
-    print(f"{len(names)} runs, {2 * len(names) - differing} of {2 * len(names)} files byte-identical to {args.against}; "
-          f"runs in {out}")
+    print(f"{len(names)} runs, {files - differing} of {files} files byte-identical to {args.against}; runs in {out}")
     return 1 if differing else 0
 
 
