@@ -108,7 +108,7 @@ def write_run(run_dir, buffer, env="ToyPoint-v0", random_samples=0, **args):
               "obs_dim": buffer.obs.shape[1], "action_dim": buffer.actions.shape[1], "target_dims": [0]}
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(config, f)
-    spp_td3.Checkpoints(str(run_dir)).save({"loop": {"step": buffer.added}}, {bd.BUFFER: buffer})
+    spp_td3.Checkpoints(str(run_dir)).save({"step": buffer.added}, {bd.BUFFER: buffer})
 
 
 def counting_buffer(capacity, mode, transitions, episode_every=7):
