@@ -307,10 +307,11 @@ def draw(curves: list[Curve], layout: str, title: str, env_order: list[str], xla
 
 # ----------------------------------------------------------------------------- table
 def value_at(curve: Curve, step: int) -> str:
-    """mean ± std over seeds at the curve's first point at or after `step` (within one evaluation interval)."""
+    """mean ± std over seeds at the curve's first point at or after `step`, within two evaluation intervals (the
+    authors' epochs run past --eval-every frames to the end of an episode)."""
     later = np.nonzero(curve.steps >= step)[0]
     every = curve.runs[0].eval_every or 0
-    if not len(later) or curve.steps[later[0]] - step > every:
+    if not len(later) or curve.steps[later[0]] - step > 2 * every:
         return "-"
     values = curve.values[:, later[0]]
     return f"{values.mean():.1f} ± {values.std():.1f}"
@@ -348,8 +349,8 @@ def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps:
               "floor(n/4) cut at each end; 95% CI: percentile interval of "
               f"{reps} stratified-bootstrap resamples of the seeds."]
     if at:
-        lines.append("- at N: mean ± std over seeds at the first evaluation at or after N (within one evaluation "
-                     "interval; - where a row has none there yet).")
+        lines.append("- at N: mean ± std over seeds at the first evaluation at or after N (within two evaluation "
+                     "intervals; - where a row has none there yet).")
     if any(c.interpolated for c in curves):
         lines.append("- Rows whose seeds evaluate at different steps (the authors' schedule: epochs end at episode "
                      "ends) read each seed's curve at the multiples of --eval-every, linearly between its own "
