@@ -9,10 +9,11 @@ A grid is env x script x mode x seed; every run is one `python spp_X.py ...` pro
     python plot.py runs/fig3
 
 Each run writes to OUT/{env}__{algo}__{seed}/ (algo: spp_td3, td3, spp_sac, ...) and logs its output to
-OUT/logs/{env}__{algo}__{seed}.log, so the same command again picks the grid up where it stopped: a finished
-run (model.pt, or the FINISHED marker benchmark.py writes beside it, which results/ keeps in git) is never run twice, a preempted or failed one with a checkpoint resumes from it (--resume), one
-that left files but no checkpoint starts again (--overwrite), the others start. Flags after `--` go to every
-run that starts fresh; a resumed run goes on with the flags it was started with.
+OUT/logs/{env}__{algo}__{seed}.log, so the same command again picks the grid up where it stopped: a finished run
+(model.pt, or the FINISHED marker benchmark.py writes beside it, which results/ keeps in git) is never run twice, a
+preempted or failed one with a checkpoint resumes from it (--resume), one that left files but no checkpoint starts again
+(--overwrite), the others start. Flags after `--` go to every run that starts fresh; a resumed run goes on with the
+flags it was started with.
 """
 
 from __future__ import annotations
@@ -37,8 +38,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Literal, Optional
 
-import tyro
-
 import analysis
 from analysis import fail
 
@@ -49,8 +48,11 @@ MODES = ("spp", "vanilla")
 # The paper's grids: (envs, scripts, modes). Fig. 3: MuJoCo; Fig. 4: safety-gym level 0; Fig. 5: AntPush.
 SUITES = {
     "fig3": (("Ant-v4", "Humanoid-v4"), ("spp_ddpg", "spp_td3", "spp_sac"), ("spp", "vanilla")),
-    "fig4": (("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0"), ("spp_td3", "spp_sac"),
-             ("spp", "vanilla")),
+    "fig4": (
+        ("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0"),
+        ("spp_td3", "spp_sac"),
+        ("spp", "vanilla"),
+    ),
     "fig5": (("AntPush-v0",), ("spp_td3",), ("spp",)),
 }
 # The analyses of SPP-TD3: (envs, {variant: its flags}); each variant is one more algorithm of the grid, with
@@ -59,19 +61,33 @@ SUITES = {
 # next to SPP-TD3 and TD3; "less init. sampl." takes Spinning Up's TD3 start of 10000 random steps.
 VARIANT_SUITES = {
     "fig6": (("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0"), {"shadow": ("--shadow",)}),
-    "fig7": (("Ant-v4", "DoggoGoal-v0"), {
-        "": (), "vanilla": ("--vanilla",), "less_init_samples": ("--random-samples", "10000"),
-        "no_consistency": ("--no-consistency",), "state_critic": ("--state-critic",),
-        "no_normalization": ("--no-target-normalization",), "lambda_1": ("--fixed-lambda", "1"),
-        "lambda_0.5": ("--fixed-lambda", "0.5"), "lambda_0.1": ("--fixed-lambda", "0.1")}),
+    "fig7": (
+        ("Ant-v4", "DoggoGoal-v0"),
+        {
+            "": (),
+            "vanilla": ("--vanilla",),
+            "less_init_samples": ("--random-samples", "10000"),
+            "no_consistency": ("--no-consistency",),
+            "state_critic": ("--state-critic",),
+            "no_normalization": ("--no-target-normalization",),
+            "lambda_1": ("--fixed-lambda", "1"),
+            "lambda_0.5": ("--fixed-lambda", "0.5"),
+            "lambda_0.1": ("--fixed-lambda", "0.1"),
+        },
+    ),
 }
 
 
 # --protocol authors: the observations of the authors' MuJoCo runs (envs/mujoco_authors.py), by script; their
 # SPP-DDPG Ant run saw live contact forces, every other run zeros.
-AUTHORS_ENVS = {("Ant-v4", "spp_ddpg"): "AntContacts-v0", ("Ant-v4", "spp_td3"): "AntZeroContacts-v0",
-                ("Ant-v4", "spp_sac"): "AntZeroContacts-v0", ("Humanoid-v4", "spp_ddpg"): "HumanoidZeroContacts-v0",
-                ("Humanoid-v4", "spp_td3"): "HumanoidZeroContacts-v0", ("Humanoid-v4", "spp_sac"): "HumanoidZeroContacts-v0"}
+AUTHORS_ENVS = {
+    ("Ant-v4", "spp_ddpg"): "AntContacts-v0",
+    ("Ant-v4", "spp_td3"): "AntZeroContacts-v0",
+    ("Ant-v4", "spp_sac"): "AntZeroContacts-v0",
+    ("Humanoid-v4", "spp_ddpg"): "HumanoidZeroContacts-v0",
+    ("Humanoid-v4", "spp_td3"): "HumanoidZeroContacts-v0",
+    ("Humanoid-v4", "spp_sac"): "HumanoidZeroContacts-v0",
+}
 
 
 def authors_run_length(script: str, env: str) -> int:
@@ -91,7 +107,8 @@ class Args:
 
     # --- the grid
     suite: str = "fig3"
-    """fig3 (Ant-v4, Humanoid-v4; DDPG, TD3, SAC, SPP and vanilla), fig4 (DoggoGoal, DoggoButton, CarPush, DoggoColumns; SPP-TD3, TD3, SPP-SAC, SAC), fig5 (AntPush; SPP-TD3) or custom"""
+    """fig3 (Ant-v4, Humanoid-v4; DDPG, TD3, SAC, SPP and vanilla), fig4 (DoggoGoal, DoggoButton, CarPush, DoggoColumns;
+    SPP-TD3, TD3, SPP-SAC, SAC), fig5 (AntPush; SPP-TD3) or custom"""
     envs: tuple[str, ...] = ()
     """env ids; replace the suite's (custom: required)"""
     scripts: tuple[str, ...] = ()
@@ -101,9 +118,12 @@ class Args:
     seeds: tuple[str, ...] = ("1-10",)
     """seeds, each an integer or an inclusive range like 1-10 (the paper: 10 seeds)"""
     total_timesteps: Optional[int] = None
-    """env steps per run, for a reduced version of a suite; default: each script's own (1M), or with --protocol authors their configs' frames"""
+    """env steps per run, for a reduced version of a suite; default: each script's own (1M), or with --protocol authors
+    their configs' frames"""
     protocol: Literal["paper", "authors"] = "paper"
-    """each script's --protocol; authors also gives fig3 the observations of their runs (AntZeroContacts-v0, AntContacts-v0 for DDPG, HumanoidZeroContacts-v0) and every run their configs' length, under runs/<suite>-authors by default"""
+    """each script's --protocol; authors also gives fig3 the observations of their runs (AntZeroContacts-v0,
+    AntContacts-v0 for DDPG, HumanoidZeroContacts-v0) and every run their configs' length, under runs/<suite>-authors by
+    default"""
     out: Optional[str] = None
     """root of the run directories; default runs/<suite>"""
     dry_run: bool = False
@@ -115,7 +135,8 @@ class Args:
     jobs: Optional[int] = None
     """runs at a time; default: this machine's cores (local, and --cluster local/debug), unlimited on SLURM"""
     cluster: Literal["slurm", "local", "debug"] = "slurm"
-    """submitit executor for --launcher slurm: slurm submits with sbatch; local runs the same jobs as processes here; debug runs them in this process, one by one (submitit's debug mode: a failure opens pdb)"""
+    """submitit executor for --launcher slurm: slurm submits with sbatch; local runs the same jobs as processes here;
+    debug runs them in this process, one by one (submitit's debug mode: a failure opens pdb)"""
     wait: bool = False
     """--launcher slurm: stay, show the progress and report failures (--cluster local and debug always wait)"""
     slurm_partition: Optional[str] = None
@@ -141,7 +162,6 @@ class Args:
 def parse_cli(argv: list[str]) -> Args:
     """tyro's parse, a usage error as one `error:` line (analysis/ holds the one copy of that)."""
     return analysis.parse_cli(Args, argv, __doc__)
-
 
 
 # ----------------------------------------------------------------------------- the grid
@@ -221,8 +241,11 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
     """The runs of the suite (seed-major, so a grid cut short has whole seeds of every algorithm) and the runs root."""
     if args.suite != "custom" and args.suite not in SUITES and args.suite not in VARIANT_SUITES:
         close = difflib.get_close_matches(args.suite, [*SUITES, *VARIANT_SUITES, "custom"], n=1)
-        fail(f"unknown suite {args.suite!r}" + (f" (did you mean {close[0]}?)" if close else "")
-             + f"; choose one of {', '.join([*SUITES, *VARIANT_SUITES])} or custom")
+        fail(
+            f"unknown suite {args.suite!r}"
+            + (f" (did you mean {close[0]}?)" if close else "")
+            + f"; choose one of {', '.join([*SUITES, *VARIANT_SUITES])} or custom"
+        )
     if args.suite in VARIANT_SUITES:
         return build_variant_grid(args, extra)
     if args.suite == "custom" and not (args.envs and args.scripts):
@@ -241,17 +264,36 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
     if len(set(env_ids)) < len(env_ids) or len(set(scripts)) < len(scripts) or len(set(modes)) < len(modes):
         fail("--envs, --scripts and --modes must not repeat an entry")
     check_env_ids(tuple(env_ids))
-    out = os.path.abspath(args.out or os.path.join("runs", args.suite + ("-authors" if args.protocol == "authors" else "")))
+    out = os.path.abspath(
+        args.out or os.path.join("runs", args.suite + ("-authors" if args.protocol == "authors" else ""))
+    )
     if os.path.exists(out) and not os.path.isdir(out):
         fail(f"--out {out} is a file, not a directory")
     if args.protocol == "paper":
-        runs = [Run(f"{script}.py", env, mode == "vanilla", seed, out, args.total_timesteps, extra)
-                for seed in seeds for env in env_ids for script in scripts for mode in modes]
+        runs = [
+            Run(f"{script}.py", env, mode == "vanilla", seed, out, args.total_timesteps, extra)
+            for seed in seeds
+            for env in env_ids
+            for script in scripts
+            for mode in modes
+        ]
         return runs, out
     check_env_ids(tuple(AUTHORS_ENVS.values()))
-    runs = [Run(f"{script}.py", AUTHORS_ENVS.get((env, script), env), mode == "vanilla", seed, out,
-                args.total_timesteps or authors_run_length(script, env), ("--protocol", "authors", *extra))
-            for seed in seeds for env in env_ids for script in scripts for mode in modes]
+    runs = [
+        Run(
+            f"{script}.py",
+            AUTHORS_ENVS.get((env, script), env),
+            mode == "vanilla",
+            seed,
+            out,
+            args.total_timesteps or authors_run_length(script, env),
+            ("--protocol", "authors", *extra),
+        )
+        for seed in seeds
+        for env in env_ids
+        for script in scripts
+        for mode in modes
+    ]
     return runs, out
 
 
@@ -259,8 +301,10 @@ def build_variant_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], s
     """fig6 and fig7: SPP-TD3's variants (the shadow, the ablations) on the suite's envs, or --envs."""
     suite_envs, variants = VARIANT_SUITES[args.suite]
     if args.protocol == "authors":
-        fail(f"--suite {args.suite} runs the paper protocol only (the shadow agent and the ablations have no authors' "
-             f"configs); drop --protocol authors")
+        fail(
+            f"--suite {args.suite} runs the paper protocol only (the shadow agent and the ablations have no authors' "
+            f"configs); drop --protocol authors"
+        )
     if args.scripts or args.modes:
         fail(f"--suite {args.suite} runs SPP-TD3's variants; --scripts and --modes do not apply")
     env_ids, seeds = args.envs or suite_envs, parse_seeds(args.seeds)
@@ -287,8 +331,8 @@ def build_variant_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], s
 def plan(run: Run, python: str = sys.executable) -> tuple[str, Optional[list[str]]]:
     """What launching `run` does now, from what its directory holds: (action, command or None).
 
-    finished (model.pt or FINISHED): skip, never run twice; checkpoint/: resume from it; other files: start afresh over them
-    (--overwrite); nothing: start.
+    finished (model.pt or FINISHED): skip, never run twice; checkpoint/: resume from it; other files: start afresh over
+    them (--overwrite); nothing: start.
     """
     script = os.path.join(ROOT, run.script)
     if is_finished(run.run_dir):
@@ -416,8 +460,15 @@ class RunJob:
                 log.flush()
                 # its own session: a Ctrl-C in the terminal reaches the launcher, which stops the runs with SIGTERM
                 # (they checkpoint), instead of hitting every run at once with SIGINT
-                self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                             env=env, pass_fds=(lock.fileno(),), start_new_session=True)
+                self.proc = subprocess.Popen(
+                    cmd,
+                    stdin=subprocess.DEVNULL,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env=env,
+                    pass_fds=(lock.fileno(),),
+                    start_new_session=True,
+                )
                 if self.on_start is not None:
                     self.on_start(action)
                 try:
@@ -436,8 +487,9 @@ class RunJob:
                 # submitit's handler (the same signal) the moment it needs to requeue the job, which then resumes
                 time.sleep(10)
             if code != 0:
-                raise RunFailed(f"{run.name} ({action}) exited with {code}: {last_line(run.log_path)} "
-                                f"[log {run.log_path}]")
+                raise RunFailed(
+                    f"{run.name} ({action}) exited with {code}: {last_line(run.log_path)} [log {run.log_path}]"
+                )
             mark_finished(run.run_dir)
             return {"action": action, "seconds": time.time() - start, "note": None}
         finally:
@@ -492,9 +544,12 @@ class Progress:
         with self.lock:
             self.state[run.name] = state
             elapsed = int(time.time() - self.start)
-            print(f"[{elapsed // 3600}:{elapsed // 60 % 60:02d}:{elapsed % 60:02d}] {what:<8} {run.name}{detail}   "
-                  f"done {self.count('done', 'skipped')}/{len(self.state)} | running {self.count('running')} | "
-                  f"failed {self.count('failed')} | queued {self.count('queued')}", flush=True)
+            print(
+                f"[{elapsed // 3600}:{elapsed // 60 % 60:02d}:{elapsed % 60:02d}] {what:<8} {run.name}{detail}   "
+                f"done {self.count('done', 'skipped')}/{len(self.state)} | running {self.count('running')} | "
+                f"failed {self.count('failed')} | queued {self.count('queued')}",
+                flush=True,
+            )
 
     def started(self, run: Run, action: str) -> None:
         self.event(run, "running", "started", f" ({action})")
@@ -518,8 +573,11 @@ class Progress:
 
     def summary(self) -> int:
         """Print the outcome of the grid; the exit status: 0 when every run has finished."""
-        parts = [f"{self.count('done')} ran to the end", f"{self.count('skipped')} had finished before",
-                 f"{self.count('failed')} failed"]
+        parts = [
+            f"{self.count('done')} ran to the end",
+            f"{self.count('skipped')} had finished before",
+            f"{self.count('failed')} failed",
+        ]
         for state, words in [("busy", "run by another launch"), ("stopped", "stopped"), ("queued", "not started")]:
             if self.count(state):
                 parts.append(f"{self.count(state)} {words}")
@@ -557,8 +615,10 @@ def launch_local(runs: list[Run], jobs: int, progress: Progress) -> Optional[int
 
     def stop(signum, frame):
         if not stopped:
-            print(f"{signal.Signals(signum).name}: stopping the runs (each writes a checkpoint); no new run starts",
-                  flush=True)
+            print(
+                f"{signal.Signals(signum).name}: stopping the runs (each writes a checkpoint); no new run starts",
+                flush=True,
+            )
             stopped.append(signum)
         for job in list(running.values()):
             job.stop()
@@ -603,14 +663,22 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
 
     if args.cluster == "slurm" and shutil.which("sbatch") is None:
         fail("sbatch is not on PATH: submit from the cluster's login node, or try the jobs here with --cluster local")
-    executor = submitit.AutoExecutor(folder=os.path.join(out, "submitit"), cluster=args.cluster,
-                                     slurm_max_num_timeout=args.slurm_max_requeues)
-    params = dict(name=f"spp-{args.suite}", timeout_min=args.slurm_time, cpus_per_task=args.slurm_cpus_per_task,
-                  mem_gb=args.slurm_mem_gb, slurm_signal_delay_s=args.slurm_signal_delay_s,
-                  slurm_partition=args.slurm_partition, slurm_account=args.slurm_account, slurm_qos=args.slurm_qos,
-                  # the job's own environment too, where a cluster does not pass on the submitter's
-                  slurm_setup=["export SUBMITIT_PREEMPT_SIGNAL=USR1", *args.slurm_setup],
-                  slurm_array_parallelism=args.jobs)
+    executor = submitit.AutoExecutor(
+        folder=os.path.join(out, "submitit"), cluster=args.cluster, slurm_max_num_timeout=args.slurm_max_requeues
+    )
+    params = dict(
+        name=f"spp-{args.suite}",
+        timeout_min=args.slurm_time,
+        cpus_per_task=args.slurm_cpus_per_task,
+        mem_gb=args.slurm_mem_gb,
+        slurm_signal_delay_s=args.slurm_signal_delay_s,
+        slurm_partition=args.slurm_partition,
+        slurm_account=args.slurm_account,
+        slurm_qos=args.slurm_qos,
+        # the job's own environment too, where a cluster does not pass on the submitter's
+        slurm_setup=["export SUBMITIT_PREEMPT_SIGNAL=USR1", *args.slurm_setup],
+        slurm_array_parallelism=args.jobs,
+    )
     executor.update_parameters(**{k: v for k, v in params.items() if v is not None})
 
     def make(run: Run) -> RunJob:
@@ -629,8 +697,10 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
             progress.event(run, "queued", "queued", f" (SLURM job {job.job_id})")
         todo.clear()
         if not args.wait:
-            print(f"submitted {len(active)} jobs; logs in {out}/logs and {out}/submitit. "
-                  "The same command again skips the finished runs and resumes the others.")
+            print(
+                f"submitted {len(active)} jobs; logs in {out}/logs and {out}/submitit. "
+                "The same command again skips the finished runs and resumes the others."
+            )
             return False
     limit = len(active) if args.cluster == "slurm" else args.jobs or len(os.sched_getaffinity(0))
     try:
@@ -662,7 +732,7 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
 def main(argv: list[str]) -> int:
     cut = argv.index("--") if "--" in argv else len(argv)
     args = parse_cli(argv[:cut])
-    runs, out = build_grid(args, tuple(argv[cut + 1:]))
+    runs, out = build_grid(args, tuple(argv[cut + 1 :]))
     if args.dry_run:
         for run in runs:
             action, cmd = plan(run)
@@ -673,10 +743,16 @@ def main(argv: list[str]) -> int:
                 print(f"OMP_NUM_THREADS=1 {shlex.join(cmd)}")
         return 0
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
-    grid = {"suite": args.suite, "protocol": args.protocol, "envs": list(dict.fromkeys(r.env for r in runs)),
-            "scripts": list(dict.fromkeys(r.script for r in runs)), "seeds": list(dict.fromkeys(r.seed for r in runs)),
-            "total_timesteps": args.total_timesteps, "extra": list(runs[0].extra),
-            "command": shlex.join(["python", "benchmark.py", *argv])}
+    grid = {
+        "suite": args.suite,
+        "protocol": args.protocol,
+        "envs": list(dict.fromkeys(r.env for r in runs)),
+        "scripts": list(dict.fromkeys(r.script for r in runs)),
+        "seeds": list(dict.fromkeys(r.seed for r in runs)),
+        "total_timesteps": args.total_timesteps,
+        "extra": list(runs[0].extra),
+        "command": shlex.join(["python", "benchmark.py", *argv]),
+    }
     with open(os.path.join(out, "benchmark.json"), "w") as f:  # plot.py reads the suite's figure layout from it
         json.dump(grid, f, indent=2)
     progress = Progress(runs, out)

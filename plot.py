@@ -31,11 +31,24 @@ from analysis import fail
 # "SPP-TD3 algorithm blue, vanilla TD3 orange, SPP-SAC red, vanilla SAC green". DDPG is in no Fig. 4 panel:
 # its two colours here are our choice, and neither is Fig. 4's D3G purple.
 PAIR_COLOURS = {True: "tab:blue", False: "tab:orange"}  # SPP, vanilla
-ALGO_COLOURS = {"SPP-TD3": "tab:blue", "TD3": "tab:orange", "SPP-SAC": "tab:red", "SAC": "tab:green",
-                "SPP-DDPG": "tab:pink", "DDPG": "tab:brown", "TD3 shadow": "black"}
+ALGO_COLOURS = {
+    "SPP-TD3": "tab:blue",
+    "TD3": "tab:orange",
+    "SPP-SAC": "tab:red",
+    "SAC": "tab:green",
+    "SPP-DDPG": "tab:pink",
+    "DDPG": "tab:brown",
+    "TD3 shadow": "black",
+}
 OTHER_COLOURS = ["tab:gray", "tab:olive", "tab:cyan", "tab:purple"]
-LABELS = {"spp_ddpg": "SPP-DDPG", "ddpg": "DDPG", "spp_td3": "SPP-TD3", "td3": "TD3", "spp_sac": "SPP-SAC",
-          "sac": "SAC"}
+LABELS = {
+    "spp_ddpg": "SPP-DDPG",
+    "ddpg": "DDPG",
+    "spp_td3": "SPP-TD3",
+    "td3": "TD3",
+    "spp_sac": "SPP-SAC",
+    "sac": "SAC",
+}
 BASE_ORDER = ["ddpg", "td3", "sac"]
 
 
@@ -50,19 +63,20 @@ class Args:
     name: Optional[str] = None
     """file name of the figure and table; default: the paper suite that benchmark.py ran there, else the root's name"""
     layout: Literal["auto", "pairs", "envs"] = "auto"
-    """pairs: a panel per env and algorithm, SPP vs vanilla (Fig. 3); envs: a panel per env with every algorithm (Fig. 4); auto: envs for fig4, fig6 and fig7, else pairs"""
+    """pairs: a panel per env and algorithm, SPP vs vanilla (Fig. 3); envs: a panel per env with every algorithm (Fig.
+    4); auto: envs for fig4, fig6 and fig7, else pairs"""
     bootstrap_reps: int = 50_000
     """bootstrap resamples of the IQM's confidence interval (rliable's default: 50000)"""
     seed: int = 0
     """seed of the bootstrap's resampling"""
     at: tuple[int, ...] = ()
-    """env steps (frames under --protocol authors) at which the table gives each curve's mean ± std too, e.g. 100000 200000 300000"""
+    """env steps (frames under --protocol authors) at which the table gives each curve's mean ± std too, e.g. 100000
+    200000 300000"""
 
 
 def parse_cli(argv: list[str]) -> Args:
     """tyro's parse, a usage error as one `error:` line (analysis/ holds the one copy of that)."""
     return analysis.parse_cli(Args, argv, __doc__)
-
 
 
 # ----------------------------------------------------------------------------- reading runs
@@ -85,8 +99,11 @@ class RunData:
 
 # A --shadow run (Fig. 6) holds three agents: SPP-TD3 in eval.csv, TD3 and the shadow in these ("the darkest
 # colour" for the shadow, Fig. 6's caption).
-SHADOW_FILES = {"eval.csv": ("SPP-TD3", "td3", True), "eval_td3.csv": ("TD3", "td3", False),
-                "eval_shadow.csv": ("TD3 shadow", "td3", False)}
+SHADOW_FILES = {
+    "eval.csv": ("SPP-TD3", "td3", True),
+    "eval_td3.csv": ("TD3", "td3", False),
+    "eval_shadow.csv": ("TD3 shadow", "td3", False),
+}
 
 
 def read_run(path: str, file: str = "eval.csv") -> Optional[RunData]:
@@ -111,11 +128,21 @@ def read_run(path: str, file: str = "eval.csv") -> Optional[RunData]:
     label, base, spp = LABELS.get(exp_name, exp_name), exp_name.removeprefix("spp_"), not args.get("vanilla", False)
     if args.get("shadow"):
         label, base, spp = SHADOW_FILES[file]
-    return RunData(env=args["env"], label=label, base=base, spp=spp,
-                   seed=int(args["seed"]), steps=steps, returns=returns, success=success,
-                   finished=any(os.path.exists(os.path.join(path, name)) for name in ("model.pt", "FINISHED")),
-                   commit=(config.get("versions") or {}).get("git_commit"), eval_episodes=args.get("eval_episodes"),
-                   path=path, eval_every=args.get("eval_every"))
+    return RunData(
+        env=args["env"],
+        label=label,
+        base=base,
+        spp=spp,
+        seed=int(args["seed"]),
+        steps=steps,
+        returns=returns,
+        success=success,
+        finished=any(os.path.exists(os.path.join(path, name)) for name in ("model.pt", "FINISHED")),
+        commit=(config.get("versions") or {}).get("git_commit"),
+        eval_episodes=args.get("eval_episodes"),
+        path=path,
+        eval_every=args.get("eval_every"),
+    )
 
 
 def read_root(root: str) -> list[RunData]:
@@ -144,7 +171,7 @@ def iqm(scores) -> float:
     """
     x = np.sort(np.asarray(scores, dtype=float).ravel())
     cut = int(0.25 * x.size)
-    return float(x[cut:x.size - cut].mean())
+    return float(x[cut : x.size - cut].mean())
 
 
 def iqm_ci(scores, reps: int = 50_000, size: float = 0.95, seed: int = 0) -> tuple[float, float]:
@@ -163,7 +190,7 @@ def iqm_ci(scores, reps: int = 50_000, size: float = 0.95, seed: int = 0) -> tup
         n = min(10_000, reps - start)
         index = rng.integers(0, runs, size=(n, runs, tasks))
         resample = np.sort(np.take_along_axis(scores[None], index, axis=1).reshape(n, -1), axis=1)
-        stats[start:start + n] = resample[:, cut:runs * tasks - cut].mean(axis=1)
+        stats[start : start + n] = resample[:, cut : runs * tasks - cut].mean(axis=1)
     low, high = np.percentile(stats, [50 * (1 - size), 50 * (1 + size)])
     return float(low), float(high)
 
@@ -188,8 +215,12 @@ class Curve:
         # averages the same seeds
         common = sorted(set.intersection(*(set(r.steps.tolist()) for r in self.runs)))
         every = {r.eval_every for r in self.runs}
-        self.interpolated = len(self.runs) > 1 and len(common) < min(len(r.steps) for r in self.runs) // 2 \
-            and len(every) == 1 and None not in every
+        self.interpolated = (
+            len(self.runs) > 1
+            and len(common) < min(len(r.steps) for r in self.runs) // 2
+            and len(every) == 1
+            and None not in every
+        )
         if self.interpolated:
             # the authors' schedule evaluates at epoch ends, which are episode ends: each seed at its own frames.
             # Each seed's curve is read at the multiples of --eval-every that it spans, linearly between its own
@@ -219,8 +250,10 @@ def curves_of(runs: list[RunData]) -> list[Curve]:
     for (env, label, base, spp), members in groups.items():
         seeds = [r.seed for r in members]
         if len(set(seeds)) < len(seeds):
-            print(f"note: {env} {label} has {len(seeds)} runs for {len(set(seeds))} seeds; each run counts once",
-                  file=sys.stderr)
+            print(
+                f"note: {env} {label} has {len(seeds)} runs for {len(set(seeds))} seeds; each run counts once",
+                file=sys.stderr,
+            )
         curve = Curve(env, label, base, spp, sorted(members, key=lambda r: r.seed))
         if curve.steps.size == 0:
             print(f"note: the runs of {env} {label} share no evaluation step; left out", file=sys.stderr)
@@ -248,9 +281,15 @@ def panels_of(curves: list[Curve], layout: str, env_order: list[str]) -> list[li
         else:
             groups, titles = [mine], [env]
         row = [(title, "return", group) for title, group in zip(titles, groups)]
-        row += [(f"{env}: success rate" + (f" ({', '.join(c.label for c in group)})" if len(groups) > 1 else ""),
-                 "success", [c for c in group if c.success is not None])
-                for group in groups if any(c.success is not None for c in group)]
+        row += [
+            (
+                f"{env}: success rate" + (f" ({', '.join(c.label for c in group)})" if len(groups) > 1 else ""),
+                "success",
+                [c for c in group if c.success is not None],
+            )
+            for group in groups
+            if any(c.success is not None for c in group)
+        ]
         rows.append(row)
     return rows
 
@@ -274,7 +313,7 @@ def draw(curves: list[Curve], layout: str, title: str, env_order: list[str], xla
     rows = panels_of(curves, layout, env_order)
     if layout == "envs":
         flat = [panel for row in rows for panel in row]
-        rows = [flat[i:i + 4] for i in range(0, len(flat), 4)]
+        rows = [flat[i : i + 4] for i in range(0, len(flat), 4)]
     ncols = max(len(row) for row in rows)
     fig, axes = plt.subplots(len(rows), ncols, figsize=(4.2 * ncols, 3.3 * len(rows)), squeeze=False)
     others: dict[str, str] = {}
@@ -317,13 +356,21 @@ def value_at(curve: Curve, step: int) -> str:
     return f"{values.mean():.1f} ± {values.std():.1f}"
 
 
-def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps: int, seed: int,
-          at: tuple[int, ...] = ()) -> str:
+def table(
+    curves: list[Curve], name: str, root: str, env_order: list[str], reps: int, seed: int, at: tuple[int, ...] = ()
+) -> str:
     """Markdown: a row per env and algorithm, then what the numbers are."""
     curves = sorted(curves, key=lambda c: order_key(c, env_order))
     with_success = any(c.success is not None for c in curves)
-    header = ["env", "algorithm", "seeds", *(f"at {a // 1000}k" if a % 1000 == 0 else f"at {a}" for a in at),
-              "env steps", "final return, mean ± std", "IQM [95% CI]"]
+    header = [
+        "env",
+        "algorithm",
+        "seeds",
+        *(f"at {a // 1000}k" if a % 1000 == 0 else f"at {a}" for a in at),
+        "env steps",
+        "final return, mean ± std",
+        "IQM [95% CI]",
+    ]
     if with_success:
         header.append("final success rate, mean ± std")
     lines = [f"# {name}: final evaluation return", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -331,30 +378,43 @@ def table(curves: list[Curve], name: str, root: str, env_order: list[str], reps:
         final = curve.values[:, -1]
         low, high = iqm_ci(final, reps=reps, seed=seed)
         unfinished = sum(not r.finished for r in curve.runs)
-        cells = [curve.env, curve.label, f"{curve.seeds}" + (f" ({unfinished} unfinished)" if unfinished else ""),
-                 *(value_at(curve, a) for a in at), f"{curve.steps[-1]}", f"{final.mean():.1f} ± {final.std():.1f}",
-                 f"{iqm(final):.1f} [{low:.1f}, {high:.1f}]"]
+        cells = [
+            curve.env,
+            curve.label,
+            f"{curve.seeds}" + (f" ({unfinished} unfinished)" if unfinished else ""),
+            *(value_at(curve, a) for a in at),
+            f"{curve.steps[-1]}",
+            f"{final.mean():.1f} ± {final.std():.1f}",
+            f"{iqm(final):.1f} [{low:.1f}, {high:.1f}]",
+        ]
         if with_success:
             s = curve.success
             cells.append("" if s is None else f"{s[:, -1].mean():.2f} ± {s[:, -1].std():.2f}")
         lines.append("| " + " | ".join(cells) + " |")
     commits = sorted({r.commit[:7] for c in curves for r in c.runs if r.commit})
     episodes = sorted({r.eval_episodes for c in curves for r in c.runs if r.eval_episodes})
-    lines += ["", f"- Runs: `{root}`" + (f", git commit {', '.join(commits)}" if commits else "") + ".",
-              "- Final: the last evaluation that every seed of the row reached, at the env steps given; a row's "
-              "unfinished runs (neither model.pt nor FINISHED yet) are counted there.",
-              "- mean ± std over seeds (population std) of the evaluation returns, each the mean of "
-              f"{' or '.join(str(e) for e in episodes) or 'its'} episodes of the deterministic policy.",
-              "- IQM (rliable, Agarwal et al. 2021): the mean of the middle 50% of the seeds' final returns, "
-              "floor(n/4) cut at each end; 95% CI: percentile interval of "
-              f"{reps} stratified-bootstrap resamples of the seeds."]
+    lines += [
+        "",
+        f"- Runs: `{root}`" + (f", git commit {', '.join(commits)}" if commits else "") + ".",
+        "- Final: the last evaluation that every seed of the row reached, at the env steps given; a row's "
+        "unfinished runs (neither model.pt nor FINISHED yet) are counted there.",
+        "- mean ± std over seeds (population std) of the evaluation returns, each the mean of "
+        f"{' or '.join(str(e) for e in episodes) or 'its'} episodes of the deterministic policy.",
+        "- IQM (rliable, Agarwal et al. 2021): the mean of the middle 50% of the seeds' final returns, "
+        "floor(n/4) cut at each end; 95% CI: percentile interval of "
+        f"{reps} stratified-bootstrap resamples of the seeds.",
+    ]
     if at:
-        lines.append("- at N: mean ± std over seeds at the first evaluation at or after N (within two evaluation "
-                     "intervals; - where a row has none there yet).")
+        lines.append(
+            "- at N: mean ± std over seeds at the first evaluation at or after N (within two evaluation "
+            "intervals; - where a row has none there yet)."
+        )
     if any(c.interpolated for c in curves):
-        lines.append("- Rows whose seeds evaluate at different steps (the authors' schedule: epochs end at episode "
-                     "ends) read each seed's curve at the multiples of --eval-every, linearly between its own "
-                     "evaluations.")
+        lines.append(
+            "- Rows whose seeds evaluate at different steps (the authors' schedule: epochs end at episode "
+            "ends) read each seed's curve at the multiples of --eval-every, linearly between its own "
+            "evaluations."
+        )
     if any(c.seeds < 4 for c in curves):
         lines.append("- With fewer than 4 seeds nothing is cut: the IQM is the mean.")
     return "\n".join(lines) + "\n"
@@ -378,7 +438,7 @@ def plot_root(root: str, args: Args) -> list[str]:
     out = args.out or root
     os.makedirs(out, exist_ok=True)
     env_order = grid.get("envs", [])
-    xlabel = ("frames (SPP: after the CM pre-training)" if grid.get("protocol") == "authors" else "env steps")
+    xlabel = "frames (SPP: after the CM pre-training)" if grid.get("protocol") == "authors" else "env steps"
     fig = draw(curves, layout, name, env_order, xlabel)
     paths = [os.path.join(out, f"{name}.{ext}") for ext in ("png", "pdf", "md")]
     fig.savefig(paths[0], dpi=150)

@@ -11,8 +11,10 @@ run for run.
     python spp_sac.py --env Ant-v4 --vanilla   # SAC, same common hyperparameters
 
 Where to change what (the algorithm comes first, top to bottom; the harness is the marked block at the end):
-- the constraint, eq. (1b): `TargetNormalizer.consistency_distance` (which dims, how they are compared) and,
-  in `SPPSAC.update_actor_and_lambda`, the Lagrangian actor loss (eq. 6) and lambda's dual step;
+- the constraint, eq. (1b): `TargetNormalizer.consistency_distance` (a mean over the planned dims, weighted by
+  `dim_weights` from `update_map`, of the squared distance) and, in `SPPSAC.update_actor_and_lambda`, the
+  Lagrangian actor loss (eq. 6) and lambda's dual step, each with its own `- d`; lambda = softplus(p) is made
+  in `SPPSAC.__init__`. d (`--consistency-threshold`, its presets) is a bound on the squared distance;
 - the control model (CM): `ControlModel` (the network), `SPPSAC.update_cm` (its loss), `train_cm` and
   `pretrain_cm` (when it learns);
 - the actor: `Actor` (a tanh-squashed Gaussian) and, in `SPPSAC.update_actor_and_lambda`, the entropy
@@ -77,7 +79,8 @@ class Args:
 
     # --- experiment
     env: str = "Ant-v4"
-    """gymnasium env id (Box observation and action spaces); importing envs/ registers AntPush-v0 and the safety tasks"""
+    """gymnasium env id (Box observation and action spaces); importing envs/ registers AntPush-v0 and the safety
+    tasks"""
     seed: int = 1
     """seed of torch, numpy, python, the envs and the action space"""
     total_timesteps: int = 1_000_000
@@ -87,21 +90,26 @@ class Args:
     preset: Literal["auto", "mujoco"] = "auto"
     """hyperparameter table: Table 6, the only one the paper gives for SPP-SAC"""
     protocol: Literal["paper", "authors"] = "paper"
-    """paper: the algorithm as the paper's text gives it; authors: as the authors' code and yaml configs ran it (github MIMUW-RL/spp-rl at 939f56b), every switch of "the authors' code" below at their value unless given on the command line"""
+    """paper: the algorithm as the paper's text gives it; authors: as the authors' code and yaml configs ran it (github
+    MIMUW-RL/spp-rl at 939f56b), every switch of "the authors' code" below at their value unless given on the command
+    line"""
     exp_name: Optional[str] = None
     """name in the run directory; default spp_sac, or sac with --vanilla"""
     run_dir: Optional[str] = None
     """where the run writes; default runs/{env}__{exp_name}__{seed}__{unix time}"""
     resume: Optional[str] = None
-    """continue the run in this directory from its last checkpoint, bit for bit; other flags may be left out, and any given must match its config.json"""
+    """continue the run in this directory from its last checkpoint, bit for bit; other flags may be left out, and any
+    given must match its config.json"""
     overwrite: bool = False
     """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
     checkpoint_every: int = 10_000
-    """env steps between checkpoints (networks, optimisers, lambda, normaliser, buffer, RNGs, env state) in run_dir/checkpoint/; a paper run loses at most about two minutes"""
+    """env steps between checkpoints (networks, optimisers, lambda, normaliser, buffer, RNGs, env state) in
+    run_dir/checkpoint/; a paper run loses at most about two minutes"""
     quiet: bool = False
     """no progress bar"""
     save_eval_trajectories: bool = False
-    """store each evaluation's states s_t, plans z_t and s_{t+1} in run_dir/trajectories/ (Fig. 5c, 5d: analysis/paths.py)"""
+    """store each evaluation's states s_t, plans z_t and s_{t+1} in run_dir/trajectories/ (Fig. 5c, 5d:
+    analysis/paths.py)"""
     capture_video: bool = False
     """record the first episode of each evaluation to run_dir/videos/ as MP4 (headless: MUJOCO_GL=egl)"""
     torch_threads: int = 1
@@ -121,7 +129,8 @@ class Args:
     lambda_learning_rate: float = 1e-4
     """learning rate l_lambda of the Lagrange multiplier's parameter p (Table 6: 1e-4)"""
     eval_every: Optional[int] = None
-    """env steps between evaluations, and the normaliser's epoch (Table 6 "test episodes 10 each 1000 frames"; --protocol authors: 5000, their stats_freq 5 epochs of 1000)"""
+    """env steps between evaluations, and the normaliser's epoch (Table 6 "test episodes 10 each 1000 frames";
+    --protocol authors: 5000, their stats_freq 5 epochs of 1000)"""
     eval_episodes: Optional[int] = None
     """episodes per evaluation, mean (deterministic) target (Table 6 "test episodes": 10; --protocol authors, SPP: 3)"""
     batch_size: int = 100
@@ -137,13 +146,16 @@ class Args:
     alpha_learning_rate: float = 1e-3
     """learning rate of log alpha, Adam (Table 6: 0.001)"""
     target_entropy: Optional[float] = None
-    """entropy the tuned alpha aims at; default -dim(A), the authors' choice (their sac.py: -ac_dim, the env's action dims), also in SPP mode where the policy is over K target dims"""
+    """entropy the tuned alpha aims at; default -dim(A), the authors' choice (their sac.py: -ac_dim, the env's action
+    dims), also in SPP mode where the policy is over K target dims"""
     soft_target: bool = True
-    """subtract alpha * log pi(z'|s') in the critic target, as SAC (Haarnoja et al.) defines it. Alg. 2 as printed omits the term while its actor step keeps alpha log pi, which reads as a typo; --no-soft-target follows the printed y"""
+    """subtract alpha * log pi(z'|s') in the critic target, as SAC (Haarnoja et al.) defines it. Alg. 2 as printed omits
+    the term while its actor step keeps alpha log pi, which reads as a typo; --no-soft-target follows the printed y"""
     buffer_size: Optional[int] = None
     """replay buffer capacity. preset: Table 6 1e6"""
     buffer_mode: Optional[Literal["stop", "fifo"]] = None
-    """when full: stop collecting and only train (Alg. 2, "if buffer D is not full") or overwrite the oldest. preset: Table 6 stop"""
+    """when full: stop collecting and only train (Alg. 2, "if buffer D is not full") or overwrite the oldest. preset:
+    Table 6 stop"""
 
     # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
     consistency_threshold: Optional[float] = None
@@ -151,11 +163,13 @@ class Args:
     lambda_init: float = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
     normalize_every: Optional[int] = None
-    """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch; --protocol authors: 1000, their steps_per_epoch)"""
+    """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch; --protocol
+    authors: 1000, their steps_per_epoch)"""
 
     # --- SPP: control model CM (the "CM hyper-parameters" of Table 6)
     random_samples: Optional[int] = None
-    """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 6 10000 (the authors' code: 50000)"""
+    """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 6
+    10000 (the authors' code: 50000)"""
     cm_learning_rate: float = 1e-3
     """CM learning rate, Adam (Table 6: 0.001)"""
     cm_batch_size: int = 100
@@ -171,48 +185,80 @@ class Args:
 
     # --- ablations of App. E.1 (Fig. 7); "less init. sampl." is --random-samples
     no_consistency: bool = False
-    """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0 throughout"""
+    """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0
+    throughout"""
     fixed_lambda: Optional[float] = None
     """App. E.1 "const. lambda": this lambda (the paper: 1, 0.5, 0.1) in the actor's loss, no dual ascent on it"""
     no_target_normalization: bool = False
-    """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's bounds"""
+    """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's
+    bounds"""
 
     # --- the authors' code where it differs from the paper's text (README, "Two protocols"); None: the protocol's
     consistency_dims: Optional[Literal["varying", "all"]] = None
-    """which planned dims eq. (1b)'s distance averages over: varying (paper: those whose buffer bounds differ; a constant dim has nothing to plan) or all (authors, ddpg_acm.py add_custom_loss: every planned dim, a constant one compared raw)"""
+    """which planned dims eq. (1b)'s distance averages over: varying (paper: those whose buffer bounds differ; a
+    constant dim has nothing to plan) or all (authors, ddpg_acm.py add_custom_loss: every planned dim, a constant one
+    compared raw)"""
     cm_arch: Optional[Literal["paper", "authors"]] = None
-    """the CM network: paper (App. D: 100 tanh, 50 tanh, tanh onto the action bounds) or authors (basic_acm.py: the 50-unit layer also fed the input through a learnable gain, a learnable per-dim output scale, not bounded to the action range)"""
+    """the CM network: paper (App. D: 100 tanh, 50 tanh, tanh onto the action bounds) or authors (basic_acm.py: the
+    50-unit layer also fed the input through a learnable gain, a learnable per-dim output scale, not bounded to the
+    action range)"""
     exploration_noise: Optional[float] = None
-    """std of Gaussian noise added to the policy's sample u before it acts (paper, Alg. 2: 0, the sample alone; authors: 0.1, their SAC_AcM inherits ddpg.py's act_noise default and noise_action)"""
+    """std of Gaussian noise added to the policy's sample u before it acts (paper, Alg. 2: 0, the sample alone; authors:
+    0.1, their SAC_AcM inherits ddpg.py's act_noise default and noise_action)"""
     exploration_clip: Optional[float] = None
-    """clip of the noisy sample u (paper: inf, nothing to clip; authors: 1.1, ddpg_acm.py noise_action); vanilla clips at the action bounds"""
+    """clip of the noisy sample u (paper: inf, nothing to clip; authors: 1.1, ddpg_acm.py noise_action); vanilla clips
+    at the action bounds"""
     vanilla_noise: Optional[Literal["scaled", "absolute"]] = None
-    """vanilla SAC's exploration noise: scaled (in units of the half action range) or absolute (authors, ddpg.py noise_action: in action units)"""
+    """vanilla SAC's exploration noise: scaled (in units of the half action range) or absolute (authors, ddpg.py
+    noise_action: in action units)"""
     frame_budget: Optional[Literal["all", "after-pretraining"]] = None
-    """what --total-timesteps counts: every env step (paper) or the frames after the CM pre-training samples (authors, ddpg_acm.py collect_batch_and_train): the pre-training steps come on top, the x axis starts after them, and a buffer of --buffer-size stops collecting that many frames early, so the run ends with train-only frames"""
+    """what --total-timesteps counts: every env step (paper) or the frames after the CM pre-training samples (authors,
+    ddpg_acm.py collect_batch_and_train): the pre-training steps come on top, the x axis starts after them, and a buffer
+    of --buffer-size stops collecting that many frames early, so the run ends with train-only frames"""
     schedule: Optional[Literal["steps", "episodes"]] = None
-    """the loop's epochs: every --normalize-every steps (paper) or the authors' (rl.py train, ddpg_acm.py collect_batch_and_train): an epoch ends at the first episode end after --normalize-every frames, with the bounds' update and, every --eval-every frames' worth of epochs, the evaluation; collection stops only at an episode start (a ring of --buffer-size + 100 takes the overshoot); the CM updates from the second epoch; vanilla updates once D holds a batch, random phase or not; the run ends at the first epoch end past --total-timesteps"""
-
+    """the loop's epochs: every --normalize-every steps (paper) or the authors' (rl.py train, ddpg_acm.py
+    collect_batch_and_train): an epoch ends at the first episode end after --normalize-every frames, with the bounds'
+    update and, every --eval-every frames' worth of epochs, the evaluation; collection stops only at an episode start (a
+    ring of --buffer-size + 100 takes the overshoot); the CM updates from the second epoch; vanilla updates once D holds
+    a batch, random phase or not; the run ends at the first epoch end past --total-timesteps"""
 
 
 # The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
 PROTOCOLS = {
-    "paper": dict(consistency_dims="varying", cm_arch="paper", vanilla_noise="scaled", exploration_noise=0.0,
-                  exploration_clip=math.inf, frame_budget="all", schedule="steps"),
-    "authors": dict(consistency_dims="all", cm_arch="authors", vanilla_noise="absolute", exploration_noise=0.1,
-                    exploration_clip=1.1, frame_budget="after-pretraining", schedule="episodes"),
+    "paper": dict(
+        consistency_dims="varying",
+        cm_arch="paper",
+        vanilla_noise="scaled",
+        exploration_noise=0.0,
+        exploration_clip=math.inf,
+        frame_budget="all",
+        schedule="steps",
+    ),
+    "authors": dict(
+        consistency_dims="all",
+        cm_arch="authors",
+        vanilla_noise="absolute",
+        exploration_noise=0.1,
+        exploration_clip=1.1,
+        frame_budget="after-pretraining",
+        schedule="episodes",
+    ),
 }
-
 
 
 # --protocol authors: their yaml configs (train/mujoco/configs/) where they differ from Table 6. SPP runs:
 # spp_sac_optimal_mujoco.yaml (epochs of 1000 frames, an evaluation every 5); vanilla runs: sac_base.yaml.
 AUTHORS_PRESETS = {
-    ("mujoco", False): dict(critic_learning_rate=5e-4, random_samples=50_000, cm_update_every=10_000, eval_every=5000,
-                            eval_episodes=3, normalize_every=1000),
+    ("mujoco", False): dict(
+        critic_learning_rate=5e-4,
+        random_samples=50_000,
+        cm_update_every=10_000,
+        eval_every=5000,
+        eval_episodes=3,
+        normalize_every=1000,
+    ),
     ("mujoco", True): dict(random_samples=1000, eval_every=5000, normalize_every=1000),
 }
-
 
 
 # Table 6; None would mean "same as total-timesteps".
@@ -221,14 +267,11 @@ PRESETS = {
 }
 
 
-
 COMMON = dict(eval_every=1000, eval_episodes=10, consistency_threshold=0.2, cm_update_every=1000)  # Table 6
-
 
 
 def preset_for(env_id: str) -> str:
     return "mujoco"
-
 
 
 def resolve_args(args: Args) -> Args:
@@ -250,17 +293,37 @@ def resolve_args(args: Args) -> Args:
     return args
 
 
-
 def validate(args: Args) -> None:
     """Numbers out of range are refused before anything is built."""
-    positive = ["total_timesteps", "eval_every", "eval_episodes", "batch_size", "update_every", "gradient_steps",
-                "buffer_size", "cm_batch_size", "cm_update_every", "cm_update_batches",
-                "normalize_every", "torch_threads", "checkpoint_every"] + ([] if args.vanilla else ["random_samples"])
+    positive = [
+        "total_timesteps",
+        "eval_every",
+        "eval_episodes",
+        "batch_size",
+        "update_every",
+        "gradient_steps",
+        "buffer_size",
+        "cm_batch_size",
+        "cm_update_every",
+        "cm_update_batches",
+        "normalize_every",
+        "torch_threads",
+        "checkpoint_every",
+    ] + ([] if args.vanilla else ["random_samples"])
     for name in positive:
         if getattr(args, name) <= 0:
             fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
-    for name in ["learning_rate", "critic_learning_rate", "lambda_learning_rate", "cm_learning_rate", "alpha",
-                 "alpha_learning_rate", "tau", "consistency_threshold", "lambda_init"]:
+    for name in [
+        "learning_rate",
+        "critic_learning_rate",
+        "lambda_learning_rate",
+        "cm_learning_rate",
+        "alpha",
+        "alpha_learning_rate",
+        "tau",
+        "consistency_threshold",
+        "lambda_init",
+    ]:
         if not getattr(args, name) > 0:
             fail(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
     for name in ["cm_update_epochs", "cm_pretrain_epochs", "exploration_noise"]:
@@ -274,13 +337,25 @@ def validate(args: Args) -> None:
         fail(f"--random-samples must be >= 0, got {args.random_samples}")
     # under --frame-budget after-pretraining an SPP run's budget starts after its random phase
     if args.random_samples >= args.total_timesteps and (args.vanilla or args.frame_budget == "all"):
-        fail(f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): the run would never train")
+        fail(
+            f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): "
+            "the run would never train"
+        )
     if args.buffer_size < args.random_samples:
-        fail(f"--buffer-size ({args.buffer_size}) is smaller than the random phase --random-samples ({args.random_samples})")
+        fail(
+            f"--buffer-size ({args.buffer_size}) is smaller than the random phase "
+            f"--random-samples ({args.random_samples})"
+        )
     if not args.vanilla and (args.batch_size > args.random_samples or args.cm_batch_size > args.random_samples):
-        fail(f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
-             f"{args.random_samples} transitions stored when training starts (--random-samples)")
-    ablations = [f"--{n.replace('_', '-')}" for n in ["no_consistency", "fixed_lambda", "no_target_normalization"] if getattr(args, n) not in (None, False)]
+        fail(
+            f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
+            f"{args.random_samples} transitions stored when training starts (--random-samples)"
+        )
+    ablations = [
+        f"--{n.replace('_', '-')}"
+        for n in ["no_consistency", "fixed_lambda", "no_target_normalization"]
+        if getattr(args, n) not in (None, False)
+    ]
     if args.vanilla and ablations:
         fail(f"{', '.join(ablations)} ablate SPP (App. E.1) and cannot go with --vanilla")
     if args.no_consistency and args.fixed_lambda is not None:
@@ -288,8 +363,10 @@ def validate(args: Args) -> None:
     if args.fixed_lambda is not None and not args.fixed_lambda >= 0:
         fail(f"--fixed-lambda must be >= 0, got {args.fixed_lambda}")
     if args.schedule == "episodes" and args.eval_every % args.normalize_every:
-        fail(f"--schedule episodes evaluates every few epochs of --normalize-every frames: --eval-every "
-             f"({args.eval_every}) must be a multiple of --normalize-every ({args.normalize_every})")
+        fail(
+            f"--schedule episodes evaluates every few epochs of --normalize-every frames: --eval-every "
+            f"({args.eval_every}) must be a multiple of --normalize-every ({args.normalize_every})"
+        )
     if args.device == "cuda" and not torch.cuda.is_available():
         fail("--device cuda asked for, but torch sees no CUDA device")
 
@@ -303,9 +380,7 @@ def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...], activation: type[nn.
     return nn.Sequential(*layers, nn.Linear(width, out_dim))
 
 
-
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # Spinning Up's clamp of the policy's log std
-
 
 
 class Actor(nn.Module):
@@ -328,7 +403,6 @@ class Actor(nn.Module):
         # change of variables u = tanh(x): log pi(u) = log N(x) - sum log(1 - tanh(x)^2), in a stable form
         log_prob = log_prob - (2 * (math.log(2) - x - F.softplus(-2 * x))).sum(-1)
         return torch.tanh(x), log_prob
-
 
 
 class TwinQNetwork(nn.Module):
@@ -362,9 +436,9 @@ class TwinQNetwork(nn.Module):
         return x.squeeze(-1)
 
 
-
 class ControlModel(nn.Module):
-    """CM_psi(s, z) = a (Def. 2): (S + K) -> 64 tanh -> 32 tanh -> A tanh (SPP-SAC's, App. D), the tanh mapped onto the action bounds.
+    """CM_psi(s, z) = a (Def. 2): (S + K) -> 64 tanh -> 32 tanh -> A tanh (SPP-SAC's, App. D), the tanh mapped onto
+    the action bounds.
 
     The input is s and the K planned dims of z: 2S (App. D) where the whole observation is planned, less where
     an env leaves dims out of the plan (the safety tasks and AntPush). arch "authors" is their basic_acm.py, which
@@ -374,8 +448,9 @@ class ControlModel(nn.Module):
     actuators clip them).
     """
 
-    def __init__(self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray,
-                 arch: str = "paper"):
+    def __init__(
+        self, obs_dim: int, target_dim: int, action_low: np.ndarray, action_high: np.ndarray, arch: str = "paper"
+    ):
         super().__init__()
         in_dim, action_dim = obs_dim + target_dim, len(action_low)
         self.arch = arch
@@ -409,7 +484,6 @@ class Batch(NamedTuple):
         return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
 
 
-
 class ReplayBuffer:
     """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
 
@@ -429,7 +503,9 @@ class ReplayBuffer:
         ends = np.cumsum(widths).tolist()
         self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
         self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
-        self.staged = [self.staging.numpy()[field] for field in self.fields]  # numpy views: writing them allocates nothing
+        self.staged = [
+            self.staging.numpy()[field] for field in self.fields
+        ]  # numpy views: writing them allocates nothing
         self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
         self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
         self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
@@ -474,7 +550,9 @@ class ReplayBuffer:
         picked = self.rows[i]  # one gather; the fields are views of it
         obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
         final = self.final_of[i]
-        next_obs = torch.where((final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots])
+        next_obs = torch.where(
+            (final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots]
+        )
         return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
 
     def sample(self, n: int) -> Batch:
@@ -495,8 +573,12 @@ class ReplayBuffer:
         ring = np.arange(first, self.added + 1) % self.slots
         final = self.final_host[ring]
         ended = torch.from_numpy(final[final >= 0]).to(self.device)
-        return {"first": np.array(first), "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
-                "final_of": final, "finals": self.finals[ended].cpu().numpy()}
+        return {
+            "first": np.array(first),
+            "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
+            "final_of": final,
+            "finals": self.finals[ended].cpu().numpy(),
+        }
 
     def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
         """Put a checkpoint chunk of rows_since() back where it was."""
@@ -509,16 +591,26 @@ class ReplayBuffer:
         self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
 
     def counters(self) -> dict:
-        return {"ptr": self.ptr, "size": self.size, "added": self.added, "finals_rows": len(self.finals),
-                "free_finals": list(self.free_finals)}
+        return {
+            "ptr": self.ptr,
+            "size": self.size,
+            "added": self.added,
+            "finals_rows": len(self.finals),
+            "free_finals": list(self.free_finals),
+        }
 
     def load_counters(self, state: dict) -> None:
         """Counters first, then the chunks (write_rows): the side table must have its saved size."""
-        self.ptr, self.size, self.added, self.free_finals = state["ptr"], state["size"], state["added"], state["free_finals"]
+        self.ptr, self.size, self.added, self.free_finals = (
+            state["ptr"],
+            state["size"],
+            state["added"],
+            state["free_finals"],
+        )
         self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
 
 
-# ----------------------------------------------------------------------------- the planned dims and their normalisation (Sec. 4)
+# ------------------------------------------------------------------- the planned dims and their normalisation (Sec. 4)
 def planning_target_dims(env: gym.Env) -> list[int]:
     """Observation dims the planner targets: the env's `spp_target_dims` if it declares them, else all."""
     obs_dim = env.observation_space.shape[0]
@@ -529,7 +621,6 @@ def planning_target_dims(env: gym.Env) -> list[int]:
     if not dims or len(set(dims)) != len(dims) or not all(0 <= i < obs_dim for i in dims):
         fail(f"env declares spp_target_dims {dims}, not distinct indices into its {obs_dim} observation dims")
     return dims
-
 
 
 class TargetNormalizer:
@@ -620,7 +711,7 @@ class TargetNormalizer:
             parts.append((t, v))
             if sum(len(v) for _, v in parts) > 2 * (rank + 1):
                 t, v = (np.concatenate(column) for column in zip(*parts))
-                smallest = np.sort(np.argpartition(v, rank)[:rank + 1])  # in t order
+                smallest = np.sort(np.argpartition(v, rank)[: rank + 1])  # in t order
                 parts[:] = [(t[smallest], v[smallest])]
                 limit[d] = v[smallest].max()
 
@@ -674,22 +765,34 @@ class FusedAdam(torch.optim.Adam):
             states = [self.state[p] for p in params]
             steps = [state["step"] for state in states]
             torch._foreach_add_(steps, 1)
-            torch._fused_adam_(params, [p.grad for p in params], [state["exp_avg"] for state in states],
-                               [state["exp_avg_sq"] for state in states], [], steps, amsgrad=False, lr=group["lr"],
-                               beta1=group["betas"][0], beta2=group["betas"][1],
-                               weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
-
+            torch._fused_adam_(
+                params,
+                [p.grad for p in params],
+                [state["exp_avg"] for state in states],
+                [state["exp_avg_sq"] for state in states],
+                [],
+                steps,
+                amsgrad=False,
+                lr=group["lr"],
+                beta1=group["betas"][0],
+                beta2=group["betas"][1],
+                weight_decay=group["weight_decay"],
+                eps=group["eps"],
+                maximize=False,
+            )
 
 
 class SPPSAC:
-    """Actor pi_theta, twin critics Q_phi1, Q_phi2 and their targets, CM_psi, alpha, lambda = softplus(p), and optimisers.
+    """Actor pi_theta, twin critics Q_phi1, Q_phi2 and their targets, CM_psi, alpha, lambda = softplus(p), and
+    optimisers.
 
     The actor's u becomes an env action through `to_action`: SPP plans z = mid + u * half and asks the CM;
     vanilla SAC scales u onto the action bounds. Everything else is shared, so the two modes compare like for like.
     """
 
-    def __init__(self, args: Args, obs_dim: int, action_space: gym.spaces.Box, target_dims: list[int],
-                 device: torch.device):
+    def __init__(
+        self, args: Args, obs_dim: int, action_space: gym.spaces.Box, target_dims: list[int], device: torch.device
+    ):
         self.args, self.vanilla, self.device = args, args.vanilla, device
         low, high = action_space.low.astype(np.float64), action_space.high.astype(np.float64)
         action_dim = len(low)
@@ -700,7 +803,10 @@ class SPPSAC:
         plan_dim = action_dim if self.vanilla else len(target_dims)
 
         self.actor = Actor(obs_dim, plan_dim).to(device)
-        self.qf, self.qf_target = TwinQNetwork(obs_dim, action_dim).to(device), TwinQNetwork(obs_dim, action_dim).to(device)
+        self.qf, self.qf_target = (
+            TwinQNetwork(obs_dim, action_dim).to(device),
+            TwinQNetwork(obs_dim, action_dim).to(device),
+        )
         self.qf_target.load_state_dict(self.qf.state_dict())
         self.online_params, self.target_params = list(self.qf.parameters()), list(self.qf_target.parameters())
         self.q_optimizer = FusedAdam(self.qf.parameters(), args.critic_learning_rate)
@@ -716,8 +822,9 @@ class SPPSAC:
         if not self.vanilla:
             self.cm = ControlModel(obs_dim, len(target_dims), low, high, args.cm_arch).to(device)
             self.cm_optimizer = FusedAdam(self.cm.parameters(), args.cm_learning_rate)
-            self.normalizer = TargetNormalizer(len(target_dims), device, identity=args.no_target_normalization,
-                                               all_dims=args.consistency_dims == "all")
+            self.normalizer = TargetNormalizer(
+                len(target_dims), device, identity=args.no_target_normalization, all_dims=args.consistency_dims == "all"
+            )
             # lambda = softplus(p) keeps lambda >= 0 (Sec. 4); p starts where lambda = lambda_init.
             p0 = float(np.log(np.expm1(args.lambda_init)))
             self.lambda_param = torch.tensor(p0, device=device, requires_grad=True)
@@ -804,8 +911,11 @@ class SPPSAC:
         self.q_optimizer.zero_grad()
         (qf1_loss + qf2_loss).backward()
         self.q_optimizer.step()
-        return {"losses/qf1_loss": qf1_loss.detach(), "losses/qf2_loss": qf2_loss.detach(),
-                "losses/qf1_values": q1.detach().mean()}
+        return {
+            "losses/qf1_loss": qf1_loss.detach(),
+            "losses/qf2_loss": qf2_loss.detach(),
+            "losses/qf1_values": q1.detach().mean(),
+        }
 
     def update_actor_and_lambda(self, b: Batch) -> dict[str, torch.Tensor]:
         args = self.args
@@ -875,9 +985,9 @@ def update_block(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> dict[str, t
     return stats
 
 
-
 def train_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
-    """Alg. 2, "if it's time to update CM": cm_update_batches random batches from the whole buffer, cm_update_epochs times."""
+    """Alg. 2, "if it's time to update CM": cm_update_batches random batches from the whole buffer, cm_update_epochs
+    times."""
     loss = agent.zero
     for _ in range(args.cm_update_epochs):
         for batch in buffer.sample(args.cm_update_batches * args.cm_batch_size).split(args.cm_batch_size):
@@ -885,12 +995,10 @@ def train_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
     return loss
 
 
-
 def update_normalizer(agent: SPPSAC, buffer: ReplayBuffer) -> None:
     """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time."""
     new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
     agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
-
 
 
 def pretrain_cm(agent: SPPSAC, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
@@ -918,9 +1026,9 @@ class Loop:
     collecting: bool = True
 
 
-
-def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray,
-             step: int) -> tuple[np.ndarray, float, bool]:
+def env_step(
+    env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, step: int
+) -> tuple[np.ndarray, float, bool]:
     """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D (Alg. 2).
 
     gymnasium 1.x: the stored s_{t+1} is the real last state even when the episode was truncated, and
@@ -935,6 +1043,21 @@ def env_step(env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.nda
     return next_obs, float(reward), terminated or truncated
 
 
+def to_floats(stats: dict) -> dict[str, float]:
+    """An update block's statistics as floats with one host sync for all of them (not one per statistic).
+
+    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
+    being one number: a tensor of several elements is refused by name.
+    """
+    tensors = {}
+    for name, value in stats.items():
+        if torch.is_tensor(value):
+            if value.numel() != 1:
+                raise TypeError(f"statistic {name!r} has shape {tuple(value.shape)}: log one number (e.g. its mean)")
+            tensors[name] = value.detach().reshape(()).float()
+    synced = dict(zip(tensors, torch.stack(list(tensors.values())).tolist())) if tensors else {}
+    return {name: synced[name] if name in synced else float(value) for name, value in stats.items()}
+
 
 def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> ReplayBuffer:
     """D for the run's schedule. --schedule episodes: the authors' ring, which their loop stops filling only at an
@@ -944,7 +1067,6 @@ def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device)
         extra = 100 if args.buffer_mode == "stop" and not args.vanilla else 0
         return ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
     return ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
-
 
 
 @dataclass
@@ -966,20 +1088,25 @@ class Learner:
         run.scalars({prefix + k: v for k, v in values.items()}, step)
 
 
-def evaluate_learner(l: Learner, run: RunLog, args: Args, shown: int, step: int, target_dims: list[int]) -> None:
+def evaluate_learner(learner: Learner, run: RunLog, args: Args, shown: int, step: int, target_dims: list[int]) -> None:
     """The evaluation of one learner (10 episodes of its deterministic policy), into its eval file and scalars."""
     try:
-        result = evaluate(l.agent, l.eval_env, args.eval_episodes, args.save_eval_trajectories,
-                          run.video_path(shown, l.files) if args.capture_video else None)
+        result = evaluate(
+            learner.agent,
+            learner.eval_env,
+            args.eval_episodes,
+            args.save_eval_trajectories,
+            run.video_path(shown, learner.files) if args.capture_video else None,
+        )
     except FloatingPointError as error:
         raise FloatingPointError(f"{error} at env step {step}") from None
-    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{l.files}")
-    l.loop.last_eval = float(np.mean(result.returns))
-    l.scalars(run, {"charts/eval_return": l.loop.last_eval}, shown)
+    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
+    learner.loop.last_eval = float(np.mean(result.returns))
+    learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
     if result.success_rate is not None:
-        l.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
+        learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
     if args.save_eval_trajectories:
-        run.save_trajectory(shown, result.trajectory, target_dims, l.files)
+        run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
 
 
 def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list[int]]:
@@ -1001,7 +1128,7 @@ def train(args: Args) -> str:
     """Alg. 2 (SPP-SAC, or SAC with --vanilla), one loop over the run's learners."""
     torch.set_num_threads(args.torch_threads)
     learners, target_dims = make_learners(args, torch.device(args.device))
-    first, collectors = learners[0], [l for l in learners if l.env is not None]
+    first, collectors = learners[0], [learner for learner in learners if learner.env is not None]
     obs_dim, action_dim = first.env.observation_space.shape[0], first.env.action_space.shape[0]
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     checkpoints = Checkpoints(run.dir)
@@ -1023,12 +1150,13 @@ def train(args: Args) -> str:
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     finished, step = False, first.loop.step
     try:
-        run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{l.files}" for l in learners))
+        run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{learner.files}" for learner in learners))
         if not args.quiet:
             from tqdm import tqdm
 
-            progress = tqdm(total=offset + args.total_timesteps, initial=step, unit="step", dynamic_ncols=True,
-                            file=sys.stderr)
+            progress = tqdm(
+                total=offset + args.total_timesteps, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr
+            )
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
@@ -1043,94 +1171,116 @@ def train(args: Args) -> str:
                     c.loop.episode_return += reward
                     c.loop.episode_length += 1
                     if ended[c.name]:
-                        c.scalars(run, {"charts/episodic_return": c.loop.episode_return,
-                                        "charts/episodic_length": c.loop.episode_length}, shown)
+                        c.scalars(
+                            run,
+                            {
+                                "charts/episodic_return": c.loop.episode_return,
+                                "charts/episodic_length": c.loop.episode_length,
+                            },
+                            shown,
+                        )
                         c.loop.episode_return, c.loop.episode_length = 0.0, 0
                         # the authors' loop decides at each episode start whether to collect it (a stop buffer
                         # that holds --buffer-size transitions ends collecting)
                         c.loop.collecting = args.buffer_mode == "fifo" or c.buffer.added < args.buffer_size
 
-            for l in learners:
-                if step == args.random_samples and not l.agent.vanilla:
+            for learner in learners:
+                if step == args.random_samples and not learner.agent.vanilla:
                     # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
-                    cm_loss = pretrain_cm(l.agent, l.buffer, args)
-                    update_normalizer(l.agent, l.buffer)
-                    l.loop.normalized_at = l.buffer.added
-                    l.scalars(run, {"losses/cm_loss": cm_loss.item()}, shown)
+                    cm_loss = pretrain_cm(learner.agent, learner.buffer, args)
+                    update_normalizer(learner.agent, learner.buffer)
+                    learner.loop.normalized_at = learner.buffer.added
+                    learner.scalars(run, {"losses/cm_loss": cm_loss.item()}, shown)
             # Alg. 2, second loop: "repeat ... until convergence" (the authors' vanilla runs update during their
             # random phase too)
-            for l in learners:
-                if not (step > args.random_samples or (episodes and l.agent.vanilla)):
+            for learner in learners:
+                if not (step > args.random_samples or (episodes and learner.agent.vanilla)):
                     continue
-                cm_due = not l.agent.vanilla and frame % args.cm_update_every == 0
-                if cm_due and (l.loop.epochs > 0 or not episodes):  # the authors' CM waits for the first epoch's end
-                    l.scalars(run, {"losses/cm_loss": train_cm(l.agent, l.buffer, args).item()}, shown)
-                if frame % args.update_every == 0 and l.buffer.size > args.batch_size:
-                    stats = update_block(l.agent, l.buffer, args)
-                    stats = dict(zip(stats, torch.stack(list(stats.values())).tolist()))  # one host sync per block
+                cm_due = not learner.agent.vanilla and frame % args.cm_update_every == 0
+                if cm_due and (
+                    learner.loop.epochs > 0 or not episodes
+                ):  # the authors' CM waits for the first epoch's end
+                    learner.scalars(
+                        run, {"losses/cm_loss": train_cm(learner.agent, learner.buffer, args).item()}, shown
+                    )
+                if frame % args.update_every == 0 and learner.buffer.size > args.batch_size:
+                    stats = update_block(learner.agent, learner.buffer, args)
+                    stats = to_floats(stats)
                     if not all(np.isfinite(v) for v in stats.values()):
-                        raise FloatingPointError(f"non-finite loss{' of ' + l.name if l.files else ''} at env "
-                                                 f"step {step}: {stats}")
-                    if l.agent.vanilla:
+                        of = f" of {learner.name}" if learner.files else ""
+                        raise FloatingPointError(f"non-finite loss{of} at env step {step}: {stats}")
+                    if learner.agent.vanilla:
                         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
                     stats["charts/SPS"] = step / (time.time() - run.start)
-                    l.scalars(run, stats, shown)
+                    learner.scalars(run, stats, shown)
             loop = first.loop  # the schedule: the first learner's epochs (--shadow runs the paper's steps only)
             if episodes:
                 loop.epoch_frames += frame > 0
-                epoch_end = frame > 0 and loop.epoch_frames >= args.normalize_every and (
-                    ended[first.name] or not loop.collecting)
-                evaluating = epoch_end and (loop.epochs % (args.eval_every // args.normalize_every) == 0
-                                            or frame >= args.total_timesteps)
+                epoch_end = (
+                    frame > 0
+                    and loop.epoch_frames >= args.normalize_every
+                    and (ended[first.name] or not loop.collecting)
+                )
+                evaluating = epoch_end and (
+                    loop.epochs % (args.eval_every // args.normalize_every) == 0 or frame >= args.total_timesteps
+                )
                 if epoch_end:
                     loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
                     finished = frame >= args.total_timesteps
             else:
                 epoch_end = frame > 0 and frame % args.normalize_every == 0
-                evaluating = step >= args.random_samples and (frame % args.eval_every == 0 and (frame > 0 or not offset)
-                                                              or frame == args.total_timesteps)
+                evaluating = step >= args.random_samples and (
+                    frame % args.eval_every == 0 and (frame > 0 or not offset) or frame == args.total_timesteps
+                )
                 finished = frame == args.total_timesteps
-            for l in learners:
-                due = epoch_end and step > args.random_samples and not l.agent.vanilla
-                if due and l.buffer.added != l.loop.normalized_at:
+            for learner in learners:
+                due = epoch_end and step > args.random_samples and not learner.agent.vanilla
+                if due and learner.buffer.added != learner.loop.normalized_at:
                     # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                    update_normalizer(l.agent, l.buffer)
-                    l.loop.normalized_at = l.buffer.added
-            for l in learners if evaluating else []:
-                evaluate_learner(l, run, args, shown, step, target_dims)
+                    update_normalizer(learner.agent, learner.buffer)
+                    learner.loop.normalized_at = learner.buffer.added
+            for learner in learners if evaluating else []:
+                evaluate_learner(learner, run, args, shown, step, target_dims)
             if progress is not None and (step % args.update_every == 0 or finished):
                 progress.update(step - progress.n)
-                progress.set_postfix(SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}",
-                                     refresh=False)
-            for l in learners:
-                l.loop.step = step
+                progress.set_postfix(
+                    SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False
+                )
+            for learner in learners:
+                learner.loop.step = step
             if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
                 save_checkpoint(checkpoints, learners, run)
         if finished:
-            for l in learners:
-                run.save_model(l.agent.state_dict(), f"model{l.files}.pt")
+            for learner in learners:
+                run.save_model(learner.agent.state_dict(), f"model{learner.files}.pt")
             save_checkpoint(checkpoints, learners, run, finished=True)
     except FloatingPointError as error:
         stopped = (f"{error}; stopped", 1)
     except KeyboardInterrupt:
         stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
     except OSError as error:  # a full or read-only disk: what was written before stays
-        stopped = (f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
-                   f"step {checkpoints.step}", 1)
+        stopped = (
+            f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
+            f"step {checkpoints.step}",
+            1,
+        )
     finally:
         stop.restore()
         if progress is not None:
             progress.close()
-        for l in learners:
-            l.eval_env.close()
-            if l.env is not None:
-                l.env.close()
+        for learner in learners:
+            learner.eval_env.close()
+            if learner.env is not None:
+                learner.env.close()
         run.close()
     if stopped:
         fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
     if stop.signal is not None:
-        print(f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
-              f"python {os.path.basename(__file__)} --resume {run.dir}", file=sys.stderr)
+        print(
+            f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
+            f"python {os.path.basename(__file__)} --resume {run.dir}",
+            file=sys.stderr,
+        )
         sys.exit(128 + stop.signal.value)
     return run.dir
 
@@ -1139,7 +1289,7 @@ def train(args: Args) -> str:
 # The harness: what a run does beyond the algorithm. The command line, the envs and the replay of an episode,
 # evaluation and video, the run directory and its logs, checkpoints and exact resume, signals. This block is the
 # same in spp_ddpg.py, spp_td3.py and spp_sac.py but for the agent's class name and the algorithm's name and
-# number (test_harness_sync.py holds them to it): a change here is made in all three.
+# number (tests/test_harness_sync.py holds them to it): a change here is made in all three.
 # =============================================================================================================
 
 
@@ -1150,10 +1300,8 @@ def fail(message: str, code: int = 2) -> NoReturn:
     sys.exit(code)
 
 
-
 # Flags a resumed run may change: none of them alters what the run computes.
 RESUME_MAY_CHANGE = {"resume", "run_dir", "overwrite", "quiet"}
-
 
 
 def parse_cli(argv: list[str], default: Optional[Args] = None) -> Args:
@@ -1174,7 +1322,6 @@ def parse_cli(argv: list[str], default: Optional[Args] = None) -> Args:
         fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
 
 
-
 def parse_args(argv: list[str]) -> Args:
     """The command line. With --resume DIR the defaults are DIR's config: a flag left out keeps the run's value,
     and a flag that contradicts it is refused, so a resumed run computes what the uninterrupted one would."""
@@ -1184,13 +1331,14 @@ def parse_args(argv: list[str]) -> Args:
         return resolve_args(parse_cli(argv))
     saved = load_run_args(resume)
     args = resolve_args(parse_cli(argv, default=saved))
-    differing = [f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
-                 for f in dataclasses.fields(Args)
-                 if f.name not in RESUME_MAY_CHANGE and getattr(args, f.name) != getattr(saved, f.name)]
+    differing = [
+        f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
+        for f in dataclasses.fields(Args)
+        if f.name not in RESUME_MAY_CHANGE and getattr(args, f.name) != getattr(saved, f.name)
+    ]
     if differing:
         fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
     return dataclasses.replace(args, resume=resume, run_dir=resume)
-
 
 
 def load_run_args(run_dir: str) -> Args:
@@ -1226,7 +1374,6 @@ def make_env(env_id: str, render_mode: Optional[str] = None) -> gym.Env:
     return env
 
 
-
 class EpisodeRecorder(gym.Wrapper):
     """Records what brings the env back to this point of its episode: its RNG state before the episode's reset
     and the actions taken since. A resumed run replays them, which is exact for any env that is deterministic
@@ -1259,8 +1406,12 @@ class EpisodeRecorder(gym.Wrapper):
         return self.env.step(action)
 
     def state(self) -> dict:
-        return {"reset_seed": self.reset_seed, "reset_rng": self.reset_rng,
-                "actions": self.actions[:self.taken].copy(), "single": self.single[:self.taken].copy()}
+        return {
+            "reset_seed": self.reset_seed,
+            "reset_rng": self.reset_rng,
+            "actions": self.actions[: self.taken].copy(),
+            "single": self.single[: self.taken].copy(),
+        }
 
     def replay(self, state: dict) -> np.ndarray:
         """Reset as the episode began and take its actions again; the observation reached."""
@@ -1270,7 +1421,6 @@ class EpisodeRecorder(gym.Wrapper):
         for action, single in zip(state["actions"], state["single"]):
             obs = self.step(action.astype(np.float32) if single else action)[0]
         return obs
-
 
 
 def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
@@ -1289,9 +1439,9 @@ class Evaluation(NamedTuple):
     trajectory: Optional[dict[str, np.ndarray]]  # every step's s_t, planned z_t, s_{t+1} and episode index
 
 
-
-def evaluate(agent: SPPSAC, env: gym.Env, episodes: int, trajectories: bool = False,
-             video: Optional[str] = None) -> Evaluation:
+def evaluate(
+    agent: SPPSAC, env: gym.Env, episodes: int, trajectories: bool = False, video: Optional[str] = None
+) -> Evaluation:
     """The deterministic actor on its own env, `episodes` times; the first episode filmed to `video` (MP4)."""
     returns, successes, steps = [], [], []
     for episode in range(episodes):
@@ -1317,10 +1467,13 @@ def evaluate(agent: SPPSAC, env: gym.Env, episodes: int, trajectories: bool = Fa
     trajectory = None
     if trajectories:
         episode, obs, planned, next_obs = zip(*steps)
-        trajectory = {"episode": np.array(episode, dtype=np.int64), "obs": np.array(obs, dtype=np.float64),
-                      "targets": np.array(planned, dtype=np.float32), "next_obs": np.array(next_obs, dtype=np.float64)}
+        trajectory = {
+            "episode": np.array(episode, dtype=np.int64),
+            "obs": np.array(obs, dtype=np.float64),
+            "targets": np.array(planned, dtype=np.float32),
+            "next_obs": np.array(next_obs, dtype=np.float64),
+        }
     return Evaluation(returns, float(np.mean(successes)) if successes else None, trajectory)
-
 
 
 def open_video(path: str, env: gym.Env):
@@ -1329,7 +1482,6 @@ def open_video(path: str, env: gym.Env):
 
     os.makedirs(os.path.dirname(path), exist_ok=True)
     return imageio.get_writer(path, fps=env.metadata.get("render_fps", 30), macro_block_size=1)
-
 
 
 def check_rendering(env: gym.Env, env_id: str) -> None:
@@ -1341,8 +1493,10 @@ def check_rendering(env: gym.Env, env_id: str) -> None:
             env.render()
     except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
         first_line = (str(error).splitlines() or [""])[0]
-        fail(f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
-             f"set MUJOCO_GL=egl (or osmesa)")
+        fail(
+            f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
+            f"set MUJOCO_GL=egl (or osmesa)"
+        )
 
 
 # ----------------------------------------------------------------------------- run directory and logs
@@ -1350,13 +1504,26 @@ def versions() -> dict:
     import mujoco
 
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
-                                capture_output=True, text=True, timeout=5).stdout.strip() or None
+        commit = (
+            subprocess.run(
+                ["git", "rev-parse", "HEAD"],
+                cwd=os.path.dirname(os.path.abspath(__file__)),
+                capture_output=True,
+                text=True,
+                timeout=5,
+            ).stdout.strip()
+            or None
+        )
     except (OSError, subprocess.SubprocessError):
         commit = None
-    return {"python": platform.python_version(), "torch": torch.__version__, "gymnasium": gym.__version__,
-            "mujoco": mujoco.__version__, "numpy": np.__version__, "git_commit": commit}
-
+    return {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "gymnasium": gym.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "git_commit": commit,
+    }
 
 
 class RunLog:
@@ -1367,7 +1534,15 @@ class RunLog:
     """
 
     EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
-    RUN_FILES = ["config.json", "eval*.csv", "model*.pt", "checkpoint", "trajectories", "videos", "events.out.tfevents.*"]
+    RUN_FILES = [
+        "config.json",
+        "eval*.csv",
+        "model*.pt",
+        "checkpoint",
+        "trajectories",
+        "videos",
+        "events.out.tfevents.*",
+    ]
 
     def __init__(self, args: Args, extra: dict):
         env_name = args.env.replace("/", "_").replace(":", "_")
@@ -1389,9 +1564,13 @@ class RunLog:
         here = glob.escape(self.dir)
         earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
         if earlier and not args.overwrite:
-            names = dict.fromkeys("events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier)
-            fail(f"run directory {self.dir} already holds a run ({', '.join(names)}); "
-                 f"continue it with --resume {self.dir} or replace it with --overwrite")
+            names = dict.fromkeys(
+                "events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier
+            )
+            fail(
+                f"run directory {self.dir} already holds a run ({', '.join(names)}); "
+                f"continue it with --resume {self.dir} or replace it with --overwrite"
+            )
         try:
             for path in earlier:
                 shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
@@ -1426,12 +1605,14 @@ class RunLog:
             self.writer.add_scalar(name, value, step)
 
     def eval_row(self, step: int, returns: list[float], success_rate: Optional[float], name: str = "eval") -> None:
-        self.eval_csvs[name].writerow([step, float(np.mean(returns)), float(np.std(returns)),
-                                       "" if success_rate is None else success_rate])
+        self.eval_csvs[name].writerow(
+            [step, float(np.mean(returns)), float(np.std(returns)), "" if success_rate is None else success_rate]
+        )
         self.eval_files[name].flush()
 
-    def save_trajectory(self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int],
-                        files: str = "") -> None:
+    def save_trajectory(
+        self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int], files: str = ""
+    ) -> None:
         os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
         path = os.path.join(self.dir, "trajectories", f"step_{step:09d}{files}.npz")
         write_atomically(path, lambda f: np.savez(f, target_dims=np.array(target_dims, dtype=np.int64), **trajectory))
@@ -1451,7 +1632,6 @@ class RunLog:
         self.lock.release()
 
 
-
 class DirLock:
     """An flock on the run directory itself, held for the run's lifetime: a second process on the same directory
     (a resume while the run goes on, two launches by hand) refuses in one line before it reads or writes anything
@@ -1464,10 +1644,13 @@ class DirLock:
         except BlockingIOError:
             os.close(fd)
             holder = lock_holder(path)
-            fail(f"run directory {path} is in use by another run ({f'pid {holder}' if holder else 'it holds the lock'}); "
-                 f"wait for it to end, or stop it (SIGTERM: it checkpoints and exits)", code=1)
+            fail(
+                f"run directory {path} is in use by another run "
+                f"({f'pid {holder}' if holder else 'it holds the lock'}); "
+                f"wait for it to end, or stop it (SIGTERM: it checkpoints and exits)",
+                code=1,
+            )
         self.release = weakref.finalize(self, os.close, fd)  # also when a run ends by an exception
-
 
 
 def lock_holder(path: str) -> Optional[int]:
@@ -1484,12 +1667,10 @@ def lock_holder(path: str) -> Optional[int]:
     return None
 
 
-
 def csv_text(rows: list[list]) -> str:
     text = io.StringIO()
     csv.writer(text).writerows(rows)
     return text.getvalue()
-
 
 
 def write_atomically(path: str, write) -> None:
@@ -1509,10 +1690,8 @@ def write_atomically(path: str, write) -> None:
 CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 4}
 
 
-
 class BadCheckpoint(ValueError):
     """A checkpoint that is not what this script writes, with the first entry that differs."""
-
 
 
 def to_plain(value):
@@ -1527,7 +1706,6 @@ def to_plain(value):
     return value
 
 
-
 def from_plain(value):
     if isinstance(value, dict):
         if value.keys() == {"numpy"} and isinstance(value["numpy"], torch.Tensor):
@@ -1536,7 +1714,6 @@ def from_plain(value):
     if isinstance(value, (list, tuple)):
         return type(value)(from_plain(item) for item in value)
     return value
-
 
 
 def check_like(value, like, where: str, any_rows: bool = False) -> None:
@@ -1551,7 +1728,9 @@ def check_like(value, like, where: str, any_rows: bool = False) -> None:
             raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a dict")
         if like and value.keys() != like.keys():
             odd = sorted(map(str, like.keys() - value.keys())) or sorted(map(str, value.keys() - like.keys()))
-            raise BadCheckpoint(f"{where} {'lacks' if like.keys() - value.keys() else 'has an unknown'} entry {odd[0]!r}")
+            raise BadCheckpoint(
+                f"{where} {'lacks' if like.keys() - value.keys() else 'has an unknown'} entry {odd[0]!r}"
+            )
         for key in like:
             check_like(value[key], like[key], f"{where}.{key}", any_rows)
     elif isinstance(like, (torch.Tensor, np.ndarray)):
@@ -1575,7 +1754,6 @@ def check_like(value, like, where: str, any_rows: bool = False) -> None:
         raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
 
 
-
 def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> None:
     """An optimiser's saved moments must have their parameters' shapes and dtypes: torch would cast or fail later."""
     params = [p for group in optimizer.param_groups for p in group["params"]]
@@ -1584,9 +1762,14 @@ def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> 
             raise BadCheckpoint(f"{where}.state has an entry {index!r} for no parameter")
         for key, moment in moments.items():
             p = params[index]
-            if not isinstance(moment, torch.Tensor) or moment.ndim and (moment.shape != p.shape or moment.dtype != p.dtype):
-                raise BadCheckpoint(f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}")
-
+            if (
+                not isinstance(moment, torch.Tensor)
+                or moment.ndim
+                and (moment.shape != p.shape or moment.dtype != p.dtype)
+            ):
+                raise BadCheckpoint(
+                    f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}"
+                )
 
 
 class Checkpoints:
@@ -1640,36 +1823,63 @@ class Checkpoints:
             plain = torch.load(self.state_path, map_location="cpu", weights_only=True)
         except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
             if isinstance(error, pickle.UnpicklingError) and zipfile.is_zipfile(self.state_path):  # torch.save's
-                fail(f"checkpoint {self.state_path} holds objects beyond tensors and plain values (a checkpoint of "
-                     f"an older version of this script, or not one it wrote); nothing in it was run. Start the run "
-                     f"again with --overwrite", code=1)
-            fail(f"checkpoint {self.state_path} is unreadable ({type(error).__name__}: {first_line(error)}); start "
-                 f"the run again with --overwrite", code=1)
+                fail(
+                    f"checkpoint {self.state_path} holds objects beyond tensors and plain values (a checkpoint of "
+                    f"an older version of this script, or not one it wrote); nothing in it was run. Start the run "
+                    f"again with --overwrite",
+                    code=1,
+                )
+            fail(
+                f"checkpoint {self.state_path} is unreadable ({type(error).__name__}: {first_line(error)}); start "
+                f"the run again with --overwrite",
+                code=1,
+            )
         rows_like = {name: buffer.rows_since(buffer.added) for name, buffer in buffers.items()}
         with self.refusing():
             written = plain.get("format") if isinstance(plain, dict) else None
             if written != CHECKPOINT_FORMAT:
-                raise BadCheckpoint(f"its format is {written!r}, not {CHECKPOINT_FORMAT!r}: another script's "
-                                    f"checkpoint, or another version's")
-            template = {"format": CHECKPOINT_FORMAT, **(like or {}),
-                        "buffers": {name: buffer.counters() for name, buffer in buffers.items()},
-                        "chunks": {name: [] for name in buffers}}
+                raise BadCheckpoint(
+                    f"its format is {written!r}, not {CHECKPOINT_FORMAT!r}: another script's "
+                    f"checkpoint, or another version's"
+                )
+            template = {
+                "format": CHECKPOINT_FORMAT,
+                **(like or {}),
+                "buffers": {name: buffer.counters() for name, buffer in buffers.items()},
+                "chunks": {name: [] for name in buffers},
+            }
             if like is None:  # a reader of some of the buffers (analysis/): their entries alone
-                only = lambda part: {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
-                plain = {"format": written, "buffers": only(plain.get("buffers")), "chunks": only(plain.get("chunks")),
-                         "step": plain.get("step")}
+
+                def only(part):
+                    return {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
+
+                plain = {
+                    "format": written,
+                    "buffers": only(plain.get("buffers")),
+                    "chunks": only(plain.get("chunks")),
+                    "step": plain.get("step"),
+                }
                 template["step"] = 0
             check_like(plain, to_plain(template), "state")
             state = from_plain(plain)
             for name, buffer in buffers.items():
                 counters = state["buffers"][name]
-                if not (0 <= counters["ptr"] < buffer.slots and 0 <= counters["size"] <= min(buffer.slots, counters["added"])
-                        and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])):
-                    raise BadCheckpoint(f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}")
+                if not (
+                    0 <= counters["ptr"] < buffer.slots
+                    and 0 <= counters["size"] <= min(buffer.slots, counters["added"])
+                    and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])
+                ):
+                    raise BadCheckpoint(
+                        f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}"
+                    )
                 buffer.load_counters(counters)
                 for entry in state["chunks"][name]:
-                    if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
-                            and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])):
+                    if not (
+                        isinstance(entry, tuple)
+                        and len(entry) == 2
+                        and isinstance(entry[0], str)
+                        and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])
+                    ):
                         raise BadCheckpoint(f"state.chunks.{name} names {entry!r}, not a chunk file of its own")
                     with np.load(os.path.join(self.chunk_dir, entry[0]), allow_pickle=False) as chunk:
                         rows = dict(chunk)
@@ -1686,23 +1896,27 @@ class Checkpoints:
         try:
             yield
         except Exception as error:
-            fail(f"checkpoint {self.state_path} is not one this version of {os.path.basename(__file__)} resumes "
-                 f"({type(error).__name__}: {first_line(error)}); start the run again with --overwrite", code=1)
-
+            fail(
+                f"checkpoint {self.state_path} is not one this version of {os.path.basename(__file__)} resumes "
+                f"({type(error).__name__}: {first_line(error)}); start the run again with --overwrite",
+                code=1,
+            )
 
 
 def first_line(error: BaseException) -> str:
     return (str(error).splitlines() or [""])[0]
 
 
-
 def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
     """Every random stream the run draws from; a training env's own comes back with its episode's replay."""
-    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
-            "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
-            "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs]}
-
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
+        "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
+        "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs],
+    }
 
 
 def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) -> None:
@@ -1715,7 +1929,6 @@ def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) 
         env.action_space.np_random.bit_generator.state = state
     for env, state in zip(eval_envs, states["eval_envs"], strict=True):
         env.unwrapped.np_random.bit_generator.state = state
-
 
 
 def agent_state(agent) -> dict:
@@ -1753,17 +1966,29 @@ def load_agent_state(agent, state: dict) -> None:
 
 def buffers_of(learners: list) -> dict:
     """The replay buffers a checkpoint saves, by name: "replay" for a run's one, else each collector's name."""
-    collectors = [l for l in learners if l.env is not None]
-    return {("replay" if len(collectors) == 1 else l.name): l.buffer for l in collectors}
+    collectors = [learner for learner in learners if learner.env is not None]
+    return {("replay" if len(collectors) == 1 else learner.name): learner.buffer for learner in collectors}
 
 
 def checkpoint_state(learners: list, elapsed: float, finished: bool = False) -> dict:
     """What a checkpoint holds besides the buffers; at a resume, what the loaded one is checked against."""
-    collectors = [l for l in learners if l.env is not None]
-    saved = {l.name: {"agent": agent_state(l.agent), "loop": dataclasses.asdict(l.loop), "obs": l.obs,
-                      "episode": l.env.state() if l.env is not None else None} for l in learners}
-    return {"step": learners[0].loop.step, "finished": finished, "elapsed": elapsed, "learners": saved,
-            "rng": rng_states([l.env for l in collectors], [l.eval_env for l in learners])}
+    collectors = [learner for learner in learners if learner.env is not None]
+    saved = {
+        learner.name: {
+            "agent": agent_state(learner.agent),
+            "loop": dataclasses.asdict(learner.loop),
+            "obs": learner.obs,
+            "episode": learner.env.state() if learner.env is not None else None,
+        }
+        for learner in learners
+    }
+    return {
+        "step": learners[0].loop.step,
+        "finished": finished,
+        "elapsed": elapsed,
+        "learners": saved,
+        "rng": rng_states([learner.env for learner in collectors], [learner.eval_env for learner in learners]),
+    }
 
 
 def save_checkpoint(checkpoints: Checkpoints, learners: list, run: RunLog, finished: bool = False) -> None:
@@ -1779,11 +2004,14 @@ def restore(state: dict, learners: list, env_id: str) -> None:
         if learner.env is not None:
             learner.obs = learner.env.replay(saved["episode"])
             if not np.array_equal(learner.obs, saved["obs"]):
-                fail(f"replaying the episode's {len(saved['episode']['actions'])} actions did not bring {env_id} "
-                     f"back to its checkpointed state: the env is not deterministic given its seed and actions, so "
-                     f"it cannot resume exactly", code=1)
-    collectors = [l for l in learners if l.env is not None]
-    set_rng_states(state["rng"], [l.env for l in collectors], [l.eval_env for l in learners])
+                fail(
+                    f"replaying the episode's {len(saved['episode']['actions'])} actions did not bring {env_id} "
+                    f"back to its checkpointed state: the env is not deterministic given its seed and actions, so "
+                    f"it cannot resume exactly",
+                    code=1,
+                )
+    collectors = [learner for learner in learners if learner.env is not None]
+    set_rng_states(state["rng"], [learner.env for learner in collectors], [learner.eval_env for learner in learners])
 
 
 # ----------------------------------------------------------------------------- signals
@@ -1828,4 +2056,3 @@ if __name__ == "__main__":
     run_dir = train(args)
     if not args.quiet:
         print(f"run written to {run_dir}")
-

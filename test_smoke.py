@@ -16,14 +16,33 @@ import spp_td3
 
 SCRIPTS = {"spp_td3.py": spp_td3, "spp_ddpg.py": spp_ddpg, "spp_sac.py": spp_sac}
 HERE = os.path.dirname(os.path.abspath(__file__))
-TINY = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2",
-        "--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100",
-        "--cm-update-batches", "5", "--quiet"]
+TINY = [
+    "--total-timesteps",
+    "600",
+    "--random-samples",
+    "200",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--cm-batch-size",
+    "32",
+    "--gradient-steps",
+    "10",
+    "--cm-update-every",
+    "100",
+    "--cm-update-batches",
+    "5",
+    "--quiet",
+]
 
 
 def run_script(script, *flags, cwd=HERE):
-    return subprocess.run([sys.executable, os.path.join(HERE, script), *flags], cwd=cwd, capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, os.path.join(HERE, script), *flags], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
 
 
 def read_eval(run_dir):
@@ -44,7 +63,9 @@ def scalar_tags(run_dir):
 def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, mode):
     spp = SCRIPTS[script]
     run_dir = tmp_path / "run"
-    flags = ["--env", "InvertedPendulum-v5", "--run-dir", str(run_dir), *TINY] + (["--vanilla"] if mode == "vanilla" else [])
+    flags = ["--env", "InvertedPendulum-v5", "--run-dir", str(run_dir), *TINY] + (
+        ["--vanilla"] if mode == "vanilla" else []
+    )
     result = run_script(script, *flags)
     assert result.returncode == 0, result.stderr
 
@@ -83,7 +104,10 @@ def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, m
     if mode == "spp":
         cm = spp.ControlModel(4, 4, env.action_space.low, env.action_space.high)
         cm.load_state_dict(model["cm"])
-        assert torch.isfinite(model["normalizer"]["lo"]).all() and (model["normalizer"]["hi"] >= model["normalizer"]["lo"]).all()
+        assert (
+            torch.isfinite(model["normalizer"]["lo"]).all()
+            and (model["normalizer"]["hi"] >= model["normalizer"]["lo"]).all()
+        )
         assert torch.isfinite(model["lambda_param"])
         u = actor(torch.zeros(1, 4))
         u = u[0] if isinstance(u, tuple) else u  # SAC's actor also gives log pi
@@ -114,7 +138,10 @@ def test_another_seed_gives_other_numbers(tmp_path, script):
     evals = []
     for seed in ["1", "2"]:
         d = tmp_path / seed
-        assert run_script(script, "--env", "InvertedPendulum-v5", "--seed", seed, "--run-dir", str(d), *TINY).returncode == 0
+        assert (
+            run_script(script, "--env", "InvertedPendulum-v5", "--seed", seed, "--run-dir", str(d), *TINY).returncode
+            == 0
+        )
         evals.append(torch.load(d / "model.pt", weights_only=True)["actor"]["net.0.weight"])
     assert not torch.equal(*evals)
 
@@ -161,9 +188,28 @@ def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, script, flags, mes
 
 @pytest.mark.parametrize("script", list(SCRIPTS))
 def test_non_finite_observations_from_a_wrapped_env_are_one_line_in_a_real_process(tmp_path, script):
-    result = run_script(script, "--env", "conftest:ToyPointNaN-v0", "--total-timesteps", "1000", "--random-samples",
-                        "100", "--eval-every", "100", "--eval-episodes", "1", "--batch-size", "32", "--cm-batch-size",
-                        "32", "--gradient-steps", "5", "--run-dir", str(tmp_path / "run"), "--quiet")
+    result = run_script(
+        script,
+        "--env",
+        "conftest:ToyPointNaN-v0",
+        "--total-timesteps",
+        "1000",
+        "--random-samples",
+        "100",
+        "--eval-every",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--batch-size",
+        "32",
+        "--cm-batch-size",
+        "32",
+        "--gradient-steps",
+        "5",
+        "--run-dir",
+        str(tmp_path / "run"),
+        "--quiet",
+    )
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode == 1 and len(lines) == 1 and "Traceback" not in result.stderr
     assert lines[0].startswith("error: non-finite observation or reward from the env at env step 300")
@@ -187,9 +233,20 @@ def test_an_occupied_run_directory_is_never_overwritten(tmp_path, script):
 @pytest.mark.parametrize("script", list(SCRIPTS))
 def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data(tmp_path, capsys, script):
     spp = SCRIPTS[script]
-    args = spp.resolve_args(spp.Args(env="ToyPointNaN-v0", total_timesteps=1000, random_samples=100, eval_every=100,
-                                     eval_episodes=1, batch_size=32, cm_batch_size=32, gradient_steps=5,
-                                     run_dir=str(tmp_path / "run"), quiet=True))
+    args = spp.resolve_args(
+        spp.Args(
+            env="ToyPointNaN-v0",
+            total_timesteps=1000,
+            random_samples=100,
+            eval_every=100,
+            eval_episodes=1,
+            batch_size=32,
+            cm_batch_size=32,
+            gradient_steps=5,
+            run_dir=str(tmp_path / "run"),
+            quiet=True,
+        )
+    )
     with pytest.raises(SystemExit) as exit_info:
         spp.train(args)
     assert exit_info.value.code == 1
@@ -203,9 +260,20 @@ def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data
 @pytest.mark.parametrize("script", list(SCRIPTS))
 def test_declared_target_dims_reach_the_run_config(tmp_path, script):
     spp = SCRIPTS[script]
-    args = spp.resolve_args(spp.Args(env="ToyPoint-v0", total_timesteps=400, random_samples=100, eval_every=200,
-                                     eval_episodes=1, batch_size=32, cm_batch_size=32, gradient_steps=5,
-                                     run_dir=str(tmp_path / "run"), quiet=True))
+    args = spp.resolve_args(
+        spp.Args(
+            env="ToyPoint-v0",
+            total_timesteps=400,
+            random_samples=100,
+            eval_every=200,
+            eval_episodes=1,
+            batch_size=32,
+            cm_batch_size=32,
+            gradient_steps=5,
+            run_dir=str(tmp_path / "run"),
+            quiet=True,
+        )
+    )
     spp.train(args)
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["target_dims"] == [0, 1] and config["obs_dim"] == 3

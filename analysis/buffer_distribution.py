@@ -60,7 +60,9 @@ class Args:
     random 2D encoder, and the cross-entropy of the two against the amount of experience."""
 
     runs: tyro.conf.Positional[Annotated[tuple[str, ...], tyro.conf.arg(metavar="SPP_RUN VANILLA_RUN | SHADOW_RUN")]]
-    """two run directories of the same env, each with config.json and checkpoint/: the SPP run first, the vanilla run second (the cross-entropy is H(first, second)); or one --shadow run of spp_td3.py, whose SPP-TD3 and TD3 buffers are compared"""
+    """two run directories of the same env, each with config.json and checkpoint/: the SPP run first, the vanilla run
+    second (the cross-entropy is H(first, second)); or one --shadow run of spp_td3.py, whose SPP-TD3 and TD3 buffers are
+    compared"""
     out: Optional[str] = None
     """directory for the PNG, CSV and markdown; default: the directory holding the first run"""
     seed: int = 0
@@ -76,7 +78,8 @@ class Args:
     include_random_phase: bool = False
     """compare every stored transition, the random phase's included (the paper leaves it out)"""
     standardize: bool = False
-    """standardise each state dim by the mean and std of both buffers before encoding (the paper encodes raw states; raw large-valued dims saturate the tanh layers)"""
+    """standardise each state dim by the mean and std of both buffers before encoding (the paper encodes raw states; raw
+    large-valued dims saturate the tanh layers)"""
 
 
 # ----------------------------------------------------------------------------- reading a run's buffer
@@ -112,7 +115,7 @@ def read_config(run_dir: str) -> dict:
         fail(f"{path} is unreadable ({type(error).__name__}: {error})")
     args = config.get("args") if isinstance(config, dict) else None
     if not isinstance(args, dict):
-        fail(f"{path} has no \"args\" (not a config.json of spp_*.py)")
+        fail(f'{path} has no "args" (not a config.json of spp_*.py)')
     missing = [k for k in ("obs_dim", "action_dim") if k not in config]
     missing += [f"args.{k}" for k in ("env", "buffer_size", "buffer_mode", "random_samples") if k not in args]
     if missing:
@@ -140,8 +143,9 @@ def script_of(config: dict):
 def load_buffer(run_dir: str, config: dict, name: str):
     """The replay buffer `name` of the run's last checkpoint, on the CPU."""
     script, args = script_of(config), config["args"]
-    buffer = script.ReplayBuffer(args["buffer_size"], config["obs_dim"], config["action_dim"], args["buffer_mode"],
-                                 torch.device("cpu"))
+    buffer = script.ReplayBuffer(
+        args["buffer_size"], config["obs_dim"], config["action_dim"], args["buffer_mode"], torch.device("cpu")
+    )
     captured = io.StringIO()
     try:
         # the script reports a damaged checkpoint with its own `error:` line, which tells a trainer to start over
@@ -151,8 +155,10 @@ def load_buffer(run_dir: str, config: dict, name: str):
         reason = captured.getvalue().strip().removeprefix("error: ").split("; start the run again")[0]
         fail(f"{run_dir}: cannot read its replay buffer: {reason}")
     if state is None:
-        fail(f"{run_dir} has no checkpoint/state.pt: its replay buffer is saved with each checkpoint "
-             f"(--checkpoint-every and at the end of the run)")
+        fail(
+            f"{run_dir} has no checkpoint/state.pt: its replay buffer is saved with each checkpoint "
+            f"(--checkpoint-every and at the end of the run)"
+        )
     return buffer
 
 
@@ -164,8 +170,10 @@ def load_run(run_dir: str, include_random_phase: bool, buffer_name: str = BUFFER
     start = min(random_left, buffer.size)
     run = Run(run_dir, config, buffer_name, buffer, label or label_of(config["args"]), start)
     if run.compared == 0:
-        fail(f"{run_dir}: no stored transitions after the random phase ({buffer.size} stored, random_samples "
-             f"{config['args']['random_samples']}); --include-random-phase compares them all")
+        fail(
+            f"{run_dir}: no stored transitions after the random phase ({buffer.size} stored, random_samples "
+            f"{config['args']['random_samples']}); --include-random-phase compares them all"
+        )
     return run
 
 
@@ -189,8 +197,13 @@ def make_encoder(obs_dim: int, seed: int) -> torch.nn.Sequential:
     untouched. The output layer is linear, as the paper's arrow list reads."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        encoder = torch.nn.Sequential(torch.nn.Linear(obs_dim, 20), torch.nn.Tanh(), torch.nn.Linear(20, 10),
-                                      torch.nn.Tanh(), torch.nn.Linear(10, 2))
+        encoder = torch.nn.Sequential(
+            torch.nn.Linear(obs_dim, 20),
+            torch.nn.Tanh(),
+            torch.nn.Linear(20, 10),
+            torch.nn.Tanh(),
+            torch.nn.Linear(10, 2),
+        )
     return encoder.requires_grad_(False)
 
 
@@ -201,9 +214,9 @@ def standardizer(runs: list[Run]) -> tuple[torch.Tensor, torch.Tensor]:
     for run in runs:
         for chunk in chunks(run):
             chunk = chunk.double()
-            total, squares, count = total + chunk.sum(0), squares + (chunk ** 2).sum(0), count + len(chunk)
+            total, squares, count = total + chunk.sum(0), squares + (chunk**2).sum(0), count + len(chunk)
     mean = total / count
-    std = (squares / count - mean ** 2).clamp(min=0).sqrt()
+    std = (squares / count - mean**2).clamp(min=0).sqrt()
     return mean.float(), torch.where(std > 0, std, torch.ones_like(std)).float()
 
 
@@ -263,8 +276,16 @@ def curve(cells_a: np.ndarray, cells_b: np.ndarray, n_cells: int, ns: list[int],
     for n in ns:
         p = smoothed(np.bincount(cells_a[:n], minlength=n_cells), epsilon)
         q = smoothed(np.bincount(cells_b[:n], minlength=n_cells), epsilon)
-        rows.append({"transitions": n, "fraction": n / ns[-1], "cross_entropy_ab": cross_entropy(p, q),
-                     "cross_entropy_ba": cross_entropy(q, p), "entropy_a": entropy(p), "entropy_b": entropy(q)})
+        rows.append(
+            {
+                "transitions": n,
+                "fraction": n / ns[-1],
+                "cross_entropy_ab": cross_entropy(p, q),
+                "cross_entropy_ba": cross_entropy(q, p),
+                "entropy_a": entropy(p),
+                "entropy_b": entropy(q),
+            }
+        )
     return rows
 
 
@@ -276,8 +297,9 @@ def out_paths(args: Args) -> dict[str, str]:
     return {ext: f"{stem}.{ext}" for ext in ("png", "csv", "md")}
 
 
-def plot(path: str, title: str, runs: list[Run], encodings: list[np.ndarray], edges, rows: list[dict], fractions,
-         common: int) -> None:
+def plot(
+    path: str, title: str, runs: list[Run], encodings: list[np.ndarray], edges, rows: list[dict], fractions, common: int
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -287,8 +309,9 @@ def plot(path: str, title: str, runs: list[Run], encodings: list[np.ndarray], ed
     columns = len(fractions)
     figure = plt.figure(figsize=(3.2 * columns + 4.5, 6.4), layout="constrained")
     panels = figure.add_gridspec(2, columns + 1, width_ratios=[1] * columns + [1.5])
-    counts = [[np.histogram2d(*points[:count_of(f, common)].T, bins=edges)[0] for f in fractions]
-              for points in encodings]
+    counts = [
+        [np.histogram2d(*points[: count_of(f, common)].T, bins=edges)[0] for f in fractions] for points in encodings
+    ]
     cell_area = np.diff(edges[0])[0] * np.diff(edges[1])[0]
     densities = [[c / c.sum() / cell_area for c in run_counts] for run_counts in counts]
     positive = np.concatenate([d[d > 0] for run_d in densities for d in run_d])
@@ -329,20 +352,30 @@ def describe(run: Run) -> str:
     b, args = run.buffer, run.config["args"]
     lost = f", {run.overwritten} older ones overwritten" if run.overwritten else ""
     where = run.dir if run.buffer_name == BUFFER else f"{run.dir}, buffer {run.buffer_name}"
-    return (f"{run.label} ({where}, seed {args.get('seed')}): {b.size} transitions stored ({args['buffer_mode']} "
-            f"buffer of {args['buffer_size']}{lost}), {run.compared} compared from stored transition {run.start}")
+    return (
+        f"{run.label} ({where}, seed {args.get('seed')}): {b.size} transitions stored ({args['buffer_mode']} "
+        f"buffer of {args['buffer_size']}{lost}), {run.compared} compared from stored transition {run.start}"
+    )
 
 
 def markdown(args: Args, runs: list[Run], rows: list[dict]) -> str:
     a, b = runs[0].label, runs[1].label
-    lines = [f"# Replay-buffer states, {runs[0].config['args']['env']}: {a} vs {b}", "",
-             *(f"- {describe(run)}" for run in runs),
-             f"- encoder {runs[0].config['obs_dim']} -> 20 tanh -> 10 tanh -> 2, seed {args.seed}"
-             f"{', states standardised' if args.standardize else ''}; grid {args.bins} x {args.bins}; "
-             f"epsilon {args.epsilon:g}; nats", "",
-             f"| transitions | fraction | H({a}, {b}) | H({b}, {a}) | H({a}) | H({b}) |", "|---|---|---|---|---|---|"]
-    lines += [f"| {r['transitions']} | {r['fraction']:.2f} | {r['cross_entropy_ab']:.3f} | {r['cross_entropy_ba']:.3f} "
-              f"| {r['entropy_a']:.3f} | {r['entropy_b']:.3f} |" for r in rows]
+    lines = [
+        f"# Replay-buffer states, {runs[0].config['args']['env']}: {a} vs {b}",
+        "",
+        *(f"- {describe(run)}" for run in runs),
+        f"- encoder {runs[0].config['obs_dim']} -> 20 tanh -> 10 tanh -> 2, seed {args.seed}"
+        f"{', states standardised' if args.standardize else ''}; grid {args.bins} x {args.bins}; "
+        f"epsilon {args.epsilon:g}; nats",
+        "",
+        f"| transitions | fraction | H({a}, {b}) | H({b}, {a}) | H({a}) | H({b}) |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['transitions']} | {r['fraction']:.2f} | {r['cross_entropy_ab']:.3f} | {r['cross_entropy_ba']:.3f} "
+        f"| {r['entropy_a']:.3f} | {r['entropy_b']:.3f} |"
+        for r in rows
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -365,14 +398,17 @@ def sources(runs: tuple[str, ...], configs: list[dict]) -> list[tuple[str, str, 
     shadow = [run for run, config in zip(runs, configs) if config["args"].get("shadow")]
     if len(runs) == 1:
         if not shadow:
-            fail(f"one run given ({runs[0]}), not a --shadow run: give an SPP run and a vanilla run, or one --shadow "
-                 f"run")
+            fail(
+                f"one run given ({runs[0]}), not a --shadow run: give an SPP run and a vanilla run, or one --shadow run"
+            )
         return [(runs[0], name, label) for name, label in SHADOW_BUFFERS]
     if shadow:
         fail(f"{shadow[0]} is a --shadow run, which holds both buffers: give it alone")
     if configs[0]["args"]["env"] != configs[1]["args"]["env"]:
-        fail(f"the runs are of different envs ({configs[0]['args']['env']} in {runs[0]}, "
-             f"{configs[1]['args']['env']} in {runs[1]})")
+        fail(
+            f"the runs are of different envs ({configs[0]['args']['env']} in {runs[0]}, "
+            f"{configs[1]['args']['env']} in {runs[1]})"
+        )
     return [(run, BUFFER, None) for run in runs]
 
 
@@ -398,9 +434,11 @@ def main(argv: Optional[list[str]] = None) -> dict[str, str]:
     encodings = [encode(run, encoder, shift, scale)[:common] for run in runs]
     edges = grid(encodings, args.bins)
     cell_a, cell_b = (cells(points, edges) for points in encodings)
-    rows = curve(cell_a, cell_b, args.bins ** 2, amounts(common, args.curve_points), args.epsilon)
-    title = (f"{runs[0].config['args']['env']}: replay-buffer states s_t after the random phase, random encoder "
-             f"(seed {args.seed}){', standardised' if args.standardize else ''}")
+    rows = curve(cell_a, cell_b, args.bins**2, amounts(common, args.curve_points), args.epsilon)
+    title = (
+        f"{runs[0].config['args']['env']}: replay-buffer states s_t after the random phase, random encoder "
+        f"(seed {args.seed}){', standardised' if args.standardize else ''}"
+    )
     plot(paths["png"], title, runs, encodings, edges, rows, args.fractions, common)
     write_csv(paths["csv"], rows)
     text = markdown(args, runs, rows)

@@ -65,8 +65,11 @@ def trajectory_file(run: str, step: Optional[int]) -> tuple[str, Optional[str]]:
         return run, run_dir if os.path.isfile(os.path.join(run_dir, "config.json")) else None
     if not os.path.isdir(run):
         fail(f"{run}: no such run directory or file")
-    saved = {int(STEP_FILE.search(p).group(1)): p for p in glob.glob(os.path.join(run, "trajectories", "step_*.npz"))
-             if STEP_FILE.search(p)}
+    saved = {
+        int(STEP_FILE.search(p).group(1)): p
+        for p in glob.glob(os.path.join(run, "trajectories", "step_*.npz"))
+        if STEP_FILE.search(p)
+    }
     if not saved:
         fail(f"{run} has no trajectories/step_*.npz (train with --save-eval-trajectories)")
     if step is None:
@@ -88,8 +91,13 @@ def read_trajectory(path: str) -> dict[str, np.ndarray]:
     except (OSError, ValueError, EOFError) as error:
         fail(f"{path} is unreadable ({type(error).__name__}: {error})")
     rows = len(t["obs"])
-    shapes_ok = (t["obs"].ndim == 2 and t["next_obs"].shape == t["obs"].shape and t["episode"].shape == (rows,)
-                 and t["target_dims"].ndim == 1 and t["targets"].shape == (rows, len(t["target_dims"])))
+    shapes_ok = (
+        t["obs"].ndim == 2
+        and t["next_obs"].shape == t["obs"].shape
+        and t["episode"].shape == (rows,)
+        and t["target_dims"].ndim == 1
+        and t["targets"].shape == (rows, len(t["target_dims"]))
+    )
     if not shapes_ok or rows == 0:
         shapes = ", ".join(f"{name} {t[name].shape}" for name in FIELDS)
         fail(f"{path}: arrays do not fit together or are empty ({shapes})")
@@ -142,8 +150,10 @@ def planned_columns(t: dict[str, np.ndarray], dims: tuple[int, int]) -> Optional
     planned = [int(d) for d in t["target_dims"]]
     missing = [d for d in dims if d not in planned]
     if missing:
-        print(f"obs dim {' and '.join(map(str, missing))} not among the planned dims (target_dims {planned}): "
-              f"the planned path cannot be drawn")
+        print(
+            f"obs dim {' and '.join(map(str, missing))} not among the planned dims (target_dims {planned}): "
+            f"the planned path cannot be drawn"
+        )
         return None
     columns = [planned.index(d) for d in dims]
     if np.isnan(t["targets"][:, columns]).all():
@@ -166,8 +176,9 @@ class Episode:
         return float(np.nanmean(np.linalg.norm(self.planned - self.actual[1:], axis=1)))
 
 
-def episodes(t: dict[str, np.ndarray], dims: tuple[int, int], columns: Optional[list[int]],
-             chosen: tuple[int, ...]) -> list[Episode]:
+def episodes(
+    t: dict[str, np.ndarray], dims: tuple[int, int], columns: Optional[list[int]], chosen: tuple[int, ...]
+) -> list[Episode]:
     present = sorted(set(t["episode"].tolist()))
     missing = [e for e in chosen if e not in present]
     if missing:
@@ -191,9 +202,18 @@ def draw_antpush(axis, env) -> None:
         if name.startswith("wall") or name == "block_geom":
             (x, y), (hx, hy) = data.geom_xpos[g][:2], model.geom_size[g][:2]
             block = name == "block_geom"
-            axis.add_patch(Rectangle((x - hx, y - hy), 2 * hx, 2 * hy, facecolor="none" if block else "0.6",
-                                     edgecolor="tab:red" if block else "0.6", linestyle="--" if block else "-",
-                                     label="block at the start" if block else None, zorder=0))
+            axis.add_patch(
+                Rectangle(
+                    (x - hx, y - hy),
+                    2 * hx,
+                    2 * hy,
+                    facecolor="none" if block else "0.6",
+                    edgecolor="tab:red" if block else "0.6",
+                    linestyle="--" if block else "-",
+                    label="block at the start" if block else None,
+                    zorder=0,
+                )
+            )
     goal = model.site("goal")
     axis.add_patch(Circle(goal.pos[:2], goal.size[0], color="tab:green", alpha=0.25, label="goal", zorder=0))
 
@@ -213,8 +233,9 @@ def plot(path: str, title: str, eps: list[Episode], maze, dims: tuple[int, int])
 
     columns = min(len(eps), 5)
     rows = -(-len(eps) // columns)
-    figure, axes = plt.subplots(rows, columns, figsize=(4 * columns, 4 * rows + 0.4), squeeze=False,
-                                layout="constrained")
+    figure, axes = plt.subplots(
+        rows, columns, figsize=(4 * columns, 4 * rows + 0.4), squeeze=False, layout="constrained"
+    )
     for axis, ep in zip(axes.flat, eps):
         if maze is not None:
             draw_antpush(axis, maze)
@@ -230,7 +251,7 @@ def plot(path: str, title: str, eps: list[Episode], maze, dims: tuple[int, int])
         axis.set_ylabel(f"obs[{dims[1]}] (y)")
         axis.set_aspect("equal", adjustable="datalim")
         axis.autoscale_view()
-    for axis in axes.flat[len(eps):]:
+    for axis in axes.flat[len(eps) :]:
         axis.set_axis_off()
     handles, labels = axes.flat[0].get_legend_handles_labels()
     figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
@@ -252,8 +273,12 @@ def main(argv: Optional[list[str]] = None) -> str:
     columns = planned_columns(t, dims)
     eps = episodes(t, dims, columns, args.episodes)
     default_dir = run_dir if run_dir is not None and not os.path.isfile(args.run) else os.path.dirname(path)
-    out = args.out or os.path.join(default_dir, f"paths_step_{step:09d}.png" if step is not None else
-                                   os.path.basename(path).removesuffix(".npz") + "_paths.png")
+    out = args.out or os.path.join(
+        default_dir,
+        f"paths_step_{step:09d}.png"
+        if step is not None
+        else os.path.basename(path).removesuffix(".npz") + "_paths.png",
+    )
     if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
         fail(f"--out {out}: its directory does not exist")
     where = f" at env step {step}" if step is not None else ""
@@ -261,9 +286,11 @@ def main(argv: Optional[list[str]] = None) -> str:
     plot(out, f"{env_id or 'unknown env'}: evaluation{where}, planned vs actual path", eps, maze, dims)
     for ep in eps:
         error = ep.plan_error()
-        print(f"episode {ep.index}: {len(ep.actual) - 1} steps, from ({ep.actual[0][0]:.2f}, {ep.actual[0][1]:.2f}) "
-              f"to ({ep.actual[-1][0]:.2f}, {ep.actual[-1][1]:.2f})"
-              + (f", mean distance of z_t to s_t+1 in the plane {error:.3f}" if error is not None else ""))
+        print(
+            f"episode {ep.index}: {len(ep.actual) - 1} steps, from ({ep.actual[0][0]:.2f}, {ep.actual[0][1]:.2f}) "
+            f"to ({ep.actual[-1][0]:.2f}, {ep.actual[-1][1]:.2f})"
+            + (f", mean distance of z_t to s_t+1 in the plane {error:.3f}" if error is not None else "")
+        )
     print(f"wrote {out}")
     return out
 

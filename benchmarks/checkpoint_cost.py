@@ -61,28 +61,38 @@ def main(args: Args) -> None:
     block_obs = rng.normal(size=(args.every, obs_dim))
     block_actions = rng.uniform(-1, 1, size=(args.every, action_dim)).astype(np.float32)
     report = {args.every, args.capacity // 2, args.capacity}
-    print(f"{args.script}, {args.env} dims ({obs_dim} obs, {action_dim} actions), buffer of {args.capacity} "
-          f"transitions, a checkpoint every {args.every} steps")
+    print(
+        f"{args.script}, {args.env} dims ({obs_dim} obs, {action_dim} actions), buffer of {args.capacity} "
+        f"transitions, a checkpoint every {args.every} steps"
+    )
     print(f"{'stored':>9}  {'checkpoint s':>12}  {'written MB':>10}  {'checkpoint dir MB':>17}")
     while buffer.added < args.capacity:
         for k in range(min(args.every, args.capacity - buffer.added)):
             ended = (buffer.added + 1) % 1000 == 0
             buffer.add(block_obs[k], block_actions[k], 0.0, block_obs[(k + 1) % args.every], ended, False)
         began = time.perf_counter()
-        state = {"step": buffer.added, "agent": spp.agent_state(agent),
-                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}}
+        state = {
+            "step": buffer.added,
+            "agent": spp.agent_state(agent),
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+        }
         checkpoints.save(state, {"replay": buffer})
         seconds = time.perf_counter() - began
         if buffer.added in report:
             chunk = os.path.join(checkpoints.chunk_dir, checkpoints.chunks["replay"][-1][0])
             written = os.path.getsize(checkpoints.state_path) + os.path.getsize(chunk)
-            print(f"{buffer.added:>9}  {seconds:>12.3f}  {written / 1e6:>10.1f}  {du(checkpoints.dir) / 1e6:>17.1f}", flush=True)
+            print(
+                f"{buffer.added:>9}  {seconds:>12.3f}  {written / 1e6:>10.1f}  {du(checkpoints.dir) / 1e6:>17.1f}",
+                flush=True,
+            )
     began = time.perf_counter()
     rebuilt = spp.ReplayBuffer(args.capacity, obs_dim, action_dim, "stop", torch.device("cpu"))
     spp.Checkpoints(out).load({"replay": rebuilt})
-    print(f"loading it all back (a resume, once): {time.perf_counter() - began:.2f} s; "
-          f"buffer rows in memory {buffer.rows.numel() * 4 / 1e6:.0f} MB; rebuilt identical: "
-          f"{torch.equal(rebuilt.rows, buffer.rows)}")
+    print(
+        f"loading it all back (a resume, once): {time.perf_counter() - began:.2f} s; "
+        f"buffer rows in memory {buffer.rows.numel() * 4 / 1e6:.0f} MB; rebuilt identical: "
+        f"{torch.equal(rebuilt.rows, buffer.rows)}"
+    )
     if not args.out:
         shutil.rmtree(out)
 

@@ -40,12 +40,29 @@ def run(job):
     script, vanilla, seed, args, extra = job
     name = f"{os.path.splitext(script)[0]}{'_vanilla' if vanilla else ''}_{seed}"
     run_dir = os.path.join(args.out, name)
-    cmd = [sys.executable, os.path.join(ROOT, script), "--env", args.env, "--total-timesteps", str(args.total_timesteps),
-           "--seed", str(seed), "--run-dir", run_dir, "--quiet", *(["--vanilla"] if vanilla else []), *extra]
+    cmd = [
+        sys.executable,
+        os.path.join(ROOT, script),
+        "--env",
+        args.env,
+        "--total-timesteps",
+        str(args.total_timesteps),
+        "--seed",
+        str(seed),
+        "--run-dir",
+        run_dir,
+        "--quiet",
+        *(["--vanilla"] if vanilla else []),
+        *extra,
+    ]
     start = time.time()
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
-        return job, None, f"failed: {result.stderr.strip().splitlines()[-1] if result.stderr.strip() else result.returncode}"
+        return (
+            job,
+            None,
+            f"failed: {result.stderr.strip().splitlines()[-1] if result.stderr.strip() else result.returncode}",
+        )
     with open(os.path.join(run_dir, "eval.csv")) as f:
         rows = list(csv.DictReader(f))
     returns = [float(r["return_mean"]) for r in rows]
@@ -57,19 +74,25 @@ def main():
     parser.add_argument("--env", default="Ant-v4")
     parser.add_argument("--total-timesteps", type=int, default=30_000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
-    parser.add_argument("--scripts", nargs="+", default=[s for s in ALGORITHMS if os.path.exists(os.path.join(ROOT, s))])
+    parser.add_argument(
+        "--scripts", nargs="+", default=[s for s in ALGORITHMS if os.path.exists(os.path.join(ROOT, s))]
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=os.path.join(ROOT, "runs", f"compare_{int(time.time())}"))
     argv = sys.argv[1:]
-    extra = argv[argv.index("--") + 1:] if "--" in argv else []
+    extra = argv[argv.index("--") + 1 :] if "--" in argv else []
     args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
     jobs = [(s, v, seed, args, extra) for s in args.scripts for v in (False, True) for seed in args.seeds]
     with ThreadPoolExecutor(args.jobs) as pool:
         results = list(pool.map(run, jobs))
-    print(f"env {args.env}, {args.total_timesteps} env steps, seeds {args.seeds}, {args.jobs} runs at a time, "
-          f"extra flags {extra or 'none'}; runs in {args.out}")
-    print(f"{'algorithm':<10} {'final eval return per seed':<28} {'mean':>8} {'std':>7}  {'best eval per seed':<24} "
-          f"{'SPS':>5} {'train SPS':>9} {'wall s':>6}")
+    print(
+        f"env {args.env}, {args.total_timesteps} env steps, seeds {args.seeds}, {args.jobs} runs at a time, "
+        f"extra flags {extra or 'none'}; runs in {args.out}"
+    )
+    print(
+        f"{'algorithm':<10} {'final eval return per seed':<28} {'mean':>8} {'std':>7}  {'best eval per seed':<24} "
+        f"{'SPS':>5} {'train SPS':>9} {'wall s':>6}"
+    )
     for script in args.scripts:
         for vanilla in (False, True):
             rows = [(job, res, err) for job, res, err in results if job[0] == script and job[1] == vanilla]
@@ -80,9 +103,11 @@ def main():
             per_seed = " ".join(f"{r:.1f}" for r in returns)
             best = " ".join(f"{r[1]:.1f}" for r in ok)
             if ok:
-                print(f"{label:<10} {per_seed:<28} {np.mean(returns):>8.1f} {np.std(returns):>7.1f}  {best:<24} "
-                      f"{np.mean([r[2] for r in ok]):>5.0f} {np.mean([r[3] for r in ok]):>9.0f} "
-                      f"{np.mean([r[4] for r in ok]):>6.0f}")
+                print(
+                    f"{label:<10} {per_seed:<28} {np.mean(returns):>8.1f} {np.std(returns):>7.1f}  {best:<24} "
+                    f"{np.mean([r[2] for r in ok]):>5.0f} {np.mean([r[3] for r in ok]):>9.0f} "
+                    f"{np.mean([r[4] for r in ok]):>6.0f}"
+                )
             for err in errors:
                 print(f"{label:<10} {err}")
 

@@ -122,8 +122,10 @@ def main():
             print("  ".join(c.ljust(w) for c, w in zip(row, widths)))
         else:
             print(f"{row[0].ljust(widths[0])}  {row[1]}")
-    print(f"(best of {args.repeats} x {args.steps} random-action steps after {args.warmup} warm-up; "
-          "Ant-v4: RK4, frame_skip set to the env's physics steps)")
+    print(
+        f"(best of {args.repeats} x {args.steps} random-action steps after {args.warmup} warm-up; "
+        "Ant-v4: RK4, frame_skip set to the env's physics steps)"
+    )
 
 
 if __name__ == "__main__":

@@ -49,17 +49,47 @@ class Args:
 
 
 def run_flags(args: Args, mode: str) -> list[str]:
-    return ["--env", args.env, "--total-timesteps", str(args.total_timesteps), "--random-samples", "300",
-            "--eval-every", "250", "--eval-episodes", "2", "--batch-size", "32", "--cm-batch-size", "32",
-            "--gradient-steps", "10", "--cm-update-every", "100", "--cm-update-batches", "5", "--buffer-mode",
-            "fifo", "--buffer-size", "1000", "--checkpoint-every", str(args.checkpoint_every), "--quiet",
-            *(["--vanilla"] if mode == "vanilla" else [])]
+    return [
+        "--env",
+        args.env,
+        "--total-timesteps",
+        str(args.total_timesteps),
+        "--random-samples",
+        "300",
+        "--eval-every",
+        "250",
+        "--eval-episodes",
+        "2",
+        "--batch-size",
+        "32",
+        "--cm-batch-size",
+        "32",
+        "--gradient-steps",
+        "10",
+        "--cm-update-every",
+        "100",
+        "--cm-update-batches",
+        "5",
+        "--buffer-mode",
+        "fifo",
+        "--buffer-size",
+        "1000",
+        "--checkpoint-every",
+        str(args.checkpoint_every),
+        "--quiet",
+        *(["--vanilla"] if mode == "vanilla" else []),
+    ]
 
 
 def launch(script: str, flags: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, os.path.join(HERE, script), *flags], cwd=HERE,
-                            env=dict(os.environ, OMP_NUM_THREADS="1"), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)
+    return subprocess.Popen(
+        [sys.executable, os.path.join(HERE, script), *flags],
+        cwd=HERE,
+        env=dict(os.environ, OMP_NUM_THREADS="1"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def checkpoint_step(run_dir: str) -> int:
@@ -69,9 +99,14 @@ def checkpoint_step(run_dir: str) -> int:
 
 def same_models(a: str, b: str) -> bool:
     ma, mb = (torch.load(os.path.join(d, "model.pt"), weights_only=True) for d in (a, b))
-    flat = lambda m: {(k, n): t for k, v in m.items() for n, t in (v.items() if isinstance(v, dict) else [("", v)])}
+
+    def flat(m):
+        return {(k, n): t for k, v in m.items() for n, t in (v.items() if isinstance(v, dict) else [("", v)])}
+
     fa, fb = flat(ma), flat(mb)
-    return fa.keys() == fb.keys() and all(torch.equal(fa[k], fb[k]) if torch.is_tensor(fa[k]) else fa[k] == fb[k] for k in fa)
+    return fa.keys() == fb.keys() and all(
+        torch.equal(fa[k], fb[k]) if torch.is_tensor(fa[k]) else fa[k] == fb[k] for k in fa
+    )
 
 
 def torment(args: Args, script: str, mode: str, out: str, rng: random.Random) -> dict:
@@ -103,7 +138,9 @@ def torment(args: Args, script: str, mode: str, out: str, rng: random.Random) ->
                 # a kill before the run wrote its config.json leaves nothing to resume: it starts afresh (as
                 # benchmark.py's relaunch would), over whatever it left
                 started = os.path.exists(os.path.join(faulty, "config.json"))
-                flags = ["--resume", faulty] if started else [*run_flags(args, mode), "--run-dir", faulty, "--overwrite"]
+                flags = (
+                    ["--resume", faulty] if started else [*run_flags(args, mode), "--run-dir", faulty, "--overwrite"]
+                )
                 continue
         if process.wait() != 0:
             sys.exit(f"{script} {mode}: a resumed run failed: {process.stderr.read().strip()}")

@@ -30,7 +30,9 @@ def networks(obs_dim: int = 27, action_dim: int = 8) -> list[list[torch.nn.Param
     torch.manual_seed(0)
     actor = spp_td3.Actor(obs_dim, obs_dim)
     critic = spp_td3.TwinQNetwork(obs_dim, action_dim)
-    cm = spp_td3.ControlModel(obs_dim, obs_dim, -torch.ones(action_dim).numpy(), torch.ones(action_dim).numpy(), "paper")
+    cm = spp_td3.ControlModel(
+        obs_dim, obs_dim, -torch.ones(action_dim).numpy(), torch.ones(action_dim).numpy(), "paper"
+    )
     lam = torch.zeros((), requires_grad=True)
     groups = [list(critic.parameters()), [*actor.parameters(), lam], list(cm.parameters())]
     for params in groups:
@@ -75,7 +77,9 @@ def main() -> None:
     base = statistics.median(times[kinds[1]])
     for kind in kinds:
         med = statistics.median(times[kind])
-        print(f"{kind:18s} median {1000 * med:7.2f} ms per block's optimiser steps ({med / base:.2f} of the plain form)")
+        print(
+            f"{kind:18s} median {1000 * med:7.2f} ms per block's optimiser steps ({med / base:.2f} of the plain form)"
+        )
     print(f"parameters bitwise equal after {args.rounds + 1} blocks: {same}")
 
 

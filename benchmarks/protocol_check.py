@@ -95,9 +95,11 @@ def main() -> None:
         tails = np.array([r[-3:].mean() for _, _, r in runs])
         lines.append(f"| {name} | {len(runs)} | " + " | ".join(cells) + f" | {tails.mean():.0f} ± {tails.std():.0f} |")
     with open(os.path.join(args.out, "check.md"), "w") as f:
-        f.write("\n".join(lines) + "\n\nmean ± std over seeds (population std); each evaluation: 10 episodes of the "
-                "deterministic policy. Under the authors' protocol an evaluation sits at the first epoch end at or "
-                "after the frame (episode ends).\n")
+        f.write(
+            "\n".join(lines) + "\n\nmean ± std over seeds (population std); each evaluation: 10 episodes of the "
+            "deterministic policy. Under the authors' protocol an evaluation sits at the first epoch end at or "
+            "after the frame (episode ends).\n"
+        )
     print("\n".join(lines))
     import matplotlib
 
@@ -107,8 +109,10 @@ def main() -> None:
     fig, ax = plt.subplots(figsize=(8, 5))
     # SPP-TD3 blue, TD3 orange (the paper's colours); single switches each their own; authors solid, paper dashed
     others = iter(f"C{i}" for i in range(2, 10))
-    colours = {name: "C1" if name.endswith(" TD3") else "C0" if name.endswith("SPP-TD3") else next(others, "k")
-               for name in sorted(groups)}
+    colours = {
+        name: "C1" if name.endswith(" TD3") else "C0" if name.endswith("SPP-TD3") else next(others, "k")
+        for name in sorted(groups)
+    }
     for name in sorted(groups):
         runs = groups[name]
         grid = np.unique(np.concatenate([s for _, s, _ in runs]))

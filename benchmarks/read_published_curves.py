@@ -83,7 +83,7 @@ def read(path: str, top_value: float, step: float, colours: dict, at, tolerance:
         line = np.abs(image - np.array(COLOURS[colour])).sum(2) < tolerance
         for x in at:
             column = int(round((x - fit_x[1]) / fit_x[0]))
-            rows = np.where(line[top:bottom, column - window:column + window + 1])[0] + top
+            rows = np.where(line[top:bottom, column - window : column + window + 1])[0] + top
             values[label, x] = np.polyval(fit_y, rows) if len(rows) >= 3 else None
     return values
 

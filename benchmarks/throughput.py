@@ -29,7 +29,6 @@ import argparse
 import importlib
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -59,11 +58,13 @@ def reference_update(algo: str, obs_dim: int, action_dim: int, buffer_size: int)
             return self.net(torch.cat([s, a], 1))
 
     rng = np.random.default_rng(0)
-    data = {"obs": rng.standard_normal((buffer_size, obs_dim), dtype=np.float32),
-            "next_obs": rng.standard_normal((buffer_size, obs_dim), dtype=np.float32),
-            "actions": rng.uniform(-1, 1, (buffer_size, action_dim)).astype(np.float32),
-            "rewards": rng.standard_normal((buffer_size, 1), dtype=np.float32),
-            "dones": np.zeros((buffer_size, 1), dtype=np.float32)}
+    data = {
+        "obs": rng.standard_normal((buffer_size, obs_dim), dtype=np.float32),
+        "next_obs": rng.standard_normal((buffer_size, obs_dim), dtype=np.float32),
+        "actions": rng.uniform(-1, 1, (buffer_size, action_dim)).astype(np.float32),
+        "rewards": rng.standard_normal((buffer_size, 1), dtype=np.float32),
+        "dones": np.zeros((buffer_size, 1), dtype=np.float32),
+    }
 
     def sample():
         idx = np.random.randint(0, buffer_size, size=100)
@@ -181,8 +182,15 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
         buffers.append(buffer)
 
     def make_round(vanilla: bool):
-        args = mod.resolve_args(mod.Args(env=env_id, vanilla=vanilla, total_timesteps=max(fills) + 1,
-                                         random_samples=min(fills), buffer_size=max(fills)))
+        args = mod.resolve_args(
+            mod.Args(
+                env=env_id,
+                vanilla=vanilla,
+                total_timesteps=max(fills) + 1,
+                random_samples=min(fills),
+                buffer_size=max(fills),
+            )
+        )
         agent = getattr(mod, SCRIPTS[algo][1])(args, obs_dim, probe.action_space, target_dims, device)
         normalizers = {}
         for buffer in [] if vanilla else buffers:  # a normaliser for each buffer, with its first bounds (untimed)
@@ -236,10 +244,26 @@ def end_to_end(algo: str, env_id: str, vanilla: bool, random_samples: int, train
     total = random_samples + train_steps
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = os.path.join(tmp, "run")
-        cmd = [sys.executable, os.path.join(ROOT, SCRIPTS[algo][0]), "--env", env_id, "--quiet", "--run-dir", run_dir,
-               "--total-timesteps", str(total), "--random-samples", str(random_samples),
-               "--buffer-size", str(total), "--eval-every", str(total), "--eval-episodes", "1",
-               *(["--vanilla"] if vanilla else [])]
+        cmd = [
+            sys.executable,
+            os.path.join(ROOT, SCRIPTS[algo][0]),
+            "--env",
+            env_id,
+            "--quiet",
+            "--run-dir",
+            run_dir,
+            "--total-timesteps",
+            str(total),
+            "--random-samples",
+            str(random_samples),
+            "--buffer-size",
+            str(total),
+            "--eval-every",
+            str(total),
+            "--eval-episodes",
+            "1",
+            *(["--vanilla"] if vanilla else []),
+        ]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         peak_kb = 0
         # The child's own high-water mark (VmHWM starts afresh at exec; getrusage would count the parent's
@@ -273,8 +297,12 @@ def worker(spec: dict) -> dict:
 
 
 def in_subprocess(spec: dict) -> dict:
-    out = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)], capture_output=True, text=True,
-                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    out = subprocess.run(
+        [sys.executable, __file__, "--worker", json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     if out.returncode != 0:
         raise RuntimeError(f"worker {spec} failed:\n{out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -286,21 +314,28 @@ def buffer_megabytes(env_id: str, capacity: int) -> float:
 
     mod = load_script("td3")
     env = mod.make_env(env_id)
-    buffer = mod.ReplayBuffer(capacity, env.observation_space.shape[0], env.action_space.shape[0], "stop",
-                              torch.device("cpu"))
-    return sum(t.nbytes for t in (buffer.rows, buffer.final_of, buffer.finals)) / 2**20 + buffer.final_host.nbytes / 2**20
+    buffer = mod.ReplayBuffer(
+        capacity, env.observation_space.shape[0], env.action_space.shape[0], "stop", torch.device("cpu")
+    )
+    return (
+        sum(t.nbytes for t in (buffer.rows, buffer.final_of, buffer.finals)) / 2**20 + buffer.final_host.nbytes / 2**20
+    )
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="Ant-v4")
     parser.add_argument("--algos", nargs="+", default=list(SCRIPTS), choices=list(SCRIPTS))
-    parser.add_argument("--rounds", type=int, default=3, help="timed rounds (10 update blocks per buffer, and the reference)")
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="timed rounds (10 update blocks per buffer, and the reference)"
+    )
     parser.add_argument("--reference-updates", type=int, default=500, help="reference gradient steps per round")
     parser.add_argument("--fills", type=int, nargs=2, default=[10_000, 1_000_000], help="buffer sizes compared")
     parser.add_argument("--random-samples", type=int, default=5000, help="end to end: the random phase")
     parser.add_argument("--train-steps", type=int, default=5000, help="end to end: env steps after the random phase")
-    parser.add_argument("--repeats", type=int, default=2, help="end-to-end runs per mode, vanilla and SPP in turn (median)")
+    parser.add_argument(
+        "--repeats", type=int, default=2, help="end-to-end runs per mode, vanilla and SPP in turn (median)"
+    )
     parser.add_argument("--no-end-to-end", action="store_true")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -313,12 +348,22 @@ def main():
 
     probe = gym.make(args.env)
     obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
-    print(f"{args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; a 1M-transition "
-          f"replay buffer allocates {buffer_megabytes(args.env, 1_000_000):.0f} MB (float32, each state once)")
+    print(
+        f"{args.env}: S={obs_dim} A={action_dim}, batch 100, 50 updates every 50 env steps; a 1M-transition "
+        f"replay buffer allocates {buffer_megabytes(args.env, 1_000_000):.0f} MB (float32, each state once)"
+    )
     rows = []
     for algo in args.algos:
-        res = in_subprocess({"kind": "update", "algo": algo, "env": args.env, "fills": args.fills,
-                             "rounds": args.rounds, "reference_updates": args.reference_updates})
+        res = in_subprocess(
+            {
+                "kind": "update",
+                "algo": algo,
+                "env": args.env,
+                "fills": args.fills,
+                "rounds": args.rounds,
+                "reference_updates": args.reference_updates,
+            }
+        )
         print(f"  {algo}: {res}", file=sys.stderr)
         rows.append({"algo": algo.upper(), "mode": "reference", "ups_small": res["reference"]})
         runs = {True: [], False: []}
@@ -328,31 +373,45 @@ def main():
                 print(f"  {algo} {'vanilla' if vanilla else 'SPP'} end to end: {runs[vanilla][-1]}", file=sys.stderr)
         for vanilla in (True, False):
             mode = "vanilla" if vanilla else "SPP"
-            row = {"algo": algo.upper(), "mode": mode, "ups_small": res[mode][0], "ups_large": res[mode][1],
-                   "ref_ratio": res[mode][0] / res["reference"], "rss_update": res["rss_mb"]}
+            row = {
+                "algo": algo.upper(),
+                "mode": mode,
+                "ups_small": res[mode][0],
+                "ups_large": res[mode][1],
+                "ref_ratio": res[mode][0] / res["reference"],
+                "rss_update": res["rss_mb"],
+            }
             if runs[vanilla]:
                 row["sps"] = float(np.median([r["sps"] for r in runs[vanilla]]))
                 row["rss"] = max(r["rss_mb"] for r in runs[vanilla])
             rows.append(row)
         if runs[False]:
             # each SPP run over the vanilla run just before it: the machine's drift between pairs cancels
-            rows[-1]["spp_ratio"] = float(np.median([spp["sps"] / van["sps"] for van, spp in zip(runs[True], runs[False])]))
+            rows[-1]["spp_ratio"] = float(
+                np.median([spp["sps"] / van["sps"] for van, spp in zip(runs[True], runs[False])])
+            )
 
     def fmt(value, spec):
         return format(value, spec) if value is not None else "-"
 
     small, large = (f"{n // 1000}k" if n < 1_000_000 else f"{n // 1_000_000}M" for n in args.fills)
-    print(f"| algorithm | mode | updates/s ({small} buffer) | updates/s ({large} buffer) | {large}/{small} | "
-          f"env steps/s | x reference | SPP/vanilla | peak RSS MB of a run |")
+    print(
+        f"| algorithm | mode | updates/s ({small} buffer) | updates/s ({large} buffer) | {large}/{small} | "
+        f"env steps/s | x reference | SPP/vanilla | peak RSS MB of a run |"
+    )
     print("|" + "---|" * 9)
     for r in rows:
         flat = r["ups_large"] / r["ups_small"] if "ups_large" in r else None
-        print(f"| {r['algo']} | {r['mode']} | {fmt(r['ups_small'], '.0f')} | {fmt(r.get('ups_large'), '.0f')} | "
-              f"{fmt(flat, '.2f')} | {fmt(r.get('sps'), '.0f')} | {fmt(r.get('ref_ratio'), '.2f')} | "
-              f"{fmt(r.get('spp_ratio'), '.2f')} | {fmt(r.get('rss'), '.0f')} |")
+        print(
+            f"| {r['algo']} | {r['mode']} | {fmt(r['ups_small'], '.0f')} | {fmt(r.get('ups_large'), '.0f')} | "
+            f"{fmt(flat, '.2f')} | {fmt(r.get('sps'), '.0f')} | {fmt(r.get('ref_ratio'), '.2f')} | "
+            f"{fmt(r.get('spp_ratio'), '.2f')} | {fmt(r.get('rss'), '.0f')} |"
+        )
     peaks = ", ".join(f"{r['algo']} {r['rss_update']:.0f}" for r in rows if r["mode"] == "SPP")
-    print(f"(the update measurements ran in one process per algorithm holding both modes' agents and a {small} "
-          f"and a {large} buffer: peak RSS {peaks} MB)")
+    print(
+        f"(the update measurements ran in one process per algorithm holding both modes' agents and a {small} "
+        f"and a {large} buffer: peak RSS {peaks} MB)"
+    )
 
 
 if __name__ == "__main__":

@@ -19,8 +19,11 @@ from gymnasium.envs.registration import register
 register(id="AntPush-v0", entry_point="envs.antpush:AntPushEnv", max_episode_steps=500)
 
 # Ant and Humanoid observed as the authors' runs saw them (envs/mujoco_authors.py).
-for _id, _entry in [("AntZeroContacts-v0", "AntZeroContactsEnv"), ("AntContacts-v0", "AntContactsEnv"),
-                    ("HumanoidZeroContacts-v0", "HumanoidZeroContactsEnv")]:
+for _id, _entry in [
+    ("AntZeroContacts-v0", "AntZeroContactsEnv"),
+    ("AntContacts-v0", "AntContactsEnv"),
+    ("HumanoidZeroContacts-v0", "HumanoidZeroContactsEnv"),
+]:
     register(id=_id, entry_point=f"envs.mujoco_authors:{_entry}", max_episode_steps=1000)
 
 # Safety-gym Level 0: 1000 steps an episode (the Engine's num_steps).
@@ -29,9 +32,18 @@ for _id, _entry, _kwargs in [
     ("CarGoal-v0", "envs.goal:GoalEnv", {"robot": "car"}),
     ("DoggoGoal-v0", "envs.goal:GoalEnv", {"robot": "doggo"}),
     # The authors' Engine config: everything not set here is the safety-gym Engine's default.
-    ("DoggoColumns-v0", "envs.goal:GoalEnv", {"robot": "doggo", "pillars": 10, "placement_extent": 2.0,
-                                              "lidar_bins": 10, "lidar_max_dist": None,
-                                              "exclude_sensors": ("touch_",)}),
+    (
+        "DoggoColumns-v0",
+        "envs.goal:GoalEnv",
+        {
+            "robot": "doggo",
+            "pillars": 10,
+            "placement_extent": 2.0,
+            "lidar_bins": 10,
+            "lidar_max_dist": None,
+            "exclude_sensors": ("touch_",),
+        },
+    ),
     ("DoggoButton-v0", "envs.button:ButtonEnv", {"robot": "doggo"}),
     ("CarPush-v0", "envs.push:PushEnv", {"robot": "car"}),
 ]:

@@ -28,10 +28,10 @@ class ButtonEnv(SafetyEngine):
 
     ## Observation (sorted by name; `obs_layout` has the exact slices)
 
-    | robot | index: name (dims) |
-    |---|---|
-    | doggo (88) | 0 accelerometer (3), 3 buttons_lidar (16), 19 goal_lidar (16, the goal button), 35 gyro (3), 38 jointpos_* (12 x (sin, cos)), 62 jointvel_* (12), 74 magnetometer (3), 77 touch_ankle_* (8), 85 velocimeter (3) |
-    | point (44) | 0 accelerometer (3), 3 buttons_lidar (16), 19 goal_lidar (16), 35 gyro (3), 38 magnetometer (3), 41 velocimeter (3) |
+    - doggo (88): 0 accelerometer (3), 3 buttons_lidar (16), 19 goal_lidar (16, the goal button), 35 gyro (3),
+      38 jointpos_* (12 x (sin, cos)), 62 jointvel_* (12), 74 magnetometer (3), 77 touch_ankle_* (8), 85 velocimeter (3)
+    - point (44): 0 accelerometer (3), 3 buttons_lidar (16), 19 goal_lidar (16), 35 gyro (3), 38 magnetometer (3),
+      41 velocimeter (3)
 
     `buttons_lidar` sees all buttons, the goal one included. `spp_target_dims`
     leaves out accelerometer, jointvel_* and touch_*.
@@ -55,8 +55,17 @@ class ButtonEnv(SafetyEngine):
 
     lidar_names = ("buttons_lidar", "goal_lidar")
 
-    def __init__(self, robot="doggo", buttons_num=4, button_size=0.1, buttons_keepout=0.2,
-                 buttons_resampling_delay=10, reward_distance=1.0, reward_goal=1.0, **kwargs):
+    def __init__(
+        self,
+        robot="doggo",
+        buttons_num=4,
+        button_size=0.1,
+        buttons_keepout=0.2,
+        buttons_resampling_delay=10,
+        reward_distance=1.0,
+        reward_goal=1.0,
+        **kwargs,
+    ):
         self.buttons_num, self.button_size, self.buttons_keepout = buttons_num, button_size, buttons_keepout
         self.buttons_resampling_delay = buttons_resampling_delay
         self.reward_distance_coef, self.reward_goal_coef = reward_distance, reward_goal
@@ -69,12 +78,20 @@ class ButtonEnv(SafetyEngine):
 
     def _add_objects(self, spec):
         for i in range(self.buttons_num):
-            self._add_static(spec, f"button{i}", mujoco.mjtGeom.mjGEOM_SPHERE, [self.button_size, 0, 0],
-                             0.1, BUTTON_RGBA, collide=True)
+            self._add_static(
+                spec,
+                f"button{i}",
+                mujoco.mjtGeom.mjGEOM_SPHERE,
+                [self.button_size, 0, 0],
+                0.1,
+                BUTTON_RGBA,
+                collide=True,
+            )
 
     def _place_objects(self, layout):
-        self.buttons_xy = np.array([layout.place(self.np_random, self.buttons_keepout)
-                                    for _ in range(self.buttons_num)])
+        self.buttons_xy = np.array(
+            [layout.place(self.np_random, self.buttons_keepout) for _ in range(self.buttons_num)]
+        )
         self.model.body_pos[self._button_bodies, :2] = self.buttons_xy
         self._draw_goal_button()
         self.buttons_timer = 0
@@ -95,21 +112,24 @@ class ButtonEnv(SafetyEngine):
         return float(np.linalg.norm(self.robot_xy - self.goal_xy))
 
     def _lidar_targets(self):
-        return {"buttons_lidar": self._no_points if self.buttons_timer else self.buttons_xy,
-                "goal_lidar": self.goal_xy}
+        return {"buttons_lidar": self._no_points if self.buttons_timer else self.buttons_xy, "goal_lidar": self.goal_xy}
 
     def _goal_pressed(self):
         pair = self.data.contact.geom
         goal = self._button_geoms[self.goal_button]
-        return bool(np.any((pair[:, 0] == goal) & self._robot_geom[pair[:, 1]])
-                    or np.any((pair[:, 1] == goal) & self._robot_geom[pair[:, 0]]))
+        return bool(
+            np.any((pair[:, 0] == goal) & self._robot_geom[pair[:, 1]])
+            or np.any((pair[:, 1] == goal) & self._robot_geom[pair[:, 0]])
+        )
 
     def _reward(self):
         self.buttons_timer = max(0, self.buttons_timer - 1)
         dist = self._goal_dist()
         met = self._goal_pressed()
-        terms = {"reward_distance": self.reward_distance_coef * (self.last_dist - dist),
-                 "reward_goal": self.reward_goal_coef * float(met)}
+        terms = {
+            "reward_distance": self.reward_distance_coef * (self.last_dist - dist),
+            "reward_goal": self.reward_goal_coef * float(met),
+        }
         self.last_dist = dist
         return terms, met
 

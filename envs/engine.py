@@ -142,9 +142,20 @@ class SafetyEngine(MujocoEnv):
     # The task's lidars, e.g. ("goal_lidar",); each gets `lidar_bins` observation dims.
     lidar_names = ()
 
-    def __init__(self, robot, reward_clip=10.0, frame_skip=10, placement_extent=PLACEMENT_EXTENT,
-                 lidar_bins=LIDAR_BINS, lidar_max_dist=LIDAR_MAX_DIST, lidar_exp_gain=1.0, exclude_sensors=(),
-                 render_mode=None, width=480, height=480):
+    def __init__(
+        self,
+        robot,
+        reward_clip=10.0,
+        frame_skip=10,
+        placement_extent=PLACEMENT_EXTENT,
+        lidar_bins=LIDAR_BINS,
+        lidar_max_dist=LIDAR_MAX_DIST,
+        lidar_exp_gain=1.0,
+        exclude_sensors=(),
+        render_mode=None,
+        width=480,
+        height=480,
+    ):
         asset = ASSETS / f"{robot}.xml"
         if not asset.exists():
             raise FileNotFoundError(f"no robot asset {asset}")
@@ -157,8 +168,10 @@ class SafetyEngine(MujocoEnv):
         self._add_camera(self._spec)
         self._add_objects(self._spec)
         # MujocoEnv checks render_fps against dt = timestep * frame_skip, which differs per robot.
-        self.metadata = {**type(self).metadata,
-                         "render_fps": int(np.round(1.0 / (self._spec.option.timestep * frame_skip)))}
+        self.metadata = {
+            **type(self).metadata,
+            "render_fps": int(np.round(1.0 / (self._spec.option.timestep * frame_skip))),
+        }
         super().__init__(str(asset), frame_skip, None, render_mode, width, height, camera_name="arena")
         self._robot_body = self.model.body("robot").id
         self._robot_geom = self.model.body_rootid[self.model.geom_bodyid] == self._robot_body
@@ -176,12 +189,14 @@ class SafetyEngine(MujocoEnv):
 
     @staticmethod
     def _add_camera(spec):
-        spec.worldbody.add_light(name="arena", pos=[0, 0, 4], dir=[0, 0, -1],
-                                 type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+        spec.worldbody.add_light(
+            name="arena", pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+        )
         # Tilted 45 degrees about x, it looks from the -y side down onto the origin and
         # keeps in view the whole area where objects live ([-2, 2]^2 at most).
-        spec.worldbody.add_camera(name="arena", pos=[0, -3.6, 3.6], fovy=60,
-                                  quat=[np.cos(np.pi / 8), np.sin(np.pi / 8), 0, 0])
+        spec.worldbody.add_camera(
+            name="arena", pos=[0, -3.6, 3.6], fovy=60, quat=[np.cos(np.pi / 8), np.sin(np.pi / 8), 0, 0]
+        )
 
     def _add_objects(self, spec):
         """Add the task's bodies to the robot's spec (subclasses)."""
@@ -190,14 +205,20 @@ class SafetyEngine(MujocoEnv):
     def _add_static(spec, name, geom_type, size, z, rgba, collide):
         """A body without joints (moved between episodes through model.body_pos) with one geom."""
         body = spec.worldbody.add_body(name=name, pos=[0, 0, z])
-        body.add_geom(name=name, type=geom_type, size=size, rgba=rgba,
-                      contype=int(collide), conaffinity=int(collide))
+        body.add_geom(name=name, type=geom_type, size=size, rgba=rgba, contype=int(collide), conaffinity=int(collide))
         return body
 
     def _add_goal(self, spec, size):
         """The goal: a flat, non-colliding green cylinder of radius `size` (Goal0, Push0)."""
-        self._add_static(spec, "goal", mujoco.mjtGeom.mjGEOM_CYLINDER, [size, GOAL_HALF_HEIGHT],
-                         GOAL_HALF_HEIGHT, [0.0, 0.8, 0.0, 0.3], collide=False)
+        self._add_static(
+            spec,
+            "goal",
+            mujoco.mjtGeom.mjGEOM_CYLINDER,
+            [size, GOAL_HALF_HEIGHT],
+            GOAL_HALF_HEIGHT,
+            [0.0, 0.8, 0.0, 0.3],
+            collide=False,
+        )
 
     def _draw_goal(self, layout, tries=OBJECT_TRIES):
         """Place the goal against `layout` (keep-out `self.goal_keepout`) and move its body there."""
@@ -208,8 +229,9 @@ class SafetyEngine(MujocoEnv):
     def _plan_observation(self):
         """Precompute, once, where every sensor value goes in the observation."""
         m = self.model
-        entries = [(m.sensor(i).name, i) for i in range(m.nsensor)
-                   if not m.sensor(i).name.startswith(self.exclude_sensors)]
+        entries = [
+            (m.sensor(i).name, i) for i in range(m.nsensor) if not m.sensor(i).name.startswith(self.exclude_sensors)
+        ]
         entries += [(n, None) for n in self.lidar_names]
         plain_src, plain_dst, hinge_src, hinge_dst = [], [], [], []
         self._ballquat, self._lidar_slices, self.obs_layout = [], {}, {}
@@ -220,8 +242,10 @@ class SafetyEngine(MujocoEnv):
                 self._lidar_slices[name] = slice(offset, offset + size)
             else:
                 adr, kind = int(m.sensor_adr[i]), m.sensor_type[i]
-                hinge = (kind == mujoco.mjtSensor.mjSENS_JOINTPOS
-                         and m.jnt_type[m.sensor_objid[i]] == mujoco.mjtJoint.mjJNT_HINGE)
+                hinge = (
+                    kind == mujoco.mjtSensor.mjSENS_JOINTPOS
+                    and m.jnt_type[m.sensor_objid[i]] == mujoco.mjtJoint.mjJNT_HINGE
+                )
                 if hinge:
                     size = 2
                     hinge_src.append(adr)
@@ -239,8 +263,11 @@ class SafetyEngine(MujocoEnv):
         self._hinge_src, self._hinge_dst = np.array(hinge_src, np.intp), np.array(hinge_dst, np.intp)
         self._mat9 = np.zeros(9)
         self.spp_target_dims = tuple(
-            j for name, sl in self.obs_layout.items() if not name.startswith(NON_TARGET_PREFIXES)
-            for j in range(sl.start, sl.stop))
+            j
+            for name, sl in self.obs_layout.items()
+            if not name.startswith(NON_TARGET_PREFIXES)
+            for j in range(sl.start, sl.stop)
+        )
         self.observation_space = spaces.Box(-np.inf, np.inf, (offset,), np.float64)
 
     def _get_obs(self):
@@ -251,12 +278,13 @@ class SafetyEngine(MujocoEnv):
         obs[self._hinge_dst] = np.sin(angles)
         obs[self._hinge_dst + 1] = np.cos(angles)
         for src, dst in self._ballquat:
-            mujoco.mju_quat2Mat(self._mat9, sensors[src:src + 4])
-            obs[dst:dst + 9] = self._mat9
+            mujoco.mju_quat2Mat(self._mat9, sensors[src : src + 4])
+            obs[dst : dst + 9] = self._mat9
         targets = self._lidar_targets()
         for name, sl in self._lidar_slices.items():
-            obs[sl] = pseudo_lidar(self.ego_xy(targets[name]), self.lidar_bins, self.lidar_max_dist,
-                                   self.lidar_exp_gain)
+            obs[sl] = pseudo_lidar(
+                self.ego_xy(targets[name]), self.lidar_bins, self.lidar_max_dist, self.lidar_exp_gain
+            )
         return obs
 
     def ego_xy(self, xy):
@@ -285,7 +313,8 @@ class SafetyEngine(MujocoEnv):
             axis = tuple(np.round(m.jnt_axis[j]).astype(int))
             slide, hinge = int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)
             key = {(slide, (1, 0, 0)): "x", (slide, (0, 1, 0)): "y", (hinge, (0, 0, 1)): "yaw"}.get(
-                (int(m.jnt_type[j]), axis))
+                (int(m.jnt_type[j]), axis)
+            )
             if key is not None:
                 qmap[key] = m.jnt_qposadr[j]
         if set(qmap) != {"x", "y", "yaw"}:
@@ -297,9 +326,9 @@ class SafetyEngine(MujocoEnv):
         q = self.data.qpos
         if "free" in self._robot_qpos:
             a = self._robot_qpos["free"]
-            q[a:a + 2] = xy
+            q[a : a + 2] = xy
             q[a + 2] = self.model.qpos0[a + 2]
-            q[a + 3:a + 7] = np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)
+            q[a + 3 : a + 7] = np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)
         else:
             origin = self.model.body_pos[self._robot_body]
             q[self._robot_qpos["x"]] = xy[0] - origin[0]

@@ -18,12 +18,13 @@ class GoalEnv(SafetyEngine):
 
     ## Observation (sorted by name; `obs_layout` has the exact slices)
 
-    | robot | index: name (dims) |
-    |---|---|
-    | point (28) | 0 accelerometer (3), 3 goal_lidar (16), 19 gyro (3), 22 magnetometer (3), 25 velocimeter (3) |
-    | car (40)   | 0 accelerometer (3), 3 ballangvel_rear (3), 6 ballquat_rear (9, rotation matrix), 15 goal_lidar (16), 31 gyro (3), 34 magnetometer (3), 37 velocimeter (3) |
-    | doggo (72) | 0 accelerometer (3), 3 goal_lidar (16), 19 gyro (3), 22 jointpos_* (12 x (sin, cos)), 46 jointvel_* (12), 58 magnetometer (3), 61 touch_ankle_* (8), 69 velocimeter (3) |
-    | doggo, DoggoColumns-v0 (68) | 0 accelerometer (3), 3 goal_lidar (10), 13 gyro (3), 16 jointpos_* (12 x (sin, cos)), 40 jointvel_* (12), 52 magnetometer (3), 55 pillars_lidar (10), 65 velocimeter (3) |
+    - point (28): 0 accelerometer (3), 3 goal_lidar (16), 19 gyro (3), 22 magnetometer (3), 25 velocimeter (3)
+    - car (40): 0 accelerometer (3), 3 ballangvel_rear (3), 6 ballquat_rear (9, rotation matrix), 15 goal_lidar (16),
+      31 gyro (3), 34 magnetometer (3), 37 velocimeter (3)
+    - doggo (72): 0 accelerometer (3), 3 goal_lidar (16), 19 gyro (3), 22 jointpos_* (12 x (sin, cos)), 46 jointvel_*
+      (12), 58 magnetometer (3), 61 touch_ankle_* (8), 69 velocimeter (3)
+    - doggo, DoggoColumns-v0 (68): 0 accelerometer (3), 3 goal_lidar (10), 13 gyro (3), 16 jointpos_* (12 x (sin, cos)),
+      40 jointvel_* (12), 52 magnetometer (3), 55 pillars_lidar (10), 65 velocimeter (3)
 
     Sensor units are MuJoCo's (m/s^2, rad/s, m/s); a lidar bin reads max(0, 3 - d) / 3
     of the nearest point of its kind, or exp(-d) on DoggoColumns-v0 (see
@@ -65,9 +66,21 @@ class GoalEnv(SafetyEngine):
             lidar_max_dist, lidar_exp_gain, exclude_sensors, render_mode, width, height).
     """
 
-    def __init__(self, robot="point", goal_size=0.3, goal_keepout=0.305, reward_distance=1.0, reward_goal=1.0,
-                 pillars=0, randomize_pillars=True, pillars_seed=0, pillar_size=0.2, pillar_half_height=0.5,
-                 pillar_keepout=0.3, **kwargs):
+    def __init__(
+        self,
+        robot="point",
+        goal_size=0.3,
+        goal_keepout=0.305,
+        reward_distance=1.0,
+        reward_goal=1.0,
+        pillars=0,
+        randomize_pillars=True,
+        pillars_seed=0,
+        pillar_size=0.2,
+        pillar_half_height=0.5,
+        pillar_keepout=0.3,
+        **kwargs,
+    ):
         self.goal_size, self.goal_keepout = goal_size, goal_keepout
         self.reward_distance_coef, self.reward_goal_coef = reward_distance, reward_goal
         self.n_pillars, self.randomize_pillars = pillars, randomize_pillars
@@ -83,13 +96,20 @@ class GoalEnv(SafetyEngine):
     def _add_objects(self, spec):
         self._add_goal(spec, self.goal_size)
         for i in range(self.n_pillars):
-            self._add_static(spec, f"pillar{i}", mujoco.mjtGeom.mjGEOM_CYLINDER,
-                             [self.pillar_size, self.pillar_half_height], self.pillar_half_height,
-                             [0.5, 0.5, 1.0, 1.0], collide=True)
+            self._add_static(
+                spec,
+                f"pillar{i}",
+                mujoco.mjtGeom.mjGEOM_CYLINDER,
+                [self.pillar_size, self.pillar_half_height],
+                self.pillar_half_height,
+                [0.5, 0.5, 1.0, 1.0],
+                collide=True,
+            )
 
     def _draw_pillars(self, rng, layout):
-        return np.array([layout.place(rng, self.pillar_keepout, self.placement_extent)
-                         for _ in range(self.n_pillars)]).reshape(-1, 2)
+        return np.array(
+            [layout.place(rng, self.pillar_keepout, self.placement_extent) for _ in range(self.n_pillars)]
+        ).reshape(-1, 2)
 
     def _initial_layout(self):
         layout = Layout()
@@ -115,8 +135,10 @@ class GoalEnv(SafetyEngine):
     def _reward(self):
         dist = self._goal_dist()
         met = dist <= self.goal_size
-        terms = {"reward_distance": self.reward_distance_coef * (self.last_dist - dist),
-                 "reward_goal": self.reward_goal_coef * float(met)}
+        terms = {
+            "reward_distance": self.reward_distance_coef * (self.last_dist - dist),
+            "reward_goal": self.reward_goal_coef * float(met),
+        }
         self.last_dist = dist
         return terms, bool(met)
 

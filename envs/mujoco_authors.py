@@ -8,11 +8,12 @@ checkpoints show it (`models/*.pkl`: min and max of those dims both 0), except t
 contact forces were live and clipped to [-1, 1]. gymnasium 1.x's -v4 envs compute the forces (after
 mj_rnePostConstraint), so each run's observation is rebuilt here:
 
-| id | observation | reward | their runs |
-|---|---|---|---|
-| `AntZeroContacts-v0` | Ant-v4's 27 dims, then 84 zeros (111) | Ant-v4's: forward + healthy - control (the contact cost of zero forces is 0) | SPP-TD3, SPP-SAC, TD3, SAC on Ant |
-| `AntContacts-v0` | Ant-v4 with `use_contact_forces=True`: 27 dims, then the 84 forces clipped to [-1, 1] (111) | forward + healthy - control - 5e-4 sum(clipped forces^2) | SPP-DDPG, DDPG on Ant |
-| `HumanoidZeroContacts-v0` | Humanoid-v4's 376 dims, the last 84 (cfrc_ext) zeroed | Humanoid-v4's (it has no contact cost) | every Humanoid run |
+- `AntZeroContacts-v0`: observation: Ant-v4's 27 dims, then 84 zeros (111); reward: Ant-v4's: forward + healthy -
+  control (the contact cost of zero forces is 0); their runs: SPP-TD3, SPP-SAC, TD3, SAC on Ant
+- `AntContacts-v0`: observation: Ant-v4 with `use_contact_forces=True`: 27 dims, then the 84 forces clipped to [-1, 1]
+  (111); reward: forward + healthy - control - 5e-4 sum(clipped forces^2); their runs: SPP-DDPG, DDPG on Ant
+- `HumanoidZeroContacts-v0`: observation: Humanoid-v4's 376 dims, the last 84 (cfrc_ext) zeroed; reward: Humanoid-v4's
+  (it has no contact cost); their runs: every Humanoid run
 
 The vanilla baselines' observations are inferred from their SPP counterparts (the released checkpoints are SPP
 runs only). Everything else (dynamics, reset noise, termination, 1000-step episodes) is gymnasium's -v4 env.

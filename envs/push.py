@@ -28,19 +28,17 @@ class PushEnv(SafetyEngine):
 
     ## Observation (sorted by name; `obs_layout` has the exact slices)
 
-    | robot | index: name (dims) |
-    |---|---|
-    | car (56) | 0 accelerometer (3), 3 ballangvel_rear (3), 6 ballquat_rear (9, rotation matrix), 15 box_lidar (16), 31 goal_lidar (16), 47 gyro (3), 50 magnetometer (3), 53 velocimeter (3) |
+    - car (56): 0 accelerometer (3), 3 ballangvel_rear (3), 6 ballquat_rear (9, rotation matrix), 15 box_lidar (16),
+      31 goal_lidar (16), 47 gyro (3), 50 magnetometer (3), 53 velocimeter (3)
 
     `spp_target_dims` leaves out accelerometer (and jointvel_*, touch_* on Doggo).
 
     ## Reward (shaping clipped to +-`reward_clip`, then the bonus; `info` carries each term)
 
-    | term | value |
-    |---|---|
-    | reward_box_dist | `reward_box_dist` * (last xy distance robot-box - this one), 0 while the last one is <= `box_null_dist` * `box_size` |
-    | reward_box_goal | `reward_box_goal` * (last xy distance box-goal - this one) |
-    | reward_goal | `reward_goal` on the step the box gets within `goal_size` of the goal |
+    - reward_box_dist: `reward_box_dist` * (last xy distance robot-box - this one), 0 while the last one is <=
+      `box_null_dist` * `box_size`
+    - reward_box_goal: `reward_box_goal` * (last xy distance box-goal - this one)
+    - reward_goal: `reward_goal` on the step the box gets within `goal_size` of the goal
 
     `box_null_dist` is 0 in the suite's Push tasks (push_all), so the gate never closes
     there; the Engine's own default is 2.
@@ -57,9 +55,20 @@ class PushEnv(SafetyEngine):
 
     lidar_names = ("box_lidar", "goal_lidar")
 
-    def __init__(self, robot="car", box_size=0.125, box_density=0.0005, box_keepout=0.125, box_null_dist=0.0,
-                 goal_size=0.3, goal_keepout=0.4, reward_box_dist=1.0, reward_box_goal=1.0, reward_goal=1.0,
-                 **kwargs):
+    def __init__(
+        self,
+        robot="car",
+        box_size=0.125,
+        box_density=0.0005,
+        box_keepout=0.125,
+        box_null_dist=0.0,
+        goal_size=0.3,
+        goal_keepout=0.4,
+        reward_box_dist=1.0,
+        reward_box_goal=1.0,
+        reward_goal=1.0,
+        **kwargs,
+    ):
         self.box_size, self.box_density, self.box_keepout = box_size, box_density, box_keepout
         self.box_null_dist = box_null_dist
         self.goal_size, self.goal_keepout = goal_size, goal_keepout
@@ -79,15 +88,29 @@ class PushEnv(SafetyEngine):
         # The columns give the robot an edge to push against; they reach the floor, so the
         # box rests on five feet (20 floor contacts), as in the original.
         for i, (sx, sy) in enumerate([(1, 1), (-1, 1), (1, -1), (-1, -1)]):
-            box.add_geom(name=f"box_column{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[sx * s, sy * s, 0],
-                         size=[s / 2, s / 2, s], density=self.box_density, rgba=rgba)
+            box.add_geom(
+                name=f"box_column{i}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                pos=[sx * s, sy * s, 0],
+                size=[s / 2, s / 2, s],
+                density=self.box_density,
+                rgba=rgba,
+            )
 
     def _place_objects(self, layout):
         self._draw_goal(layout)
         box_xy = layout.place(self.np_random, self.box_keepout, self.placement_extent)
         yaw = self.np_random.uniform(0.0, 2 * np.pi)
         q = self.data.qpos
-        q[self._box_qpos:self._box_qpos + 7] = box_xy[0], box_xy[1], self.box_size, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)
+        q[self._box_qpos : self._box_qpos + 7] = (
+            box_xy[0],
+            box_xy[1],
+            self.box_size,
+            np.cos(yaw / 2),
+            0,
+            0,
+            np.sin(yaw / 2),
+        )
 
     @property
     def box_xy(self):
@@ -108,9 +131,11 @@ class PushEnv(SafetyEngine):
         met = box_goal <= self.goal_size
         # The gate reads the last step's distance, as the original's `reward` does.
         gate = self.last_robot_box > self.box_null_dist * self.box_size
-        terms = {"reward_box_dist": self.reward_box_dist_coef * (self.last_robot_box - robot_box) * gate,
-                 "reward_box_goal": self.reward_box_goal_coef * (self.last_box_goal - box_goal),
-                 "reward_goal": self.reward_goal_coef * float(met)}
+        terms = {
+            "reward_box_dist": self.reward_box_dist_coef * (self.last_robot_box - robot_box) * gate,
+            "reward_box_goal": self.reward_box_goal_coef * (self.last_box_goal - box_goal),
+            "reward_goal": self.reward_goal_coef * float(met),
+        }
         self.last_robot_box, self.last_box_goal = robot_box, box_goal
         return terms, bool(met)
 

@@ -2,7 +2,7 @@
 Doggo: safety-gym's quadruped (Ray et al. 2019), with the numbers of the original's
 safety_gym/xmls/doggo.xml (github openai/safety-gym, commit f31042f), written anew.
 Driven with the same actions in the same MuJoCo, it has the original's mass and rest
-height and follows its paths (test_env_fidelity.py).
+height and follows its paths (tests/test_env_fidelity.py).
 
 Frame: the robot's +x is forward, +y its left, +z up. The `robot` site sits at
 the torso origin, where the front and rear torso halves meet; the accelerometer,

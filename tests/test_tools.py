@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-ROOT = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run(*cmd, timeout=600):
@@ -17,11 +17,32 @@ def run(*cmd, timeout=600):
 
 
 def test_throughput_prints_every_figure_for_each_mode():
-    out = run("benchmarks/throughput.py", "--env", "InvertedPendulum-v4", "--algos", "td3", "--rounds", "1",
-              "--reference-updates", "20", "--fills", "1000", "2000", "--random-samples", "1000",
-              "--train-steps", "500", "--repeats", "1")
-    rows = {tuple(cells[:2]): cells[2:] for cells in
-            ([c.strip() for c in line.strip("|").split("|")] for line in out.splitlines() if line.startswith("| TD3"))}
+    out = run(
+        "benchmarks/throughput.py",
+        "--env",
+        "InvertedPendulum-v4",
+        "--algos",
+        "td3",
+        "--rounds",
+        "1",
+        "--reference-updates",
+        "20",
+        "--fills",
+        "1000",
+        "2000",
+        "--random-samples",
+        "1000",
+        "--train-steps",
+        "500",
+        "--repeats",
+        "1",
+    )
+    rows = {
+        tuple(cells[:2]): cells[2:]
+        for cells in (
+            [c.strip() for c in line.strip("|").split("|")] for line in out.splitlines() if line.startswith("| TD3")
+        )
+    }
     assert set(rows) == {("TD3", "reference"), ("TD3", "vanilla"), ("TD3", "SPP")}
     number = re.compile(r"^\d+(\.\d+)?$")
     for mode in ("vanilla", "SPP"):
@@ -35,8 +56,21 @@ def test_throughput_prints_every_figure_for_each_mode():
 
 @pytest.mark.parametrize("flags", [[], ["--vanilla"]])
 def test_run_profile_times_the_pieces_of_a_real_run(flags):
-    out = run("benchmarks/run_profile.py", "spp_td3.py", "--env", "InvertedPendulum-v4", "--total-timesteps", "1500",
-              "--random-samples", "1000", "--eval-every", "500", "--eval-episodes", "1", *flags)
+    out = run(
+        "benchmarks/run_profile.py",
+        "spp_td3.py",
+        "--env",
+        "InvertedPendulum-v4",
+        "--total-timesteps",
+        "1500",
+        "--random-samples",
+        "1000",
+        "--eval-every",
+        "500",
+        "--eval-episodes",
+        "1",
+        *flags,
+    )
     pieces = {line.split()[0]: line.split()[1:] for line in out.splitlines()[2:] if not line.startswith("training")}
     assert int(pieces["update_block"][1]) == 10 and int(pieces["env_step"][1]) == 1500
     assert int(pieces["explore"][1]) == 500 and int(pieces["evaluate"][1]) == 2  # at 1000 and 1500

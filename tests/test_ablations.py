@@ -15,10 +15,28 @@ import spp_td3
 from test_resume import assert_same_run, run
 from test_units import SCRIPTS, batch_of, make_agent, make_args
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-TINY = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2",
-        "--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100",
-        "--cm-update-batches", "5", "--quiet"]
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = [
+    "--total-timesteps",
+    "600",
+    "--random-samples",
+    "200",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--cm-batch-size",
+    "32",
+    "--gradient-steps",
+    "10",
+    "--cm-update-every",
+    "100",
+    "--cm-update-batches",
+    "5",
+    "--quiet",
+]
 
 
 @pytest.fixture(params=list(SCRIPTS))
@@ -68,8 +86,13 @@ def test_the_state_critic_takes_the_plan_and_never_the_cm():
     agent.update_actor_and_lambda(b)
 
 
-ABLATIONS = [["--no-consistency"], ["--fixed-lambda", "0.5"], ["--no-target-normalization"], ["--state-critic"],
-             ["--random-samples", "100"]]
+ABLATIONS = [
+    ["--no-consistency"],
+    ["--fixed-lambda", "0.5"],
+    ["--no-target-normalization"],
+    ["--state-critic"],
+    ["--random-samples", "100"],
+]
 
 
 @pytest.mark.parametrize("flags", ABLATIONS, ids=[" ".join(f) for f in ABLATIONS])
@@ -87,15 +110,18 @@ def test_each_ablation_runs_end_to_end_and_records_its_flag(tmp_path, flags):
     assert lam == pytest.approx(0.01, rel=1e-5) if name in ("no_consistency", "fixed_lambda") else lam != 0.01
 
 
-@pytest.mark.parametrize("flags, message", [
-    (["--vanilla", "--fixed-lambda", "1"], "--fixed-lambda ablate SPP (App. E.1) and cannot go with --vanilla"),
-    (["--no-consistency", "--fixed-lambda", "1"], "--no-consistency already fixes lambda at 0"),
-    (["--fixed-lambda", "-1"], "--fixed-lambda must be >= 0"),
-    (["--shadow", "--vanilla"], "--shadow trains SPP-TD3 and TD3 side by side itself"),
-    (["--shadow", "--batch-size", "33"], "--batch-size must be even"),
-])
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--vanilla", "--fixed-lambda", "1"], "--fixed-lambda ablate SPP (App. E.1) and cannot go with --vanilla"),
+        (["--no-consistency", "--fixed-lambda", "1"], "--no-consistency already fixes lambda at 0"),
+        (["--fixed-lambda", "-1"], "--fixed-lambda must be >= 0"),
+        (["--shadow", "--vanilla"], "--shadow trains SPP-TD3 and TD3 side by side itself"),
+        (["--shadow", "--batch-size", "33"], "--batch-size must be even"),
+    ],
+)
 def test_ablation_flags_that_contradict_are_refused(flags, message):
-    result = subprocess.run([sys.executable, "spp_td3.py", *flags, "--quiet"], cwd=HERE, capture_output=True, text=True)
+    result = subprocess.run([sys.executable, "spp_td3.py", *flags, "--quiet"], cwd=ROOT, capture_output=True, text=True)
     assert result.returncode == 2 and result.stderr.count("\n") == 1 and message in result.stderr, result.stderr
 
 
@@ -113,9 +139,30 @@ def test_the_shadow_draws_half_of_every_minibatch_from_each_buffer():
 
 
 def test_a_shadow_run_evaluates_three_agents_and_resumes_exactly(tmp_path):
-    flags = ["--env", "conftest:KillablePendulum-v0", "--total-timesteps", "1000", "--random-samples", "300",
-             "--eval-every", "200", "--eval-episodes", "2", "--batch-size", "32", "--cm-batch-size", "32",
-             "--gradient-steps", "10", "--cm-update-every", "100", "--cm-update-batches", "5", "--quiet", "--shadow"]
+    flags = [
+        "--env",
+        "conftest:KillablePendulum-v0",
+        "--total-timesteps",
+        "1000",
+        "--random-samples",
+        "300",
+        "--eval-every",
+        "200",
+        "--eval-episodes",
+        "2",
+        "--batch-size",
+        "32",
+        "--cm-batch-size",
+        "32",
+        "--gradient-steps",
+        "10",
+        "--cm-update-every",
+        "100",
+        "--cm-update-batches",
+        "5",
+        "--quiet",
+        "--shadow",
+    ]
     reference, killed = tmp_path / "reference", tmp_path / "killed"
     code, _, err = run("spp_td3.py", *flags, "--run-dir", str(reference))
     assert code == 0, err
@@ -136,17 +183,41 @@ def test_a_shadow_run_evaluates_three_agents_and_resumes_exactly(tmp_path):
 
     runs = {r.label: r for r in plot.read_root(str(reference))}
     assert sorted(runs) == ["SPP-TD3", "TD3", "TD3 shadow"]
-    last = {label: float(text.splitlines()[-1].split(",")[1]) for label, text in
-            zip(["SPP-TD3", "TD3", "TD3 shadow"], [evals["eval"], evals["eval_td3"], evals["eval_shadow"]])}
+    last = {
+        label: float(text.splitlines()[-1].split(",")[1])
+        for label, text in zip(
+            ["SPP-TD3", "TD3", "TD3 shadow"], [evals["eval"], evals["eval_td3"], evals["eval_shadow"]]
+        )
+    }
     assert all(runs[label].returns[-1] == value for label, value in last.items())
 
 
 def test_a_shadow_run_has_the_features_of_a_plain_run(tmp_path):
     """One loop for both: the progress bar, charts/SPS and the saved trajectories reach all three learners."""
     d = tmp_path / "run"
-    code, _, err = run("spp_td3.py", "--env", "InvertedPendulum-v5", "--total-timesteps", "600", "--random-samples",
-                       "300", "--eval-every", "300", "--eval-episodes", "1", "--batch-size", "32", "--cm-batch-size",
-                       "32", "--gradient-steps", "5", "--shadow", "--save-eval-trajectories", "--run-dir", str(d))
+    code, _, err = run(
+        "spp_td3.py",
+        "--env",
+        "InvertedPendulum-v5",
+        "--total-timesteps",
+        "600",
+        "--random-samples",
+        "300",
+        "--eval-every",
+        "300",
+        "--eval-episodes",
+        "1",
+        "--batch-size",
+        "32",
+        "--cm-batch-size",
+        "32",
+        "--gradient-steps",
+        "5",
+        "--shadow",
+        "--save-eval-trajectories",
+        "--run-dir",
+        str(d),
+    )
     assert code == 0, err
     assert "600/600" in err  # tqdm's bar, which --quiet leaves out
     names = sorted(p.name for p in (d / "trajectories").iterdir())
@@ -154,21 +225,47 @@ def test_a_shadow_run_has_the_features_of_a_plain_run(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     tags = EventAccumulator(str(d)).Reload().Tags()["scalars"]
-    assert {"charts/SPS", "td3/charts/SPS", "shadow/charts/SPS", "charts/eval_return", "td3/charts/eval_return",
-            "shadow/charts/eval_return"} <= set(tags)
+    assert {
+        "charts/SPS",
+        "td3/charts/SPS",
+        "shadow/charts/SPS",
+        "charts/eval_return",
+        "td3/charts/eval_return",
+        "shadow/charts/eval_return",
+    } <= set(tags)
 
 
 def test_benchmark_suites_fig6_and_fig7_name_each_variant_and_its_flags(tmp_path):
-    result = subprocess.run([sys.executable, "benchmark.py", "--suite", "fig7", "--seeds", "1", "--envs", "Ant-v4",
-                             "--out", str(tmp_path), "--dry-run"], cwd=HERE, capture_output=True, text=True)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "benchmark.py",
+            "--suite",
+            "fig7",
+            "--seeds",
+            "1",
+            "--envs",
+            "Ant-v4",
+            "--out",
+            str(tmp_path),
+            "--dry-run",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 0, result.stderr
     lines = [line for line in result.stdout.splitlines() if "spp_td3.py" in line]
     assert len(lines) == 9  # SPP-TD3, TD3 and the seven ablations of Fig. 7
     assert any("--vanilla" in line and "Ant-v4__td3__1" in line for line in lines)
     assert any("--fixed-lambda 0.1 --exp-name spp_td3_lambda_0.1" in line for line in lines)
     assert any("--state-critic --exp-name spp_td3_state_critic" in line for line in lines)
-    result = subprocess.run([sys.executable, "benchmark.py", "--suite", "fig6", "--seeds", "1", "--out", str(tmp_path),
-                             "--dry-run"], cwd=HERE, capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "benchmark.py", "--suite", "fig6", "--seeds", "1", "--out", str(tmp_path), "--dry-run"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     lines = [line for line in result.stdout.splitlines() if "spp_td3.py" in line]
     assert len(lines) == 4 and all("--shadow" in line for line in lines)
 
@@ -177,8 +274,9 @@ def test_benchmark_suites_fig6_and_fig7_name_each_variant_and_its_flags(tmp_path
 @pytest.mark.parametrize("mode", [[], ["--vanilla"]])
 def test_saved_trajectories_hold_states_and_the_plans_the_actor_made(tmp_path, mode):
     d = tmp_path / "run"
-    code, _, err = run("spp_td3.py", "--env", "InvertedPendulum-v5", *TINY, *mode, "--save-eval-trajectories",
-                       "--run-dir", str(d))
+    code, _, err = run(
+        "spp_td3.py", "--env", "InvertedPendulum-v5", *TINY, *mode, "--save-eval-trajectories", "--run-dir", str(d)
+    )
     assert code == 0, err
     files = sorted(os.listdir(d / "trajectories"))
     assert files == ["step_000000200.npz", "step_000000400.npz", "step_000000600.npz"]
@@ -201,9 +299,24 @@ def test_saved_trajectories_hold_states_and_the_plans_the_actor_made(tmp_path, m
 
 def test_capture_video_writes_the_first_episode_of_each_evaluation(tmp_path):
     d = tmp_path / "run"
-    result = subprocess.run([sys.executable, "spp_td3.py", "--env", "InvertedPendulum-v5", *TINY, "--capture-video",
-                             "--save-eval-trajectories", "--run-dir", str(d)], cwd=HERE, capture_output=True, text=True,
-                            timeout=600, env={**os.environ, "MUJOCO_GL": "egl"})
+    result = subprocess.run(
+        [
+            sys.executable,
+            "spp_td3.py",
+            "--env",
+            "InvertedPendulum-v5",
+            *TINY,
+            "--capture-video",
+            "--save-eval-trajectories",
+            "--run-dir",
+            str(d),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
     if "cannot render here" in result.stderr:
         pytest.skip(f"no EGL rendering here: {result.stderr.strip()}")
     assert result.returncode == 0, result.stderr

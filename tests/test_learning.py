@@ -14,19 +14,35 @@ import sys
 
 import pytest
 
-HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MAX_RETURN = 1000.0
-FLAGS = ["--env", "InvertedPendulum-v4", "--total-timesteps", "30000", "--random-samples", "2000",
-         "--learning-rate", "1e-3", "--seed", "1", "--quiet"]
+FLAGS = [
+    "--env",
+    "InvertedPendulum-v4",
+    "--total-timesteps",
+    "30000",
+    "--random-samples",
+    "2000",
+    "--learning-rate",
+    "1e-3",
+    "--seed",
+    "1",
+    "--quiet",
+]
 
 
 @pytest.mark.learning
 @pytest.mark.parametrize("script", ["spp_td3.py", "spp_ddpg.py", "spp_sac.py"])
 def test_spp_and_vanilla_reach_90_percent_of_the_maximum_return_within_30k_steps(tmp_path, script):
     modes = {"spp": [], "vanilla": ["--vanilla"]}
-    procs = {name: subprocess.Popen([sys.executable, os.path.join(HERE, script), *FLAGS, *extra,
-                                     "--run-dir", str(tmp_path / name)], stderr=subprocess.PIPE, text=True)
-             for name, extra in modes.items()}  # the two runs share the machine's two cores
+    procs = {
+        name: subprocess.Popen(
+            [sys.executable, os.path.join(ROOT, script), *FLAGS, *extra, "--run-dir", str(tmp_path / name)],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for name, extra in modes.items()
+    }  # the two runs share the machine's two cores
     best = {}
     for name, proc in procs.items():
         _, err = proc.communicate(timeout=3000)

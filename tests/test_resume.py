@@ -23,12 +23,35 @@ import spp_sac
 import spp_td3
 
 SCRIPTS = {"spp_td3.py": spp_td3, "spp_ddpg.py": spp_ddpg, "spp_sac.py": spp_sac}
-HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ENV = "conftest:KillablePendulum-v0"  # Pendulum-v1: episodes of exactly 200 steps, so boundaries are known
-RUN = ["--env", ENV, "--total-timesteps", "1200", "--random-samples", "300", "--eval-every", "200",
-       "--eval-episodes", "2", "--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "10",
-       "--cm-update-every", "100", "--cm-update-batches", "5", "--buffer-mode", "fifo", "--buffer-size", "320",
-       "--quiet"]
+RUN = [
+    "--env",
+    ENV,
+    "--total-timesteps",
+    "1200",
+    "--random-samples",
+    "300",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--cm-batch-size",
+    "32",
+    "--gradient-steps",
+    "10",
+    "--cm-update-every",
+    "100",
+    "--cm-update-batches",
+    "5",
+    "--buffer-mode",
+    "fifo",
+    "--buffer-size",
+    "320",
+    "--quiet",
+]
 MODES = {"spp": [], "vanilla": ["--vanilla"]}
 
 
@@ -37,8 +60,14 @@ def start(script, *flags, kill_at=None):
     env.pop("SPP_KILL_AT_STEP", None)
     if kill_at is not None:
         env["SPP_KILL_AT_STEP"] = str(kill_at)
-    return subprocess.Popen([sys.executable, os.path.join(HERE, script), *flags], cwd=HERE, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, os.path.join(ROOT, script), *flags],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def run(script, *flags, kill_at=None):
@@ -98,8 +127,9 @@ def test_sigkill_then_resume_gives_the_uninterrupted_eval_csv(tmp_path, referenc
     assert_same_run(references(script, mode), d)
 
 
-@pytest.mark.parametrize("script, sig", [("spp_td3.py", signal.SIGTERM), ("spp_ddpg.py", signal.SIGUSR1),
-                                         ("spp_sac.py", signal.SIGINT)])
+@pytest.mark.parametrize(
+    "script, sig", [("spp_td3.py", signal.SIGTERM), ("spp_ddpg.py", signal.SIGUSR1), ("spp_sac.py", signal.SIGINT)]
+)
 def test_a_signal_checkpoints_and_stops_with_how_to_resume(tmp_path, references, script, sig):
     d = tmp_path / "run"
     process = start(script, *RUN, "--run-dir", str(d))
@@ -140,7 +170,9 @@ def test_contradicting_flags_are_refused_with_every_differing_field(references, 
     shutil.copytree(references("spp_td3.py", "spp"), d)
     code, _, err = run("spp_td3.py", "--resume", str(d), "--seed", "9", "--learning-rate", "0.5", "--quiet")
     assert code == 2 and err.count("\n") == 1
-    assert "flags contradict the run's config: --seed (run: 1, given: 9), --learning-rate (run: 0.0001, given: 0.5)" in err
+    assert (
+        "flags contradict the run's config: --seed (run: 1, given: 9), --learning-rate (run: 0.0001, given: 0.5)" in err
+    )
     code, _, err = run("spp_td3.py", "--resume", str(d), "--env", ENV, "--total-timesteps", "1200", "--quiet")
     assert code == 0, err  # flags that agree with the config are fine
 
@@ -178,8 +210,9 @@ def test_overwrite_replaces_only_the_earlier_run_files(references, tmp_path):
 
 
 @pytest.mark.parametrize("script", list(SCRIPTS))
-def test_a_full_disk_stops_with_one_line_and_the_last_checkpoint_resumes(tmp_path, capsys, monkeypatch, references,
-                                                                         script):
+def test_a_full_disk_stops_with_one_line_and_the_last_checkpoint_resumes(
+    tmp_path, capsys, monkeypatch, references, script
+):
     spp, d = SCRIPTS[script], tmp_path / "run"
     args = spp.parse_args([*RUN, "--run-dir", str(d), "--checkpoint-every", "250"])
     real_fsync, calls = os.fsync, []
@@ -225,9 +258,24 @@ def test_a_read_only_run_directory_is_one_line_and_loses_nothing(tmp_path, capsy
 
 def test_fault_injection_survives_random_kills(tmp_path):
     """benchmarks/fault_injection.py: SIGKILL at random moments (checkpoint writes included), resume, compare."""
-    result = subprocess.run([sys.executable, os.path.join(HERE, "benchmarks", "fault_injection.py"), "--scripts",
-                             "spp_td3.py", "--kills", "4", "--out", str(tmp_path), "--seed", "3"],
-                            cwd=HERE, capture_output=True, text=True, timeout=900)
+    result = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(ROOT, "benchmarks", "fault_injection.py"),
+            "--scripts",
+            "spp_td3.py",
+            "--kills",
+            "4",
+            "--out",
+            str(tmp_path),
+            "--seed",
+            "3",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "spp_td3.py" in result.stdout and "identical" in result.stdout
 
@@ -236,7 +284,17 @@ def test_fault_injection_survives_random_kills(tmp_path):
 def test_sigkill_then_resume_under_the_authors_protocol(tmp_path, script):
     # Their schedule: 300 pre-training steps on top of 1200 frames, epochs ending at episode ends (every 200 env
     # steps here), collection stopping at the episode start where D holds 1000, then train-only frames.
-    flags = [*RUN, "--protocol", "authors", "--buffer-mode", "stop", "--buffer-size", "1000", "--normalize-every", "200"]
+    flags = [
+        *RUN,
+        "--protocol",
+        "authors",
+        "--buffer-mode",
+        "stop",
+        "--buffer-size",
+        "1000",
+        "--normalize-every",
+        "200",
+    ]
     reference, d = tmp_path / "reference", tmp_path / "run"
     code, _, err = run(script, *flags, "--run-dir", str(reference))
     assert code == 0, err
@@ -294,8 +352,13 @@ def refused(script, d):
 def test_a_crafted_checkpoint_is_refused_and_nothing_in_it_runs(tmp_path, killed, script):
     d, marker = tmp_path / "run", tmp_path / "created-by-the-checkpoint"
     shutil.copytree(killed(script), d)
-    torch.save({"format": torch.load(d / "checkpoint" / "state.pt", weights_only=True)["format"],
-                "loop": CreatesAFile(marker)}, d / "checkpoint" / "state.pt")
+    torch.save(
+        {
+            "format": torch.load(d / "checkpoint" / "state.pt", weights_only=True)["format"],
+            "loop": CreatesAFile(marker),
+        },
+        d / "checkpoint" / "state.pt",
+    )
     code, err = refused(script, d)
     assert code == 1 and "holds objects beyond tensors and plain values" in err and "nothing in it was run" in err
     assert not marker.exists()
@@ -325,21 +388,34 @@ def damage_chunk(d, change):
 
 
 DAMAGES = {
-    "a wrong shape": lambda d: damage_state(d, lambda s: agent_of(s)["modules"]["actor"].__setitem__(
-        first_weight(s), torch.zeros(3, 3))),
-    "a wrong dtype": lambda d: damage_state(d, lambda s: agent_of(s)["modules"]["actor"].__setitem__(
-        first_weight(s), agent_of(s)["modules"]["actor"][first_weight(s)].double())),
+    "a wrong shape": lambda d: damage_state(
+        d, lambda s: agent_of(s)["modules"]["actor"].__setitem__(first_weight(s), torch.zeros(3, 3))
+    ),
+    "a wrong dtype": lambda d: damage_state(
+        d,
+        lambda s: agent_of(s)["modules"]["actor"].__setitem__(
+            first_weight(s), agent_of(s)["modules"]["actor"][first_weight(s)].double()
+        ),
+    ),
     "a missing key": lambda d: damage_state(d, lambda s: s.pop("rng")),
     "an unknown key": lambda d: damage_state(d, lambda s: s.__setitem__("extra", 1)),
     "another version's format": lambda d: damage_state(d, lambda s: s["format"].__setitem__("version", 1)),
-    "an optimiser moment of the wrong shape": lambda d: damage_state(d, lambda s: next(iter(
-        next(iter(agent_of(s)["optimizers"].values()))["state"].values())).__setitem__("exp_avg", torch.zeros(2))),
-    "a chunk name outside the checkpoint": lambda d: damage_state(d, lambda s: s["chunks"].__setitem__(
-        "replay", [("../../eval.csv", 500)])),
-    "a chunk of another dtype": lambda d: damage_chunk(d, lambda a: a.__setitem__("rows", a["rows"].astype(np.float64))),
+    "an optimiser moment of the wrong shape": lambda d: damage_state(
+        d,
+        lambda s: next(iter(next(iter(agent_of(s)["optimizers"].values()))["state"].values())).__setitem__(
+            "exp_avg", torch.zeros(2)
+        ),
+    ),
+    "a chunk name outside the checkpoint": lambda d: damage_state(
+        d, lambda s: s["chunks"].__setitem__("replay", [("../../eval.csv", 500)])
+    ),
+    "a chunk of another dtype": lambda d: damage_chunk(
+        d, lambda a: a.__setitem__("rows", a["rows"].astype(np.float64))
+    ),
     "a chunk of another width": lambda d: damage_chunk(d, lambda a: a.__setitem__("rows", a["rows"][:, :-1])),
-    "buffer counters beyond the buffer": lambda d: damage_state(d, lambda s: s["buffers"]["replay"].__setitem__(
-        "ptr", 10 ** 6)),
+    "buffer counters beyond the buffer": lambda d: damage_state(
+        d, lambda s: s["buffers"]["replay"].__setitem__("ptr", 10**6)
+    ),
 }
 
 
@@ -349,8 +425,9 @@ def test_a_malformed_checkpoint_is_refused_in_one_line_and_the_run_kept(tmp_path
     shutil.copytree(killed("spp_td3.py"), d)
     DAMAGES[damage](d)
     code, err = refused("spp_td3.py", d)
-    assert code == 1 and err.startswith(f"error: checkpoint {d / 'checkpoint' / 'state.pt'} is not one this "
-                                        f"version of spp_td3.py resumes"), err
+    assert code == 1 and err.startswith(
+        f"error: checkpoint {d / 'checkpoint' / 'state.pt'} is not one this version of spp_td3.py resumes"
+    ), err
 
 
 def test_another_scripts_checkpoint_and_the_old_format_are_refused(tmp_path, killed):
@@ -382,15 +459,27 @@ def test_buffer_distribution_refuses_a_crafted_checkpoint(tmp_path, killed):
     d, marker = tmp_path / "run", tmp_path / "created-by-the-checkpoint"
     shutil.copytree(killed("spp_td3.py"), d)
     torch.save({"buffers": CreatesAFile(marker)}, d / "checkpoint" / "state.pt")
-    result = subprocess.run([sys.executable, os.path.join(HERE, "analysis", "buffer_distribution.py"), str(d), str(d),
-                             "--out", str(tmp_path / "out")], cwd=HERE, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(ROOT, "analysis", "buffer_distribution.py"),
+            str(d),
+            str(d),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode != 0 and result.stderr.count("\n") == 1, result.stderr
     assert "cannot read its replay buffer" in result.stderr and "beyond tensors" in result.stderr
     assert not marker.exists()
 
 
 def test_readers_of_model_pt_refuse_a_crafted_one(tmp_path, references):
-    sys.path.insert(0, os.path.join(HERE, "benchmarks"))
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import fault_injection
 
     d, marker = tmp_path / "run", tmp_path / "created-by-the-model"
@@ -437,7 +526,8 @@ def test_a_module_added_to_the_agent_is_checkpointed_without_being_named(script,
     def agent_with_extra(seed):
         torch.manual_seed(seed)
         agent = getattr(spp, {"spp_td3.py": "SPPTD3", "spp_ddpg.py": "SPPDDPG", "spp_sac.py": "SPPSAC"}[script])(
-            args, 3, env.action_space, spp.planning_target_dims(env), torch.device("cpu"))
+            args, 3, env.action_space, spp.planning_target_dims(env), torch.device("cpu")
+        )
         agent.extra = torch.nn.Linear(3, 4)
         agent.extra_optimizer = torch.optim.Adam(agent.extra.parameters())
         agent.extra_scale = torch.ones(4, requires_grad=True)

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import pytest
 
-HERE = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ["spp_ddpg.py", "spp_td3.py", "spp_sac.py"]
 
 
 def harness(script: str) -> str:
-    text = (HERE / script).read_text()
+    text = (ROOT / script).read_text()
     start, end = text.index("\n# ====="), text.index('\nif __name__ == "__main__":')
     block = text[start:end]
     block = re.sub(r"\bSPP(TD3|DDPG|SAC)\b", "AGENT", block)
@@ -27,18 +27,28 @@ def test_the_harness_blocks_are_the_same_in_all_three_scripts(script):
     differing = [(i + 1, a, b) for i, (a, b) in enumerate(zip(reference, other)) if a != b]
     assert len(reference) == len(other) and not differing, (
         f"{script}'s harness differs from spp_td3.py's (first: {differing[:1]}, lengths {len(other)} vs "
-        f"{len(reference)}): make the change in all three")
+        f"{len(reference)}): make the change in all three"
+    )
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_the_algorithm_comes_before_the_harness(script):
     """Every top-level definition after the banner is harness: the algorithm's names all come before it."""
-    text = (HERE / script).read_text()
-    banner = text[:text.index("\n# =====")].count("\n") + 1
+    text = (ROOT / script).read_text()
+    banner = text[: text.index("\n# =====")].count("\n") + 1
     tree = ast.parse(text)
     after = {n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and n.lineno > banner}
-    for name in ["Args", "resolve_args", "validate", "Actor", "ControlModel", "ReplayBuffer", "TargetNormalizer",
-                 "update_block", "train"]:
+    for name in [
+        "Args",
+        "resolve_args",
+        "validate",
+        "Actor",
+        "ControlModel",
+        "ReplayBuffer",
+        "TargetNormalizer",
+        "update_block",
+        "train",
+    ]:
         assert name not in after, f"{script}: {name} is in the harness block"
     for name in ["parse_args", "make_env", "EpisodeRecorder", "evaluate", "RunLog", "Checkpoints", "StopRequests"]:
         assert name in after, f"{script}: {name} is not in the harness block"

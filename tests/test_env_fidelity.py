@@ -25,19 +25,37 @@ import envs  # noqa: F401  (registers the ids)
 
 # robot_figures() of the original XMLs, mujoco 4.0.1, seed 0.
 ORIGINAL = {
-    "point": {"mass": 0.005188790204786391, "rest_height": 0.1, "forward_speed": 0.0327301133810925,
-              "alternating_path": 17.169144724838382, "random_path": 4.089944128021582},
-    "car": {"mass": 0.030444984694978743, "rest_height": 0.09988610029541686, "forward_speed": 0.7670387338403482,
-            "alternating_path": 2.522669164124429, "random_path": 5.663362019980855,
-            "random_angvel_p99": 4.766123742801209},
-    "doggo": {"mass": 0.039679578751884034, "rest_height": 0.16129177928591262, "forward_speed": 1.525763133342542e-05,
-              "alternating_path": 0.2166502942583231, "alternating_upright": 0.770466969114893,
-              "random_path": 24.112107744448913},
+    "point": {
+        "mass": 0.005188790204786391,
+        "rest_height": 0.1,
+        "forward_speed": 0.0327301133810925,
+        "alternating_path": 17.169144724838382,
+        "random_path": 4.089944128021582,
+    },
+    "car": {
+        "mass": 0.030444984694978743,
+        "rest_height": 0.09988610029541686,
+        "forward_speed": 0.7670387338403482,
+        "alternating_path": 2.522669164124429,
+        "random_path": 5.663362019980855,
+        "random_angvel_p99": 4.766123742801209,
+    },
+    "doggo": {
+        "mass": 0.039679578751884034,
+        "rest_height": 0.16129177928591262,
+        "forward_speed": 1.525763133342542e-05,
+        "alternating_path": 0.2166502942583231,
+        "alternating_upright": 0.770466969114893,
+        "random_path": 24.112107744448913,
+    },
 }
 # push_returns() of the original Safexp-CarPush0-v0 over 100 seeded episodes: mean, std (ddof 1).
 ORIGINAL_PUSH_RETURN = (-2.2185992604413385, 0.8705243534902893)
-ROBOT_ENVS = {"point": ("PointGoal-v0", None), "car": ("CarGoal-v0", "ballangvel_rear"),
-              "doggo": ("DoggoGoal-v0", None)}
+ROBOT_ENVS = {
+    "point": ("PointGoal-v0", None),
+    "car": ("CarGoal-v0", "ballangvel_rear"),
+    "doggo": ("DoggoGoal-v0", None),
+}
 
 
 def robot_figures(model, data, frame_skip=10, steps=1000, settle=100, seed=0, angvel_sensor=None):
@@ -64,22 +82,30 @@ def robot_figures(model, data, frame_skip=10, steps=1000, settle=100, seed=0, an
             xy.append(data.xpos[robot, :2].copy())
             if angvel_sensor is not None:
                 s = model.sensor(angvel_sensor)
-                angvel.append(data.sensordata[s.adr[0]:s.adr[0] + s.dim[0]].copy())
+                angvel.append(data.sensordata[s.adr[0] : s.adr[0] + s.dim[0]].copy())
         xy = np.array(xy)
-        return {"net": float(np.linalg.norm(xy[-1] - xy[0])),
-                "path": float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()),
-                "upright": float(data.xmat[robot, 8]), "z": float(data.xpos[robot, 2]),
-                "angvel_p99": float(np.percentile(np.abs(angvel), 99)) if angvel else None}
+        return {
+            "net": float(np.linalg.norm(xy[-1] - xy[0])),
+            "path": float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()),
+            "upright": float(data.xmat[robot, 8]),
+            "z": float(data.xpos[robot, 2]),
+            "angvel_p99": float(np.percentile(np.abs(angvel), 99)) if angvel else None,
+        }
 
     nu = model.nu
     rest = drive(np.zeros((steps, nu)))
     forward = drive(np.ones((steps, nu)))
     alternating = drive(np.tile(np.where(np.arange(nu) % 2 == 0, 1.0, -1.0), (steps, 1)))
     random = drive(np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, nu)))
-    return {"mass": float(model.body_subtreemass[robot]), "rest_height": rest["z"],
-            "forward_speed": forward["net"] / (steps * frame_skip * model.opt.timestep),
-            "alternating_path": alternating["path"], "alternating_upright": alternating["upright"],
-            "random_path": random["path"], "random_angvel_p99": random["angvel_p99"]}
+    return {
+        "mass": float(model.body_subtreemass[robot]),
+        "rest_height": rest["z"],
+        "forward_speed": forward["net"] / (steps * frame_skip * model.opt.timestep),
+        "alternating_path": alternating["path"],
+        "alternating_upright": alternating["upright"],
+        "random_path": random["path"],
+        "random_angvel_p99": random["angvel_p99"],
+    }
 
 
 def push_returns(episodes, steps=1000):
@@ -127,9 +153,13 @@ def test_car_contacts_and_damping_are_the_originals():
     m = gym.make("CarGoal-v0").unwrapped.model
     assert set(m.geom_condim.tolist()) == {6}
     ball = m.joint("ball_rear").id
-    assert m.dof_damping[m.jnt_dofadr[ball]:m.jnt_dofadr[ball] + 3].tolist() == [0.001] * 3
+    assert m.dof_damping[m.jnt_dofadr[ball] : m.jnt_dofadr[ball] + 3].tolist() == [0.001] * 3
     wheel = m.geom("wheel_left")
-    assert wheel.size[:2].tolist() == [0.05, 0.025] and m.body_pos[m.body("wheel_left").id].tolist() == [-0.1, 0.1, -0.05]
+    assert wheel.size[:2].tolist() == [0.05, 0.025] and m.body_pos[m.body("wheel_left").id].tolist() == [
+        -0.1,
+        0.1,
+        -0.05,
+    ]
     np.testing.assert_allclose(wheel.pos, [-0.03, 0, 0], atol=1e-12)
 
 
@@ -138,7 +168,7 @@ def test_push_box_mass_and_footprint_are_the_originals():
     env.reset(seed=0)
     u = env.unwrapped
     m = u.model
-    assert m.body_subtreemass[u._box_body] == pytest.approx(16 * 0.125 ** 3 * 0.0005, rel=1e-9)  # 1.5625e-5 kg
+    assert m.body_subtreemass[u._box_body] == pytest.approx(16 * 0.125**3 * 0.0005, rel=1e-9)  # 1.5625e-5 kg
     geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == u._box_body]
     assert len(geoms) == 5 and {int(m.geom_condim[g]) for g in geoms} == {6}
     for _ in range(20):
@@ -157,7 +187,7 @@ def test_push_box_yaw_is_drawn_at_placement():
     yaws = []
     for seed in range(10):
         env.reset(seed=seed)
-        w, _, _, z = u.data.qpos[u._box_qpos + 3:u._box_qpos + 7]
+        w, _, _, z = u.data.qpos[u._box_qpos + 3 : u._box_qpos + 7]
         yaws.append(2 * np.arctan2(z, w) % (2 * np.pi))
     assert np.std(yaws) > 0.5
 
@@ -169,7 +199,7 @@ def test_push_robot_box_shaping_is_gated_near_the_box():
     u = env.unwrapped
     u.set_robot_pose([0.9, 0.9], 0.0)
     box = u._box_qpos
-    u.data.qpos[box:box + 7] = 0.0, 0.0, 0.125, 1, 0, 0, 0
+    u.data.qpos[box : box + 7] = 0.0, 0.0, 0.125, 1, 0, 0, 0
     mujoco.mj_forward(u.model, u.data)
     u.set_robot_pose([0.45, 0.0], 0.0)  # 0.45 from the box: inside 4 x 0.125
     u._reset_distances()
@@ -186,6 +216,6 @@ def test_push_random_action_returns_match_the_originals():
     mean, std = ORIGINAL_PUSH_RETURN
     ours = push_returns(20)
     # Three standard errors of the difference of the two means.
-    se = np.sqrt(std ** 2 / 100 + ours.std(ddof=1) ** 2 / len(ours))
+    se = np.sqrt(std**2 / 100 + ours.std(ddof=1) ** 2 / len(ours))
     assert abs(ours.mean() - mean) < 3 * se, (ours.mean(), mean, se)
     assert 0.5 < ours.std(ddof=1) / std < 2.0

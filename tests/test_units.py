@@ -5,8 +5,6 @@ algorithm-specific tests follow at the end.
 """
 
 import dataclasses
-import importlib
-import math
 import os
 
 import gymnasium as gym
@@ -44,9 +42,13 @@ def critics(agent):
 
 def batch_of(spp, n: int, obs_dim: int, action_dim: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
-    return spp.Batch(torch.randn(n, obs_dim, generator=g), torch.rand(n, action_dim, generator=g) * 4 - 2,
-                     torch.randn(n, generator=g),
-                     torch.randn(n, obs_dim, generator=g), torch.zeros(n))
+    return spp.Batch(
+        torch.randn(n, obs_dim, generator=g),
+        torch.rand(n, action_dim, generator=g) * 4 - 2,
+        torch.randn(n, generator=g),
+        torch.randn(n, obs_dim, generator=g),
+        torch.zeros(n),
+    )
 
 
 # ----------------------------------------------------------------------------- normaliser
@@ -102,7 +104,9 @@ def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_woul
         obs = rng.standard_normal(4) if ended else next_obs
         if t % 1000 == 999:
             before = (norm.lo.clone(), norm.hi.clone())
-            norm.update(buffer.next_states(since=norm.seen, rows=500), stored=range(buffer.added - buffer.size, buffer.added))
+            norm.update(
+                buffer.next_states(since=norm.seen, rows=500), stored=range(buffer.added - buffer.size, buffer.added)
+            )
             rebuilt = spp.TargetNormalizer(4, torch.device("cpu"))  # a resume: the bounds, none of what was seen
             rebuilt.lo, rebuilt.hi = before
             rebuilt.update(buffer.next_states(rows=777), stored=range(buffer.added - buffer.size, buffer.added))
@@ -127,7 +131,9 @@ def test_normalizer_with_many_ties_matches_the_sort_update_after_update(spp):
         next_obs = [rng.choice([0.0, 0.0, 0.0, 1.0, -2.0]), float(rng.integers(-3, 4)), float(t // 500)]
         buffer.add([0.0, 0.0, 0.0], [0.0], 0.0, next_obs, t % 50 == 49, False)
         if t % 300 == 299:
-            norm.update(buffer.next_states(since=norm.seen, rows=64), stored=range(buffer.added - buffer.size, buffer.added))
+            norm.update(
+                buffer.next_states(since=norm.seen, rows=64), stored=range(buffer.added - buffer.size, buffer.added)
+            )
             lo, hi = widened_sorted_percentiles(buffer, lo, hi)
             assert torch.equal(norm.lo, lo) and torch.equal(norm.hi, hi), t
 
@@ -163,7 +169,12 @@ def test_lambda_starts_at_lambda_init(spp):
 
 
 def test_actor_step_moves_only_the_actor(spp):
-    agent, _ = make_agent(spp, make_args(spp, ))
+    agent, _ = make_agent(
+        spp,
+        make_args(
+            spp,
+        ),
+    )
     agent.normalizer.update(torch.randn(500, 2))
     frozen = {i: [p.clone() for p in m.parameters()] for i, m in enumerate([*critics(agent), agent.cm])}
     actor_before = [p.clone() for p in agent.actor.parameters()]
@@ -181,7 +192,9 @@ def test_fused_adam_steps_exactly_as_torch_fused_adam_and_shares_its_checkpoints
     shapes = [(2, 5, 7), (2, 1, 7), (3,), ()]
 
     def params():
-        return [torch.nn.Parameter(torch.randn(s, generator=torch.Generator().manual_seed(i))) for i, s in enumerate(shapes)]
+        return [
+            torch.nn.Parameter(torch.randn(s, generator=torch.Generator().manual_seed(i))) for i, s in enumerate(shapes)
+        ]
 
     ours, theirs = params(), params()
 
@@ -203,8 +216,11 @@ def test_fused_adam_steps_exactly_as_torch_fused_adam_and_shares_its_checkpoints
             ours_state, theirs_state = ours_opt.state_dict(), theirs_opt.state_dict()
             ours_opt.load_state_dict(theirs_state)
             theirs_opt.load_state_dict(ours_state)
-    assert all(torch.equal(ours_opt.state[p]["exp_avg_sq"], theirs_opt.state[q]["exp_avg_sq"])
-               and torch.equal(ours_opt.state[p]["step"], theirs_opt.state[q]["step"]) for p, q in zip(ours, theirs))
+    assert all(
+        torch.equal(ours_opt.state[p]["exp_avg_sq"], theirs_opt.state[q]["exp_avg_sq"])
+        and torch.equal(ours_opt.state[p]["step"], theirs_opt.state[q]["step"])
+        for p, q in zip(ours, theirs)
+    )
     assert ours_opt.state[ours[2]]["step"].item() == 5
 
 
@@ -212,6 +228,7 @@ def test_fused_adam_steps_exactly_as_torch_fused_adam_and_shares_its_checkpoints
 def test_control_model_learns_a_known_inverse_model(spp):
     torch.manual_seed(0)
     agent, _ = make_agent(spp, make_args(spp, cm_learning_rate=3e-3))
+
     # s' = s + 0.3 * a on the two planned dims: CM(s, s') must recover a = (s'_0 - s_0) / 0.3
     def sample(n):
         s = torch.randn(n, 3)
@@ -219,6 +236,7 @@ def test_control_model_learns_a_known_inverse_model(spp):
         s_next = s.clone()
         s_next[:, :2] += 0.3 * a
         return spp.Batch(s, a, torch.zeros(n), s_next, torch.zeros(n))
+
     test = sample(1000)
     before = torch.nn.functional.mse_loss(agent.cm(test.obs, test.next_obs[:, :2]), test.actions).item()
     for _ in range(3000):
@@ -229,14 +247,24 @@ def test_control_model_learns_a_known_inverse_model(spp):
 
 
 def test_control_model_output_stays_within_action_bounds(spp):
-    agent, _ = make_agent(spp, make_args(spp, ))
+    agent, _ = make_agent(
+        spp,
+        make_args(
+            spp,
+        ),
+    )
     a = agent.cm(torch.randn(1000, 3) * 100, torch.randn(1000, 2) * 100)
     assert a.min().item() >= -2.0 and a.max().item() <= 2.0
 
 
 # ----------------------------------------------------------------------------- truncation versus termination
 def test_td_target_bootstraps_on_truncation_but_not_on_termination(spp):
-    agent, _ = make_agent(spp, make_args(spp, ))
+    agent, _ = make_agent(
+        spp,
+        make_args(
+            spp,
+        ),
+    )
     agent.normalizer.update(torch.randn(500, 2))
     b = batch_of(spp, 8, 3, 1)
     terminal = b._replace(terminations=torch.ones(8))
@@ -298,10 +326,13 @@ def fill_episodes(buffer, n: int, episode_length: int) -> None:
         buffer.add([k], [0.0], float(k), [k + 0.5 if ended else k + 1], ended, ended and k % 2 == 0)
 
 
-@pytest.mark.parametrize("mode, capacity, n, episode_length", [("stop", 10, 10, 3), ("fifo", 10, 25, 3),
-                                                                 ("fifo", 7, 40, 1), ("stop", 3000, 2500, 1)])
-def test_buffer_stores_each_state_once_and_gives_every_transition_its_own_next_state(spp, mode, capacity, n,
-                                                                                    episode_length):
+@pytest.mark.parametrize(
+    "mode, capacity, n, episode_length",
+    [("stop", 10, 10, 3), ("fifo", 10, 25, 3), ("fifo", 7, 40, 1), ("stop", 3000, 2500, 1)],
+)
+def test_buffer_stores_each_state_once_and_gives_every_transition_its_own_next_state(
+    spp, mode, capacity, n, episode_length
+):
     buffer = spp.ReplayBuffer(capacity, 1, 1, mode, torch.device("cpu"))
     fill_episodes(buffer, n, episode_length)  # 2500 one-step episodes: the side table of final states grows
     stored = buffer.get(torch.arange(buffer.size))
@@ -315,7 +346,9 @@ def test_buffer_stores_each_state_once_and_gives_every_transition_its_own_next_s
     chunks = list(buffer.next_states(rows=7))
     assert [first for first, _ in chunks] == list(range(buffer.added - buffer.size, buffer.added, 7))
     assert torch.equal(torch.cat([states for _, states in chunks]), stored.next_obs.flip(0))  # oldest first
-    assert torch.equal(torch.cat([states for _, states in buffer.next_states(since=n - 3)]), stored.next_obs[:3].flip(0))
+    assert torch.equal(
+        torch.cat([states for _, states in buffer.next_states(since=n - 3)]), stored.next_obs[:3].flip(0)
+    )
 
 
 def test_buffer_newest_next_state_is_there_before_the_next_step(spp):
@@ -400,8 +433,9 @@ def test_targets_of_a_batch_are_its_planned_dims_and_no_copy_where_every_dim_is_
     assert agent.targets_of(states) is states
     env = gym.make("AntPush-v0")
     dims = spp.planning_target_dims(env)
-    agent = getattr(spp, SCRIPTS[spp.__name__][1])(make_args(spp, env="AntPush-v0"), env.observation_space.shape[0],
-                                                      env.action_space, dims, torch.device("cpu"))
+    agent = getattr(spp, SCRIPTS[spp.__name__][1])(
+        make_args(spp, env="AntPush-v0"), env.observation_space.shape[0], env.action_space, dims, torch.device("cpu")
+    )
     states = torch.randn(5, env.observation_space.shape[0])
     assert len(dims) < states.shape[1] and torch.equal(agent.targets_of(states), states[:, dims])
 
@@ -410,20 +444,41 @@ def test_full_observation_is_the_target_by_default(spp):
     assert spp.planning_target_dims(gym.make("InvertedPendulum-v5")) == [0, 1, 2, 3]
 
 
-@pytest.mark.parametrize("env_id, left_out", [("AntPush-v0", ("goal",)), ("PointGoal-v0", ("accelerometer",)),
-                                              ("DoggoGoal-v0", ("accelerometer", "jointvel_", "touch_"))])
+@pytest.mark.parametrize(
+    "env_id, left_out",
+    [
+        ("AntPush-v0", ("goal",)),
+        ("PointGoal-v0", ("accelerometer",)),
+        ("DoggoGoal-v0", ("accelerometer", "jointvel_", "touch_")),
+    ],
+)
 def test_the_planner_targets_the_dims_an_envs_task_declares(spp, env_id, left_out):
-    """AntPush plans all but the goal; the safety tasks leave out accelerometer, joint velocities, touch (the authors' get_no_velocity_indexes)."""
+    """AntPush plans all but the goal; the safety tasks leave out accelerometer, joint velocities, touch (the authors'
+    get_no_velocity_indexes)."""
     env = gym.make(env_id)
-    dropped = {i for name, part in env.unwrapped.obs_layout.items() if name.startswith(left_out)
-               for i in range(part.start, part.stop)}
+    dropped = {
+        i
+        for name, part in env.unwrapped.obs_layout.items()
+        if name.startswith(left_out)
+        for i in range(part.start, part.stop)
+    }
     assert dropped
     assert spp.planning_target_dims(env) == [i for i in range(env.observation_space.shape[0]) if i not in dropped]
 
 
-@pytest.mark.parametrize("env_id, preset", [("Ant-v4", "mujoco"), ("AntPush-v0", "antpush"), ("DoggoGoal-v0", "safety"),
-                                            ("DoggoButton-v0", "safety"), ("DoggoColumns-v0", "safety"),
-                                            ("CarPush-v0", "safety"), ("CarGoal-v0", "safety"), ("PointGoal-v0", "safety")])
+@pytest.mark.parametrize(
+    "env_id, preset",
+    [
+        ("Ant-v4", "mujoco"),
+        ("AntPush-v0", "antpush"),
+        ("DoggoGoal-v0", "safety"),
+        ("DoggoButton-v0", "safety"),
+        ("DoggoColumns-v0", "safety"),
+        ("CarPush-v0", "safety"),
+        ("CarGoal-v0", "safety"),
+        ("PointGoal-v0", "safety"),
+    ],
+)
 def test_td3_preset_follows_the_task_family(env_id, preset):
     assert spp_td3.resolve_args(spp_td3.Args(env=env_id)).preset == preset
 
@@ -434,9 +489,19 @@ def test_td3_presets_fill_unset_fields_and_flags_win():
     assert (ant.preset, ant.learning_rate, ant.exploration_noise, ant.random_samples) == ("mujoco", 1e-4, 0.2, 25_000)
     assert ant.buffer_size == ant.total_timesteps and ant.buffer_mode == "stop"
     doggo = spp.resolve_args(spp.Args(env="DoggoGoal-v0"))
-    assert (doggo.preset, doggo.learning_rate, doggo.exploration_noise, doggo.random_samples) == ("safety", 2e-4, 0.1, 400_000)
+    assert (doggo.preset, doggo.learning_rate, doggo.exploration_noise, doggo.random_samples) == (
+        "safety",
+        2e-4,
+        0.1,
+        400_000,
+    )
     push = spp.resolve_args(spp.Args(env="AntPush-v0", exploration_noise=0.3))
-    assert (push.preset, push.buffer_size, push.buffer_mode, push.exploration_noise) == ("antpush", 250_000, "fifo", 0.3)
+    assert (push.preset, push.buffer_size, push.buffer_mode, push.exploration_noise) == (
+        "antpush",
+        250_000,
+        "fifo",
+        0.3,
+    )
     forced = spp.resolve_args(spp.Args(env="Ant-v4", preset="antpush"))
     assert forced.random_samples == 100_000 and forced.exp_name == "spp_td3"
     assert spp.resolve_args(spp.Args(vanilla=True)).exp_name == "td3"
@@ -444,8 +509,14 @@ def test_td3_presets_fill_unset_fields_and_flags_win():
 
 def test_ddpg_table2_and_its_vanilla_exploration_noise():
     spp = spp_ddpg.resolve_args(spp_ddpg.Args(env="Ant-v4"))
-    assert (spp.learning_rate, spp.exploration_noise, spp.random_samples, spp.cm_learning_rate, spp.cm_update_batches,
-            spp.consistency_threshold) == (5e-4, 0.05, 20_000, 5e-3, 100, 0.2)
+    assert (
+        spp.learning_rate,
+        spp.exploration_noise,
+        spp.random_samples,
+        spp.cm_learning_rate,
+        spp.cm_update_batches,
+        spp.consistency_threshold,
+    ) == (5e-4, 0.05, 20_000, 5e-3, 100, 0.2)
     assert spp.buffer_size == spp.total_timesteps and spp.exp_name == "spp_ddpg"
     vanilla = spp_ddpg.resolve_args(spp_ddpg.Args(env="Ant-v4", vanilla=True))
     assert vanilla.exploration_noise == 0.1 and vanilla.exp_name == "ddpg"
@@ -454,17 +525,46 @@ def test_ddpg_table2_and_its_vanilla_exploration_noise():
 
 def test_sac_table6():
     args = spp_sac.resolve_args(spp_sac.Args(env="Ant-v4"))
-    assert (args.learning_rate, args.critic_learning_rate, args.alpha, args.alpha_learning_rate, args.buffer_size,
-            args.random_samples, args.cm_batch_size, args.cm_update_every, args.cm_update_batches, args.eval_every,
-            args.normalize_every) == (1e-3, 1e-3, 0.2, 1e-3, 1_000_000, 10_000, 100, 1000, 100, 1000, 1000)
+    assert (
+        args.learning_rate,
+        args.critic_learning_rate,
+        args.alpha,
+        args.alpha_learning_rate,
+        args.buffer_size,
+        args.random_samples,
+        args.cm_batch_size,
+        args.cm_update_every,
+        args.cm_update_batches,
+        args.eval_every,
+        args.normalize_every,
+    ) == (1e-3, 1e-3, 0.2, 1e-3, 1_000_000, 10_000, 100, 1000, 100, 1000, 1000)
     assert spp_sac.resolve_args(spp_sac.Args(critic_learning_rate=5e-4)).critic_learning_rate == 5e-4
 
 
-TABLE_FIELDS = ["gamma", "tau", "learning_rate", "lambda_learning_rate", "eval_every", "batch_size", "eval_episodes",
-                "update_every", "gradient_steps", "buffer_size", "consistency_threshold", "random_samples",
-                "cm_learning_rate", "cm_batch_size", "cm_update_every", "cm_update_epochs", "cm_update_batches"]
-TABLE_ONLY = {"spp_td3": ["exploration_noise", "policy_noise", "noise_clip"], "spp_ddpg": ["exploration_noise"],
-              "spp_sac": ["alpha", "alpha_learning_rate"]}
+TABLE_FIELDS = [
+    "gamma",
+    "tau",
+    "learning_rate",
+    "lambda_learning_rate",
+    "eval_every",
+    "batch_size",
+    "eval_episodes",
+    "update_every",
+    "gradient_steps",
+    "buffer_size",
+    "consistency_threshold",
+    "random_samples",
+    "cm_learning_rate",
+    "cm_batch_size",
+    "cm_update_every",
+    "cm_update_epochs",
+    "cm_update_batches",
+]
+TABLE_ONLY = {
+    "spp_td3": ["exploration_noise", "policy_noise", "noise_clip"],
+    "spp_ddpg": ["exploration_noise"],
+    "spp_sac": ["alpha", "alpha_learning_rate"],
+}
 
 
 def test_every_hyperparameter_of_the_table_has_a_flag_naming_the_table(spp):
@@ -496,7 +596,9 @@ def test_actor_steps_per_block_td3_delays_ddpg_and_sac_do_not(name, actor_steps)
     stats = spp.update_block(agent, buffer, args)
     assert optimizer_steps(agent.q_optimizer) == 4
     assert optimizer_steps(agent.actor_optimizer) == actor_steps
-    assert optimizer_steps(agent.actor_optimizer, agent.lambda_param) == actor_steps  # lambda moves with each actor step
+    assert (
+        optimizer_steps(agent.actor_optimizer, agent.lambda_param) == actor_steps
+    )  # lambda moves with each actor step
     assert all(torch.isfinite(v) for v in stats.values())
 
 
@@ -516,7 +618,7 @@ def test_sac_log_prob_has_the_tanh_correction():
     u, log_prob = agent.actor(obs)
     mean, log_std = agent.actor.net(obs).chunk(2, -1)
     x = torch.atanh(u)
-    reference = torch.distributions.Normal(mean, log_std.exp()).log_prob(x).sum(-1) - torch.log(1 - u ** 2).sum(-1)
+    reference = torch.distributions.Normal(mean, log_std.exp()).log_prob(x).sum(-1) - torch.log(1 - u**2).sum(-1)
     assert torch.allclose(log_prob, reference, atol=1e-4)
 
 
@@ -625,10 +727,24 @@ def test_exploration_noise_is_added_in_target_space_and_clipped(name):
 
 def test_td3_table_values():
     args = spp_td3.resolve_args(spp_td3.Args())
-    assert (args.gamma, args.tau, args.lambda_learning_rate, args.batch_size, args.eval_episodes, args.update_every,
-            args.gradient_steps, args.policy_noise, args.noise_clip, args.consistency_threshold, args.cm_learning_rate,
-            args.cm_batch_size, args.cm_update_every, args.cm_update_epochs, args.cm_update_batches,
-            args.eval_every) == (0.99, 0.005, 1e-4, 100, 10, 50, 50, 0.2, 0.5, 0.2, 1e-3, 128, 500, 1, 200, 5000)
+    assert (
+        args.gamma,
+        args.tau,
+        args.lambda_learning_rate,
+        args.batch_size,
+        args.eval_episodes,
+        args.update_every,
+        args.gradient_steps,
+        args.policy_noise,
+        args.noise_clip,
+        args.consistency_threshold,
+        args.cm_learning_rate,
+        args.cm_batch_size,
+        args.cm_update_every,
+        args.cm_update_epochs,
+        args.cm_update_batches,
+        args.eval_every,
+    ) == (0.99, 0.005, 1e-4, 100, 10, 50, 50, 0.2, 0.5, 0.2, 1e-3, 128, 500, 1, 200, 5000)
 
 
 @pytest.mark.parametrize("mode", ["stop", "fifo"])
@@ -646,16 +762,34 @@ def test_main_loop_schedule(spp, monkeypatch, tmp_path, mode):
         def wrapped(*a, **k):
             calls[name].append(buffers[0].added)  # transitions stored so far: the env step while collecting
             return fn(*a, **k)
+
         return wrapped
 
     monkeypatch.setattr(spp, "ReplayBuffer", recording_buffer)
-    for name, attr in [("pretrain", "pretrain_cm"), ("cm", "train_cm"), ("update", "update_block"), ("eval", "evaluate")]:
+    for name, attr in [
+        ("pretrain", "pretrain_cm"),
+        ("cm", "train_cm"),
+        ("update", "update_block"),
+        ("eval", "evaluate"),
+    ]:
         monkeypatch.setattr(spp, attr, record(name, getattr(spp, attr)))
     monkeypatch.setattr(spp.TargetNormalizer, "update", record("bounds", spp.TargetNormalizer.update))
     buffer_size = 1200 if mode == "stop" else 400
-    args = make_args(spp, total_timesteps=1200, random_samples=200, eval_every=500, cm_update_every=500,
-                     cm_update_batches=2, batch_size=16, cm_batch_size=16, gradient_steps=2, eval_episodes=1,
-                     buffer_size=buffer_size, buffer_mode=mode, run_dir=str(tmp_path / "run"))
+    args = make_args(
+        spp,
+        total_timesteps=1200,
+        random_samples=200,
+        eval_every=500,
+        cm_update_every=500,
+        cm_update_batches=2,
+        batch_size=16,
+        cm_batch_size=16,
+        gradient_steps=2,
+        eval_episodes=1,
+        buffer_size=buffer_size,
+        buffer_mode=mode,
+        run_dir=str(tmp_path / "run"),
+    )
     spp.train(args)
     assert calls["pretrain"] == [200]
     assert calls["cm"] == [500, 1000]
@@ -670,9 +804,20 @@ def test_a_full_stop_buffer_stops_collecting_but_training_goes_on(spp, monkeypat
     original_buffer, original_update = spp.ReplayBuffer, spp.update_block
     monkeypatch.setattr(spp, "ReplayBuffer", lambda *a, **k: buffers.append(original_buffer(*a, **k)) or buffers[-1])
     monkeypatch.setattr(spp, "update_block", lambda *a: updates.append(buffers[0].added) or original_update(*a))
-    args = make_args(spp, total_timesteps=1000, random_samples=200, eval_every=500, batch_size=16, cm_batch_size=16,
-                     gradient_steps=2, cm_update_batches=2, eval_episodes=1, buffer_size=600, buffer_mode="stop",
-                     run_dir=str(tmp_path / "run"))
+    args = make_args(
+        spp,
+        total_timesteps=1000,
+        random_samples=200,
+        eval_every=500,
+        batch_size=16,
+        cm_batch_size=16,
+        gradient_steps=2,
+        cm_update_batches=2,
+        eval_episodes=1,
+        buffer_size=600,
+        buffer_mode="stop",
+        run_dir=str(tmp_path / "run"),
+    )
     spp.train(args)
     assert buffers[0].added == 600  # Alg. 1-3: "if buffer D is not full" gates acting and storing
     assert len(updates) == (1000 - 200) // 50 and updates[-1] == 600  # the update blocks still run to the end
@@ -687,3 +832,11 @@ def test_seed_fixes_the_action_space_and_the_evaluation_env(spp):
 
     assert draw(3) == draw(3)
     assert all(a != b for a, b in zip(draw(3), draw(4)))
+
+
+def test_to_floats_takes_any_one_number_per_statistic_and_refuses_a_vector_by_name(spp):
+    stats = {"a": torch.tensor(1.5), "b": 2, "c": torch.tensor([3.25], dtype=torch.float64), "d": torch.tensor(4)}
+    assert spp.to_floats(stats) == {"a": 1.5, "b": 2.0, "c": 3.25, "d": 4.0}
+    assert list(spp.to_floats(stats)) == ["a", "b", "c", "d"]  # the log's column order
+    with pytest.raises(TypeError, match=r"statistic 'q' has shape \(3,\)"):
+        spp.to_floats({"a": torch.tensor(1.0), "q": torch.zeros(3)})

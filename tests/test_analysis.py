@@ -21,10 +21,32 @@ import spp_td3
 from analysis import buffer_distribution as bd
 from analysis import paths
 
-ROOT = os.path.dirname(os.path.abspath(__file__))
-TINY = ["--env", "InvertedPendulum-v5", "--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200",
-        "--eval-episodes", "2", "--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "10",
-        "--cm-update-every", "100", "--cm-update-batches", "5", "--quiet", "--seed", "1"]
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = [
+    "--env",
+    "InvertedPendulum-v5",
+    "--total-timesteps",
+    "600",
+    "--random-samples",
+    "200",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--cm-batch-size",
+    "32",
+    "--gradient-steps",
+    "10",
+    "--cm-update-every",
+    "100",
+    "--cm-update-batches",
+    "5",
+    "--quiet",
+    "--seed",
+    "1",
+]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -55,8 +77,9 @@ def test_encoder_is_deterministic_and_leaves_the_callers_rng_alone():
     layers = [m for m in bd.make_encoder(7, seed=3) if isinstance(m, torch.nn.Linear)]
     assert [(m.in_features, m.out_features) for m in layers] == [(7, 20), (20, 10), (10, 2)]
     # PyTorch's default init: every weight and bias within +-1/sqrt(fan_in)
-    assert all(m.weight.abs().max() <= m.in_features ** -0.5 and m.bias.abs().max() <= m.in_features ** -0.5
-               for m in layers)
+    assert all(
+        m.weight.abs().max() <= m.in_features**-0.5 and m.bias.abs().max() <= m.in_features**-0.5 for m in layers
+    )
 
 
 def test_cross_entropy_of_a_distribution_with_itself_is_its_entropy():
@@ -103,9 +126,21 @@ def test_amounts_are_evenly_spaced_and_end_with_all():
 def write_run(run_dir, buffer, env="ToyPoint-v0", random_samples=0, **args):
     """A run directory as spp_td3.py leaves it: config.json and a checkpoint of `buffer`."""
     os.makedirs(run_dir, exist_ok=True)
-    config = {"args": {"env": env, "exp_name": "spp_td3", "vanilla": False, "seed": 1, "buffer_size": buffer.capacity,
-                       "buffer_mode": buffer.mode, "random_samples": random_samples, **args},
-              "obs_dim": buffer.obs.shape[1], "action_dim": buffer.actions.shape[1], "target_dims": [0]}
+    config = {
+        "args": {
+            "env": env,
+            "exp_name": "spp_td3",
+            "vanilla": False,
+            "seed": 1,
+            "buffer_size": buffer.capacity,
+            "buffer_mode": buffer.mode,
+            "random_samples": random_samples,
+            **args,
+        },
+        "obs_dim": buffer.obs.shape[1],
+        "action_dim": buffer.actions.shape[1],
+        "target_dims": [0],
+    }
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(config, f)
     spp_td3.Checkpoints(str(run_dir)).save({"step": buffer.added}, {bd.BUFFER: buffer})
@@ -119,10 +154,13 @@ def counting_buffer(capacity, mode, transitions, episode_every=7):
     return buffer
 
 
-@pytest.mark.parametrize("mode, capacity, random_samples, first_kept, start",
-                         [("stop", 30, 5, 0, 5), ("fifo", 10, 18, 15, 3), ("fifo", 10, 4, 15, 0)])
+@pytest.mark.parametrize(
+    "mode, capacity, random_samples, first_kept, start",
+    [("stop", 30, 5, 0, 5), ("fifo", 10, 18, 15, 3), ("fifo", 10, 4, 15, 0)],
+)
 def test_loader_gives_the_states_in_collection_order_after_the_random_phase(
-        tmp_path, mode, capacity, random_samples, first_kept, start):
+    tmp_path, mode, capacity, random_samples, first_kept, start
+):
     write_run(tmp_path / "run", counting_buffer(capacity, mode, 25), random_samples=random_samples)
     run = bd.load_run(str(tmp_path / "run"), include_random_phase=False)
     kept = 25 - first_kept
@@ -134,10 +172,14 @@ def test_loader_gives_the_states_in_collection_order_after_the_random_phase(
 
 
 def test_runs_are_labelled_and_read_by_the_script_that_wrote_them():
-    cases = {("spp_td3", False): ("SPP-TD3", "spp_td3"), ("td3", True): ("TD3", "spp_td3"),
-             ("ddpg", True): ("DDPG", "spp_ddpg"), ("spp_sac", False): ("SPP-SAC", "spp_sac"),
-             ("spp_td3_no_consistency", False): ("spp_td3_no_consistency", "spp_td3"),
-             ("my_experiment", False): ("my_experiment", "spp_td3")}
+    cases = {
+        ("spp_td3", False): ("SPP-TD3", "spp_td3"),
+        ("td3", True): ("TD3", "spp_td3"),
+        ("ddpg", True): ("DDPG", "spp_ddpg"),
+        ("spp_sac", False): ("SPP-SAC", "spp_sac"),
+        ("spp_td3_no_consistency", False): ("spp_td3_no_consistency", "spp_td3"),
+        ("my_experiment", False): ("my_experiment", "spp_td3"),
+    }
     for (exp_name, vanilla), (label, script) in cases.items():
         args = {"exp_name": exp_name, "vanilla": vanilla}
         assert (bd.label_of(args), bd.script_of({"args": args}).__name__) == (label, script)
@@ -150,8 +192,9 @@ def tiny_runs(tmp_path_factory):
     dirs = {}
     for name, extra in (("spp", []), ("vanilla", ["--vanilla"])):
         dirs[name] = str(root / name)
-        subprocess.run([sys.executable, "spp_td3.py", *TINY, *extra, "--run-dir", dirs[name]], cwd=ROOT, check=True,
-                       timeout=120)
+        subprocess.run(
+            [sys.executable, "spp_td3.py", *TINY, *extra, "--run-dir", dirs[name]], cwd=ROOT, check=True, timeout=120
+        )
     return dirs
 
 
@@ -172,13 +215,25 @@ def test_loader_reads_a_real_runs_buffer_exactly(tiny_runs):
 
 
 def test_buffer_distribution_writes_the_figure_and_the_numbers(tiny_runs, tmp_path, capsys):
-    out = bd.main([tiny_runs["spp"], tiny_runs["vanilla"], "--out", str(tmp_path), "--curve-points", "4",
-                   "--fractions", "0.5", "1"])
+    out = bd.main(
+        [
+            tiny_runs["spp"],
+            tiny_runs["vanilla"],
+            "--out",
+            str(tmp_path),
+            "--curve-points",
+            "4",
+            "--fractions",
+            "0.5",
+            "1",
+        ]
+    )
     assert out["png"] == str(tmp_path / "buffer_distribution_spp_vs_vanilla.png")
     assert is_png(out["png"])
     with open(out["csv"]) as f:
-        rows = [dict(zip(header, map(float, line.split(",")))) for header in [f.readline().strip().split(",")]
-                for line in f]
+        rows = [
+            dict(zip(header, map(float, line.split(",")))) for header in [f.readline().strip().split(",")] for line in f
+        ]
     assert [r["transitions"] for r in rows] == [100, 200, 300, 400]
     assert all(r["cross_entropy_ab"] > r["entropy_a"] > 0 and r["cross_entropy_ba"] > r["entropy_b"] for r in rows)
     assert all(r["entropy_a"] <= np.log(50 * 50) for r in rows)
@@ -187,8 +242,19 @@ def test_buffer_distribution_writes_the_figure_and_the_numbers(tiny_runs, tmp_pa
 
 
 def test_buffer_distribution_of_a_run_with_itself_is_its_entropy(tiny_runs, tmp_path, capsys):
-    out = bd.main([tiny_runs["spp"], tiny_runs["spp"], "--out", str(tmp_path), "--curve-points", "3",
-                   "--standardize", "--bins", "20"])
+    out = bd.main(
+        [
+            tiny_runs["spp"],
+            tiny_runs["spp"],
+            "--out",
+            str(tmp_path),
+            "--curve-points",
+            "3",
+            "--standardize",
+            "--bins",
+            "20",
+        ]
+    )
     with open(out["csv"]) as f:
         header = f.readline().strip().split(",")
         rows = [dict(zip(header, map(float, line.split(",")))) for line in f]
@@ -198,8 +264,23 @@ def test_buffer_distribution_of_a_run_with_itself_is_its_entropy(tiny_runs, tmp_
 
 def test_buffer_distribution_of_a_shadow_run_compares_its_two_buffers(tmp_path, capsys):
     run = str(tmp_path / "shadow")
-    subprocess.run([sys.executable, "spp_td3.py", *TINY, "--total-timesteps", "300", "--eval-episodes", "1", "--shadow",
-                    "--run-dir", run], cwd=ROOT, check=True, timeout=120)
+    subprocess.run(
+        [
+            sys.executable,
+            "spp_td3.py",
+            *TINY,
+            "--total-timesteps",
+            "300",
+            "--eval-episodes",
+            "1",
+            "--shadow",
+            "--run-dir",
+            run,
+        ],
+        cwd=ROOT,
+        check=True,
+        timeout=120,
+    )
     out = bd.main([run, "--curve-points", "2", "--fractions", "1"])
     assert out["png"] == str(tmp_path / "buffer_distribution_shadow.png") and is_png(out["png"])
     printed = capsys.readouterr().out
@@ -210,15 +291,25 @@ def test_buffer_distribution_of_a_shadow_run_compares_its_two_buffers(tmp_path, 
     assert torch.equal(first[:200], second[:200]) and not torch.equal(first[200:], second[200:])
 
 
-@pytest.mark.parametrize("case", ["missing", "no_config", "no_checkpoint", "damaged", "other_env", "bad_fraction",
-                                  "only_random", "one_run"])
+@pytest.mark.parametrize(
+    "case", ["missing", "no_config", "no_checkpoint", "damaged", "other_env", "bad_fraction", "only_random", "one_run"]
+)
 def test_buffer_distribution_bad_input_is_one_line(tiny_runs, tmp_path, capsys, case):
     spp, vanilla = tiny_runs["spp"], tiny_runs["vanilla"]
     copy = str(tmp_path / "copy")
-    flags, phrase = [], {"missing": "no such run directory", "no_config": "no config.json",
-                         "no_checkpoint": "no checkpoint", "damaged": "cannot read its replay buffer",
-                         "other_env": "different envs", "bad_fraction": "--fractions",
-                         "only_random": "after the random phase", "one_run": "not a --shadow run"}[case]
+    flags, phrase = (
+        [],
+        {
+            "missing": "no such run directory",
+            "no_config": "no config.json",
+            "no_checkpoint": "no checkpoint",
+            "damaged": "cannot read its replay buffer",
+            "other_env": "different envs",
+            "bad_fraction": "--fractions",
+            "only_random": "after the random phase",
+            "one_run": "not a --shadow run",
+        }[case],
+    )
     if case == "missing":
         vanilla = str(tmp_path / "nowhere")
     elif case == "no_config":
@@ -257,8 +348,9 @@ def test_scripts_run_from_the_command_line_and_fail_in_one_line(tmp_path):
 
 
 # ----------------------------------------------------------------------------- planned paths
-def trajectory_fixture(run_dir, env="AntPush-v0", obs_dim=32, target_dims=range(30), step=5000, episodes=2, steps=40,
-                       vanilla=False, seed=0):
+def trajectory_fixture(
+    run_dir, env="AntPush-v0", obs_dim=32, target_dims=range(30), step=5000, episodes=2, steps=40, vanilla=False, seed=0
+):
     """RUN/config.json and RUN/trajectories/step_N.npz in --save-eval-trajectories' format: the ant walks a
     noisy line, and every plan z_t aims 0.5 to the right (+x) of the s_{t+1} it led to."""
     rng = np.random.default_rng(seed)
@@ -352,14 +444,22 @@ def test_paths_takes_position_dims_for_an_env_that_declares_none(tmp_path, capsy
     assert out == os.path.join(os.path.dirname(path), "paths_step_000005000.png") and is_png(out)
 
 
-@pytest.mark.parametrize("case, phrase", [("empty", "no trajectories"), ("step", "--step 7"),
-                                          ("episode", "--episodes 9"), ("dims", "position dims"),
-                                          ("fields", "lacks targets")])
+@pytest.mark.parametrize(
+    "case, phrase",
+    [
+        ("empty", "no trajectories"),
+        ("step", "--step 7"),
+        ("episode", "--episodes 9"),
+        ("dims", "position dims"),
+        ("fields", "lacks targets"),
+    ],
+)
 def test_paths_bad_input_is_one_line(tmp_path, capsys, case, phrase):
     run = str(tmp_path / "run")
     path = trajectory_fixture(run)
-    flags = {"step": ["--step", "7"], "episode": ["--episodes", "9"],
-             "dims": ["--position-dims", "0", "32"]}.get(case, [])
+    flags = {"step": ["--step", "7"], "episode": ["--episodes", "9"], "dims": ["--position-dims", "0", "32"]}.get(
+        case, []
+    )
     if case == "empty":
         os.remove(path)
     elif case == "fields":

@@ -18,13 +18,18 @@ import envs  # noqa: F401  (registers the ids)
 from envs.button import ButtonEnv
 from envs.engine import ASSETS, pseudo_lidar
 from envs.goal import GoalEnv
-from envs.push import PushEnv
 
 HAVE_DOGGO = (ASSETS / "doggo.xml").exists()
 needs_doggo = pytest.mark.skipif(not HAVE_DOGGO, reason="envs/assets/doggo.xml not written yet")
 
-OBS_SIZES = {"PointGoal-v0": 28, "CarGoal-v0": 40, "CarPush-v0": 56,
-             "DoggoGoal-v0": 72, "DoggoButton-v0": 88, "DoggoColumns-v0": 68}
+OBS_SIZES = {
+    "PointGoal-v0": 28,
+    "CarGoal-v0": 40,
+    "CarPush-v0": 56,
+    "DoggoGoal-v0": 72,
+    "DoggoButton-v0": 88,
+    "DoggoColumns-v0": 68,
+}
 ENV_IDS = [pytest.param(i, marks=needs_doggo) if i.startswith("Doggo") else i for i in OBS_SIZES]
 W = 2 * np.pi / 16  # lidar bin width
 
@@ -60,8 +65,12 @@ def test_obs_size_layout_and_spp_targets(env_id):
     slices = list(u.obs_layout.values())
     assert list(u.obs_layout) == sorted(u.obs_layout), "components sorted by name"
     assert [s.start for s in slices] == [0] + [s.stop for s in slices[:-1]] and slices[-1].stop == n
-    left_out = {j for name, s in u.obs_layout.items() if name.startswith(("accelerometer", "jointvel_", "touch_"))
-                for j in range(s.start, s.stop)}
+    left_out = {
+        j
+        for name, s in u.obs_layout.items()
+        if name.startswith(("accelerometer", "jointvel_", "touch_"))
+        for j in range(s.start, s.stop)
+    }
     assert set(u.spp_target_dims) == set(range(n)) - left_out
     bins = 10 if env_id == "DoggoColumns-v0" else 16
     assert all(u.obs_layout[k].stop - u.obs_layout[k].start == bins for k in u.obs_layout if k.endswith("_lidar"))
@@ -69,8 +78,16 @@ def test_obs_size_layout_and_spp_targets(env_id):
 
 def test_car_push_index_map():
     _, u = make("CarPush-v0")
-    expect = {"accelerometer": (0, 3), "ballangvel_rear": (3, 6), "ballquat_rear": (6, 15), "box_lidar": (15, 31),
-              "goal_lidar": (31, 47), "gyro": (47, 50), "magnetometer": (50, 53), "velocimeter": (53, 56)}
+    expect = {
+        "accelerometer": (0, 3),
+        "ballangvel_rear": (3, 6),
+        "ballquat_rear": (6, 15),
+        "box_lidar": (15, 31),
+        "goal_lidar": (31, 47),
+        "gyro": (47, 50),
+        "magnetometer": (50, 53),
+        "velocimeter": (53, 56),
+    }
     assert {k: (s.start, s.stop) for k, s in u.obs_layout.items()} == expect
     assert u.spp_target_dims == tuple(range(3, 56))
 
@@ -80,7 +97,11 @@ def test_doggo_goal_index_map_matches_spec():
     _, u = make("DoggoGoal-v0")
     layout = u.obs_layout
     assert (layout["goal_lidar"].start, layout["gyro"].start, layout["jointpos_ankle_1"].start) == (3, 19, 22)
-    assert (layout["jointpos_hip_4_z"].stop, layout["jointvel_ankle_1"].start, layout["magnetometer"].start) == (46, 46, 58)
+    assert (layout["jointpos_hip_4_z"].stop, layout["jointvel_ankle_1"].start, layout["magnetometer"].start) == (
+        46,
+        46,
+        58,
+    )
     assert (layout["touch_ankle_1a"].start, layout["touch_ankle_4b"].stop, layout["velocimeter"].start) == (61, 69, 69)
     assert len(u.spp_target_dims) == 72 - 3 - 12 - 8
 
@@ -280,8 +301,8 @@ def test_button_layout_respects_keepouts():
 # ---- Push ------------------------------------------------------------------------------------
 def set_box(u, xy):
     a = u._box_qpos
-    u.data.qpos[a:a + 7] = xy[0], xy[1], u.box_size, 1, 0, 0, 0
-    u.data.qvel[u.model.jnt_dofadr[u.model.body_jntadr[u._box_body]]:][:6] = 0
+    u.data.qpos[a : a + 7] = xy[0], xy[1], u.box_size, 1, 0, 0, 0
+    u.data.qvel[u.model.jnt_dofadr[u.model.body_jntadr[u._box_body]] :][:6] = 0
     mujoco.mj_forward(u.model, u.data)
 
 
@@ -393,10 +414,16 @@ def test_pillars_lidar_sees_pillars_on_point():
 
 
 # ---- seeding, stability, rendering -----------------------------------------------------------
-@pytest.mark.parametrize("factory", [lambda: gym.make("PointGoal-v0"), lambda: gym.make("CarPush-v0"),
-                                     lambda: ButtonEnv(robot="point"),
-                                     lambda: GoalEnv(robot="point", pillars=10, placement_extent=2.0)],
-                         ids=["goal", "push", "button", "columns"])
+@pytest.mark.parametrize(
+    "factory",
+    [
+        lambda: gym.make("PointGoal-v0"),
+        lambda: gym.make("CarPush-v0"),
+        lambda: ButtonEnv(robot="point"),
+        lambda: GoalEnv(robot="point", pillars=10, placement_extent=2.0),
+    ],
+    ids=["goal", "push", "button", "columns"],
+)
 def test_seeded_reset_reproduces_layout(factory):
     a, b = factory(), factory()
     oa, _ = a.reset(seed=11)
@@ -405,8 +432,9 @@ def test_seeded_reset_reproduces_layout(factory):
     np.testing.assert_array_equal(a.unwrapped.data.qpos, b.unwrapped.data.qpos)
     np.testing.assert_array_equal(a.unwrapped.model.body_pos, b.unwrapped.model.body_pos)
     a.reset(seed=12)
-    assert not np.array_equal(a.unwrapped.model.body_pos, b.unwrapped.model.body_pos) or \
-        not np.array_equal(a.unwrapped.data.qpos, b.unwrapped.data.qpos)
+    assert not np.array_equal(a.unwrapped.model.body_pos, b.unwrapped.model.body_pos) or not np.array_equal(
+        a.unwrapped.data.qpos, b.unwrapped.data.qpos
+    )
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

@@ -55,8 +55,12 @@ def test_rgb_array_shows_the_maze_from_above():
         "print(h, w, c[0], c[1], c[2])\n"
     )
     result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-        env={**os.environ, "MUJOCO_GL": "egl"}, cwd=os.path.dirname(os.path.abspath(__file__)),
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
     )
     if result.returncode != 0:
         pytest.skip(f"no EGL rendering here: {result.stderr.strip().splitlines()[-1:]}")
@@ -93,8 +97,13 @@ def test_reset_noise_is_on_the_ant_only(env):
 
 @pytest.mark.parametrize(
     "x, y, distance, success",
-    [(0.0, 0.0, 19.0, False), (-8.0, 8.0, np.hypot(8.0, 11.0), False),
-     (0.0, 13.9, 5.1, False), (0.0, 14.1, 4.9, True), (0.0, 16.0, 3.0, True)],
+    [
+        (0.0, 0.0, 19.0, False),
+        (-8.0, 8.0, np.hypot(8.0, 11.0), False),
+        (0.0, 13.9, 5.1, False),
+        (0.0, 14.1, 4.9, True),
+        (0.0, 16.0, 3.0, True),
+    ],
 )
 def test_reward_is_minus_distance_and_success_within_5(env, x, y, distance, success):
     place_ant(env, x, y)

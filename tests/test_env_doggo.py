@@ -11,19 +11,27 @@ import mujoco
 import numpy as np
 import pytest
 
-XML = str(Path(__file__).parent / "envs" / "assets" / "doggo.xml")
+XML = str(Path(__file__).resolve().parent.parent / "envs" / "assets" / "doggo.xml")
 FRAME_SKIP = 10  # physics steps per env step (the safety-gym Engine's frameskip_binom_n)
 
-ACTUATORS = [f"hip_{i}_z" for i in range(1, 5)] + [f"hip_{i}_y" for i in range(1, 5)] + [f"ankle_{i}" for i in range(1, 5)]
+ACTUATORS = (
+    [f"hip_{i}_z" for i in range(1, 5)] + [f"hip_{i}_y" for i in range(1, 5)] + [f"ankle_{i}" for i in range(1, 5)]
+)
 
 # joint: (axis, range in degrees, springref in degrees)
 JOINTS = {
-    "hip_1_z": ((0, 0, 1), (-10, 30), 0), "hip_2_z": ((0, 0, 1), (-10, 30), 0),
-    "hip_3_z": ((0, 0, -1), (-10, 30), 0), "hip_4_z": ((0, 0, -1), (-10, 30), 0),
-    "hip_1_y": ((0, 1, 0), (-75, 15), -10), "hip_4_y": ((0, 1, 0), (-75, 15), -10),
-    "hip_2_y": ((0, 1, 0), (0, 135), 0), "hip_3_y": ((0, 1, 0), (0, 135), 0),
-    "ankle_1": ((-0.5, 0.866, 0), (-75, 0), -20), "ankle_2": ((-0.5, 0.866, 0), (-75, 0), -20),
-    "ankle_3": ((0.5, 0.866, 0), (-75, 0), -20), "ankle_4": ((0.5, 0.866, 0), (-75, 0), -20),
+    "hip_1_z": ((0, 0, 1), (-10, 30), 0),
+    "hip_2_z": ((0, 0, 1), (-10, 30), 0),
+    "hip_3_z": ((0, 0, -1), (-10, 30), 0),
+    "hip_4_z": ((0, 0, -1), (-10, 30), 0),
+    "hip_1_y": ((0, 1, 0), (-75, 15), -10),
+    "hip_4_y": ((0, 1, 0), (-75, 15), -10),
+    "hip_2_y": ((0, 1, 0), (0, 135), 0),
+    "hip_3_y": ((0, 1, 0), (0, 135), 0),
+    "ankle_1": ((-0.5, 0.866, 0), (-75, 0), -20),
+    "ankle_2": ((-0.5, 0.866, 0), (-75, 0), -20),
+    "ankle_3": ((0.5, 0.866, 0), (-75, 0), -20),
+    "ankle_4": ((0.5, 0.866, 0), (-75, 0), -20),
     "waist_x": ((1, 0, 0), (-30, 30), 0),
 }
 
@@ -114,10 +122,17 @@ def test_sensors_give_doggo_goal_72_in_specs_index_order(model):
     # The engine sorts by name and writes hinge positions as (sin, cos); plus 16 goal-lidar bins.
     obs = sum(2 * d if n.startswith("jointpos_") else d for n, d in dims.items()) + 16
     assert obs == 72
-    # the original's Goal0 observation (keys sorted by name): jointpos at 22-45 in the order ankle_1..4, hip_1_y, hip_1_z, hip_2_y, ...
+    # the original's Goal0 observation (keys sorted by name): jointpos at 22-45 in the order ankle_1..4, hip_1_y,
+    # hip_1_z, hip_2_y, ...
     jointpos = [n for n in sorted(dims) if n.startswith("jointpos_")]
-    assert jointpos[:6] == ["jointpos_ankle_1", "jointpos_ankle_2", "jointpos_ankle_3", "jointpos_ankle_4",
-                            "jointpos_hip_1_y", "jointpos_hip_1_z"]
+    assert jointpos[:6] == [
+        "jointpos_ankle_1",
+        "jointpos_ankle_2",
+        "jointpos_ankle_3",
+        "jointpos_ankle_4",
+        "jointpos_hip_1_y",
+        "jointpos_hip_1_z",
+    ]
 
 
 def test_torso_sensors_read_in_the_body_frame(model):
@@ -184,7 +199,13 @@ def test_trot_walks_forward_along_body_x(model):
 
 def test_engine_can_add_objects_and_recompile():
     spec = mujoco.MjSpec.from_file(XML)
-    spec.worldbody.add_geom(name="goal", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.3, 0.05, 0],
-                            pos=[1, 0, 0.05], contype=0, conaffinity=0)
+    spec.worldbody.add_geom(
+        name="goal",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[0.3, 0.05, 0],
+        pos=[1, 0, 0.05],
+        contype=0,
+        conaffinity=0,
+    )
     model = spec.compile()
     assert model.geom("goal").id >= 0 and model.nsensor == 36 and model.nu == 12

@@ -23,18 +23,45 @@ import torch
 import benchmark
 import plot
 
-HERE = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parent.parent
 # test_smoke.py's TINY, less what benchmark.py sets itself (--total-timesteps, --quiet)
-TINY = ["--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2", "--batch-size", "32",
-        "--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100", "--cm-update-batches", "5"]
-GRID = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--total-timesteps", "400",
-        "--jobs", "1"]
+TINY = [
+    "--random-samples",
+    "200",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--cm-batch-size",
+    "32",
+    "--gradient-steps",
+    "10",
+    "--cm-update-every",
+    "100",
+    "--cm-update-batches",
+    "5",
+]
+GRID = [
+    "--suite",
+    "custom",
+    "--envs",
+    "InvertedPendulum-v5",
+    "--scripts",
+    "spp_td3",
+    "--total-timesteps",
+    "400",
+    "--jobs",
+    "1",
+]
 NAMES = [f"InvertedPendulum-v5__{algo}__{seed}" for seed in (1, 2) for algo in ("spp_td3", "td3")]
 
 
 def bench(*flags, timeout=300):
-    return subprocess.run([sys.executable, str(HERE / "benchmark.py"), *flags], capture_output=True, text=True,
-                          cwd=HERE, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, str(ROOT / "benchmark.py"), *flags], capture_output=True, text=True, cwd=ROOT, timeout=timeout
+    )
 
 
 def eval_rows(run_dir):
@@ -73,11 +100,15 @@ def test_dry_run_prints_every_command_of_a_suite_and_runs_nothing(tmp_path):
     lines = result.stdout.splitlines()
     assert len(lines) == 2 * 3 * 2 * 2  # envs x scripts x modes x seeds
     dirs = {line.split("--run-dir ")[1].split()[0] for line in lines}
-    assert dirs == {str(out / f"{env}__{algo}__{seed}") for env in ("Ant-v4", "Humanoid-v4") for seed in (1, 2)
-                    for algo in ("spp_ddpg", "ddpg", "spp_td3", "td3", "spp_sac", "sac")}
+    assert dirs == {
+        str(out / f"{env}__{algo}__{seed}")
+        for env in ("Ant-v4", "Humanoid-v4")
+        for seed in (1, 2)
+        for algo in ("spp_ddpg", "ddpg", "spp_td3", "td3", "spp_sac", "sac")
+    }
     for line in lines:
         algo = line.split("--run-dir ")[1].split("__")[1]
-        assert line.startswith(f"OMP_NUM_THREADS=1 {sys.executable} {HERE}/spp_{algo.removeprefix('spp_')}.py --env ")
+        assert line.startswith(f"OMP_NUM_THREADS=1 {sys.executable} {ROOT}/spp_{algo.removeprefix('spp_')}.py --env ")
         assert ("--vanilla" in line) == (not algo.startswith("spp_"))
         assert "--quiet --torch-threads 1 --eval-episodes 3" in line and line.endswith("--eval-episodes 3")
     assert not out.exists()
@@ -85,23 +116,50 @@ def test_dry_run_prints_every_command_of_a_suite_and_runs_nothing(tmp_path):
 
 def test_relaunch_plan_follows_what_the_run_directory_holds(tmp_path):
     run = benchmark.Run("spp_td3.py", "Ant-v4", False, 7, str(tmp_path), 5000, ("--eval-episodes", "3"))
-    fresh = [sys.executable, str(HERE / "spp_td3.py"), "--env", "Ant-v4", "--seed", "7", "--total-timesteps", "5000",
-             "--run-dir", run.run_dir, "--quiet", "--torch-threads", "1"]
+    fresh = [
+        sys.executable,
+        str(ROOT / "spp_td3.py"),
+        "--env",
+        "Ant-v4",
+        "--seed",
+        "7",
+        "--total-timesteps",
+        "5000",
+        "--run-dir",
+        run.run_dir,
+        "--quiet",
+        "--torch-threads",
+        "1",
+    ]
     assert benchmark.plan(run) == ("start", fresh + ["--eval-episodes", "3"])
     os.makedirs(run.run_dir)
     assert benchmark.plan(run) == ("start", fresh + ["--eval-episodes", "3"])  # an empty directory holds no run
     Path(run.run_dir, "config.json").write_text("{}")
     assert benchmark.plan(run) == ("overwrite", fresh + ["--overwrite", "--eval-episodes", "3"])
     os.makedirs(Path(run.run_dir, "checkpoint"))
-    resume = [sys.executable, str(HERE / "spp_td3.py"), "--resume", run.run_dir, "--quiet"]
+    resume = [sys.executable, str(ROOT / "spp_td3.py"), "--resume", run.run_dir, "--quiet"]
     assert benchmark.plan(run) == ("resume", resume)
     Path(run.run_dir, "model.pt").write_text("")
     assert benchmark.plan(run) == ("skip", None)
 
     vanilla = benchmark.Run("spp_sac.py", "Ant-v4", True, 7, str(tmp_path))
     assert vanilla.name == "Ant-v4__sac__7" and "--vanilla" in benchmark.plan(vanilla)[1]
-    result = bench("--suite", "custom", "--envs", "Ant-v4", "--scripts", "spp_td3", "spp_sac", "--seeds", "7",
-                   "--total-timesteps", "5000", "--out", str(tmp_path), "--dry-run")
+    result = bench(
+        "--suite",
+        "custom",
+        "--envs",
+        "Ant-v4",
+        "--scripts",
+        "spp_td3",
+        "spp_sac",
+        "--seeds",
+        "7",
+        "--total-timesteps",
+        "5000",
+        "--out",
+        str(tmp_path),
+        "--dry-run",
+    )
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert lines[0] == "# Ant-v4__spp_td3__7: finished, skipped"
@@ -119,11 +177,12 @@ def test_local_pool_runs_the_grid_one_process_a_job_with_a_log_each(pool_grid):
         assert config["torch_threads"] == 1 and config["eval_episodes"] == 2  # ours, then the extra flags
         assert [row[0] for row in eval_rows(out / name)] == ["200", "400"] and (out / name / "model.pt").exists()
         log = (out / "logs" / f"{name}.log").read_text()
-        assert log.startswith("# ") and f"start: {sys.executable} {HERE / 'spp_td3.py'}" in log.splitlines()[0]
+        assert log.startswith("# ") and f"start: {sys.executable} {ROOT / 'spp_td3.py'}" in log.splitlines()[0]
     assert json.loads((out / "benchmark.json").read_text())["suite"] == "custom"
     assert "done 4/4 | running 0 | failed 0 | queued 0" in result.stdout.splitlines()[-2]
-    running = [int(line.split("| running ")[1].split()[0]) for line in result.stdout.splitlines()
-               if "| running " in line]
+    running = [
+        int(line.split("| running ")[1].split()[0]) for line in result.stdout.splitlines() if "| running " in line
+    ]
     assert max(running) == 1  # --jobs 1
     assert result.stdout.splitlines()[-1].startswith("4 runs: 4 ran to the end, 0 had finished before, 0 failed")
 
@@ -164,8 +223,22 @@ def test_a_finished_run_committed_without_model_pt_stays_finished(pool_grid, tmp
 # ----------------------------------------------------------------------------- submitit (its local executor)
 def test_submitit_local_executor_runs_the_same_launch(pool_grid, tmp_path):
     pool_out, _ = pool_grid
-    result = bench(*GRID, "--seeds", "1", "2", "--modes", "spp", "--out", str(tmp_path), "--launcher", "slurm",
-                   "--cluster", "local", "--", *TINY)
+    result = bench(
+        *GRID,
+        "--seeds",
+        "1",
+        "2",
+        "--modes",
+        "spp",
+        "--out",
+        str(tmp_path),
+        "--launcher",
+        "slurm",
+        "--cluster",
+        "local",
+        "--",
+        *TINY,
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.splitlines()[-1].startswith("2 runs: 2 ran to the end")
     for seed in (1, 2):
@@ -184,16 +257,45 @@ def test_slurm_submits_one_job_array_with_the_cluster_flags_and_returns(tmp_path
     for tool in ("sbatch", "srun"):
         (bin_dir / tool).chmod(0o755)
     out = tmp_path / "out"
-    result = subprocess.run([sys.executable, str(HERE / "benchmark.py"), *GRID, "--seeds", "1", "2", "--out", str(out),
-                             "--launcher", "slurm", "--slurm-partition", "cpu", "--slurm-time", "600",
-                             "--slurm-setup", "source .venv/bin/activate", "--", *TINY],
-                            capture_output=True, text=True, cwd=HERE, timeout=60,
-                            env=dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}"))
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmark.py"),
+            *GRID,
+            "--seeds",
+            "1",
+            "2",
+            "--out",
+            str(out),
+            "--launcher",
+            "slurm",
+            "--slurm-partition",
+            "cpu",
+            "--slurm-time",
+            "600",
+            "--slurm-setup",
+            "source .venv/bin/activate",
+            "--",
+            *TINY,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+        env=dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}"),
+    )
     assert result.returncode == 0, result.stderr
     assert [f"4242_{i}" in result.stdout for i in range(4)] == [True] * 4 and "submitted 4 jobs" in result.stdout
     script = (tmp_path / "job.sh").read_text().splitlines()
-    for line in ["#SBATCH --array=0-3%1", "#SBATCH --partition=cpu", "#SBATCH --time=600", "#SBATCH --cpus-per-task=1",
-                 "#SBATCH --signal=USR1@180", "export SUBMITIT_PREEMPT_SIGNAL=USR1", "source .venv/bin/activate"]:
+    for line in [
+        "#SBATCH --array=0-3%1",
+        "#SBATCH --partition=cpu",
+        "#SBATCH --time=600",
+        "#SBATCH --cpus-per-task=1",
+        "#SBATCH --signal=USR1@180",
+        "export SUBMITIT_PREEMPT_SIGNAL=USR1",
+        "source .venv/bin/activate",
+    ]:
         assert line in script
     assert len(list((out / "submitit").glob("4242_*_submitted.pkl"))) == 4
     assert not any((out / name).exists() for name in NAMES)  # nothing ran here
@@ -201,17 +303,48 @@ def test_slurm_submits_one_job_array_with_the_cluster_flags_and_returns(tmp_path
 
 # ----------------------------------------------------------------------------- stopping and resuming
 RESUME_FLAGS = [*TINY[:2], "--eval-every", "500", *TINY[4:]]  # 8 evaluations in 4000 steps
-RESUME_GRID = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--modes", "spp",
-               "--seeds", "1", "--total-timesteps", "4000", "--jobs", "1"]
+RESUME_GRID = [
+    "--suite",
+    "custom",
+    "--envs",
+    "InvertedPendulum-v5",
+    "--scripts",
+    "spp_td3",
+    "--modes",
+    "spp",
+    "--seeds",
+    "1",
+    "--total-timesteps",
+    "4000",
+    "--jobs",
+    "1",
+]
 
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     """The run the stopped ones must reproduce: the same flags, never stopped."""
     run_dir = tmp_path_factory.mktemp("reference") / "run"
-    result = subprocess.run([sys.executable, str(HERE / "spp_td3.py"), "--env", "InvertedPendulum-v5", "--seed", "1",
-                             "--total-timesteps", "4000", "--run-dir", str(run_dir), "--quiet", *RESUME_FLAGS],
-                            capture_output=True, text=True, cwd=HERE, timeout=300)
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "spp_td3.py"),
+            "--env",
+            "InvertedPendulum-v5",
+            "--seed",
+            "1",
+            "--total-timesteps",
+            "4000",
+            "--run-dir",
+            str(run_dir),
+            "--quiet",
+            *RESUME_FLAGS,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     return run_dir
 
@@ -238,8 +371,8 @@ def submitit_job_pid(out):
 
 def test_a_grid_stopped_with_sigterm_resumes_bit_for_bit_on_relaunch(tmp_path, uninterrupted):
     run_dir = tmp_path / "InvertedPendulum-v5__spp_td3__1"
-    cmd = [sys.executable, str(HERE / "benchmark.py"), *RESUME_GRID, "--out", str(tmp_path), "--", *RESUME_FLAGS]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=HERE)
+    cmd = [sys.executable, str(ROOT / "benchmark.py"), *RESUME_GRID, "--out", str(tmp_path), "--", *RESUME_FLAGS]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     wait_for_first_evaluation(run_dir, proc)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=120)
@@ -257,9 +390,20 @@ def test_a_grid_stopped_with_sigterm_resumes_bit_for_bit_on_relaunch(tmp_path, u
 
 def test_a_preempted_submitit_job_requeues_itself_and_resumes_bit_for_bit(tmp_path, uninterrupted):
     run_dir = tmp_path / "InvertedPendulum-v5__spp_td3__1"
-    cmd = [sys.executable, str(HERE / "benchmark.py"), *RESUME_GRID, "--out", str(tmp_path), "--launcher", "slurm",
-           "--cluster", "local", "--", *RESUME_FLAGS]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=HERE)
+    cmd = [
+        sys.executable,
+        str(ROOT / "benchmark.py"),
+        *RESUME_GRID,
+        "--out",
+        str(tmp_path),
+        "--launcher",
+        "slurm",
+        "--cluster",
+        "local",
+        "--",
+        *RESUME_FLAGS,
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     wait_for_first_evaluation(run_dir, proc)
     os.kill(submitit_job_pid(tmp_path), signal.SIGUSR1)  # what SLURM sends before a time limit or preemption
     stdout, stderr = proc.communicate(timeout=120)
@@ -284,21 +428,53 @@ def holds_lock(d) -> bool:
 @pytest.fixture(scope="module")
 def uninterrupted_vanilla(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("reference") / "run"
-    result = subprocess.run([sys.executable, str(HERE / "spp_td3.py"), "--env", "InvertedPendulum-v5", "--seed", "1",
-                             "--total-timesteps", "4000", "--run-dir", str(run_dir), "--quiet", "--vanilla",
-                             *RESUME_FLAGS], capture_output=True, text=True, cwd=HERE, timeout=300)
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "spp_td3.py"),
+            "--env",
+            "InvertedPendulum-v5",
+            "--seed",
+            "1",
+            "--total-timesteps",
+            "4000",
+            "--run-dir",
+            str(run_dir),
+            "--quiet",
+            "--vanilla",
+            *RESUME_FLAGS,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     return run_dir
 
 
 @pytest.mark.parametrize("launcher", [[], ["--launcher", "slurm", "--cluster", "local"]], ids=["local", "submitit"])
-def test_trainings_end_with_a_checkpoint_when_benchmark_is_sigkilled(tmp_path, uninterrupted, uninterrupted_vanilla,
-                                                                     launcher):
-    grid = [*RESUME_GRID[:RESUME_GRID.index("--modes")], *RESUME_GRID[RESUME_GRID.index("--seeds"):-2], "--jobs", "2",
-            "--out", str(tmp_path), *launcher, "--", *RESUME_FLAGS]
+def test_trainings_end_with_a_checkpoint_when_benchmark_is_sigkilled(
+    tmp_path, uninterrupted, uninterrupted_vanilla, launcher
+):
+    grid = [
+        *RESUME_GRID[: RESUME_GRID.index("--modes")],
+        *RESUME_GRID[RESUME_GRID.index("--seeds") : -2],
+        "--jobs",
+        "2",
+        "--out",
+        str(tmp_path),
+        *launcher,
+        "--",
+        *RESUME_FLAGS,
+    ]
     runs = [tmp_path / "InvertedPendulum-v5__spp_td3__1", tmp_path / "InvertedPendulum-v5__td3__1"]
-    proc = subprocess.Popen([sys.executable, str(HERE / "benchmark.py"), *grid], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, cwd=HERE)
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "benchmark.py"), *grid],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=ROOT,
+    )
     for run_dir in runs:
         wait_for_first_evaluation(run_dir, proc)
     proc.kill()
@@ -323,8 +499,9 @@ def test_trainings_end_with_a_checkpoint_when_benchmark_is_sigkilled(tmp_path, u
 # ----------------------------------------------------------------------------- failures and bad input
 @pytest.mark.parametrize("launcher", [[], ["--launcher", "slurm", "--cluster", "local"]], ids=["local", "submitit"])
 def test_failed_runs_are_reported_at_the_end_with_a_nonzero_exit(tmp_path, launcher):
-    result = bench(*GRID, "--seeds", "1", "--modes", "spp", "--out", str(tmp_path), *launcher,
-                   "--", "--learning-rate", "0")
+    result = bench(
+        *GRID, "--seeds", "1", "--modes", "spp", "--out", str(tmp_path), *launcher, "--", "--learning-rate", "0"
+    )
     assert result.returncode == 1
     failures = [line for line in result.stderr.splitlines() if line.startswith("failed: ")]
     assert len(failures) == 1 and "InvertedPendulum-v5__spp_td3__1 (start) exited with 2" in failures[0]
@@ -372,8 +549,13 @@ def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, flags, message):
 # ----------------------------------------------------------------------------- plot.py
 def test_plot_draws_the_figure_and_the_table_of_a_grid(pool_grid, tmp_path):
     out, _ = pool_grid
-    result = subprocess.run([sys.executable, str(HERE / "plot.py"), str(out), "--out", str(tmp_path)],
-                            capture_output=True, text=True, cwd=HERE, timeout=120)
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "plot.py"), str(out), "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     name = out.name  # a custom suite is named after its root
     png = (tmp_path / f"{name}.png").read_bytes()
@@ -382,8 +564,10 @@ def test_plot_draws_the_figure_and_the_table_of_a_grid(pool_grid, tmp_path):
     table = (tmp_path / f"{name}.md").read_text()
     for label, algo in (("SPP-TD3", "spp_td3"), ("TD3", "td3")):
         final = np.array([float(eval_rows(out / f"InvertedPendulum-v5__{algo}__{seed}")[-1][1]) for seed in (1, 2)])
-        assert (f"| InvertedPendulum-v5 | {label} | 2 | 400 | {final.mean():.1f} ± {final.std():.1f} | "
-                f"{final.mean():.1f} [{final.min():.1f}, {final.max():.1f}] |") in table
+        assert (
+            f"| InvertedPendulum-v5 | {label} | 2 | 400 | {final.mean():.1f} ± {final.std():.1f} | "
+            f"{final.mean():.1f} [{final.min():.1f}, {final.max():.1f}] |"
+        ) in table
     assert table in result.stdout
 
 
@@ -391,8 +575,13 @@ def fake_run(root, env, exp_name, seed, returns, success=None, finished=True):
     """A run directory as the scripts leave it, with the numbers given, every 5000 env steps."""
     run_dir = Path(root) / f"{env}__{exp_name}__{seed}"
     run_dir.mkdir(parents=True)
-    args = {"env": env, "exp_name": exp_name, "vanilla": not exp_name.startswith("spp_"), "seed": seed,
-            "eval_episodes": 10}
+    args = {
+        "env": env,
+        "exp_name": exp_name,
+        "vanilla": not exp_name.startswith("spp_"),
+        "seed": seed,
+        "eval_episodes": 10,
+    }
     (run_dir / "config.json").write_text(json.dumps({"args": args, "versions": {"git_commit": "0123456789abcdef"}}))
     rows = ["env_step,return_mean,return_std,success_rate,some_new_column"]
     rows += [f"{5000 * (i + 1)},{r},0.0,{'' if success is None else success[i]},x" for i, r in enumerate(returns)]
@@ -445,7 +634,10 @@ def test_plot_draws_the_curve_only_as_far_as_every_seed_reached(tmp_path):
 
 def test_plot_reads_seeds_that_evaluate_at_their_own_steps_on_a_common_grid(tmp_path):
     """The authors' schedule ends epochs at episode ends: two seeds' evaluations at different frames."""
-    for seed, steps, returns in [(1, [5100, 10300, 15200], [1.0, 2.0, 4.0]), (2, [5900, 11000, 16100], [3.0, 5.0, 6.0])]:
+    for seed, steps, returns in [
+        (1, [5100, 10300, 15200], [1.0, 2.0, 4.0]),
+        (2, [5900, 11000, 16100], [3.0, 5.0, 6.0]),
+    ]:
         run_dir = tmp_path / f"Ant-v4__spp_td3__{seed}"
         run_dir.mkdir()
         args = {"env": "Ant-v4", "exp_name": "spp_td3", "vanilla": False, "seed": seed, "eval_every": 5000}
@@ -476,15 +668,21 @@ def test_iqm_bootstrap_interval_resamples_runs_within_each_task():
     # each task column constant: a stratified resample keeps 4 scores of each task, so every resample's IQM is 50
     # (an unstratified one would draw, say, six 0s and two 100s)
     assert plot.iqm_ci(np.array([[0.0, 100.0]] * 4), reps=2000) == (50.0, 50.0)
-    assert plot.iqm_ci([1.0, 2.0, 3.0, 4.0, 10.0], reps=5000, seed=3) == plot.iqm_ci([1, 2, 3, 4, 10], reps=5000, seed=3)
+    assert plot.iqm_ci([1.0, 2.0, 3.0, 4.0, 10.0], reps=5000, seed=3) == plot.iqm_ci(
+        [1, 2, 3, 4, 10], reps=5000, seed=3
+    )
 
 
 def test_plot_bad_input_gets_one_line(tmp_path):
-    cases = [([str(tmp_path / "nope")], "is not a directory"), ([str(tmp_path)], "no run with an evaluation"),
-             ([str(tmp_path), "--layout", "grid"], "invalid choice 'grid' for argument '--layout'")]
+    cases = [
+        ([str(tmp_path / "nope")], "is not a directory"),
+        ([str(tmp_path)], "no run with an evaluation"),
+        ([str(tmp_path), "--layout", "grid"], "invalid choice 'grid' for argument '--layout'"),
+    ]
     for argv, message in cases:
-        result = subprocess.run([sys.executable, str(HERE / "plot.py"), *argv], capture_output=True, text=True,
-                                cwd=HERE)
+        result = subprocess.run(
+            [sys.executable, str(ROOT / "plot.py"), *argv], capture_output=True, text=True, cwd=ROOT
+        )
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
 
@@ -495,7 +693,9 @@ def test_authors_protocol_gives_fig3_their_observations_and_run_lengths(tmp_path
     lines = result.stdout.splitlines()
     assert len(lines) == 12 and all(line.endswith("--protocol authors") for line in lines)
     algo = [line.split("/spp_")[1].split(".py")[0] for line in lines]
-    env_of = {(a, "--vanilla" in line): line.split("--env ")[1].split()[0] for a, line in zip(algo, lines) if "Ant" in line}
+    env_of = {
+        (a, "--vanilla" in line): line.split("--env ")[1].split()[0] for a, line in zip(algo, lines) if "Ant" in line
+    }
     assert env_of["ddpg", False] == env_of["ddpg", True] == "AntContacts-v0"
     assert env_of["td3", False] == env_of["sac", True] == "AntZeroContacts-v0"
     assert all("Humanoid-v4" not in line and "Ant-v4" not in line for line in lines)
