@@ -129,6 +129,14 @@ class Args:
     dry_run: bool = False
     """print what each run would do (its command, or why it is skipped) and run nothing"""
 
+    # --- experiment tracking (CleanRL's flags)
+    track: bool = False
+    """every run's --track: each goes to Weights & Biases too (a resumed run, to its same wandb run)"""
+    wandb_project_name: str = "spp-rl"
+    """the wandb project of --track"""
+    wandb_entity: Optional[str] = None
+    """the wandb team or user of --track (default: your wandb default entity)"""
+
     # --- how the runs are launched
     launcher: Literal["local", "slurm"] = "local"
     """local: a pool of --jobs worker processes here; slurm: one submitit job per run"""
@@ -177,6 +185,7 @@ class Run:
     total_timesteps: Optional[int] = None
     extra: tuple[str, ...] = ()
     variant: str = ""  # fig6, fig7: the analysis it runs (its flags lead `extra`, with --exp-name set to algo)
+    track: tuple[str, ...] = ()  # --track and its wandb flags: for a fresh start and for a resume alike
 
     @property
     def algo(self) -> str:
@@ -338,14 +347,14 @@ def plan(run: Run, python: str = sys.executable) -> tuple[str, Optional[list[str
     if is_finished(run.run_dir):
         return "skip", None
     if os.path.isdir(os.path.join(run.run_dir, "checkpoint")):
-        return "resume", [python, script, "--resume", run.run_dir, "--quiet"]
+        return "resume", [python, script, "--resume", run.run_dir, "--quiet", *run.track]
     fresh = [python, script, "--env", run.env, "--seed", str(run.seed)]
     if run.total_timesteps is not None:
         fresh += ["--total-timesteps", str(run.total_timesteps)]
     fresh += ["--vanilla"] * run.vanilla + ["--run-dir", run.run_dir, "--quiet", "--torch-threads", "1"]
     if os.path.isdir(run.run_dir) and os.listdir(run.run_dir):
-        return "overwrite", fresh + ["--overwrite", *run.extra]
-    return "start", fresh + list(run.extra)  # the extra flags last, so that they win over ours
+        return "overwrite", fresh + ["--overwrite", *run.track, *run.extra]
+    return "start", fresh + [*run.track, *run.extra]  # the extra flags last, so that they win over ours
 
 
 FINISHED = "FINISHED"  # a run's marker that it ran to the end: kept in git where model.pt and checkpoint/ are not
@@ -733,6 +742,12 @@ def main(argv: list[str]) -> int:
     cut = argv.index("--") if "--" in argv else len(argv)
     args = parse_cli(argv[:cut])
     runs, out = build_grid(args, tuple(argv[cut + 1 :]))
+    if args.track:
+        entity = ("--wandb-entity", args.wandb_entity) if args.wandb_entity else ()
+        runs = [
+            dataclasses.replace(run, track=("--track", "--wandb-project-name", args.wandb_project_name, *entity))
+            for run in runs
+        ]
     if args.dry_run:
         for run in runs:
             action, cmd = plan(run)

@@ -67,8 +67,8 @@ class SelfKilling(gym.Wrapper):
         return self.env.step(action)
 
 
-def self_killing(env_id):
-    return SelfKilling(gym.make(env_id).unwrapped)
+def self_killing(env_id, **kwargs):
+    return SelfKilling(gym.make(env_id, **kwargs).unwrapped)  # kwargs: a script's --env-kwargs
 
 
 # `--env conftest:KillablePendulum-v0` in a script's command line: gymnasium imports this module first

@@ -52,7 +52,7 @@ import warnings
 import weakref
 import zipfile
 from dataclasses import dataclass
-from typing import Iterable, Iterator, Literal, NamedTuple, NoReturn, Optional
+from typing import Annotated, Iterable, Iterator, Literal, NamedTuple, NoReturn, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -81,6 +81,9 @@ class Args:
     env: str = "Ant-v4"
     """gymnasium env id (Box observation and action spaces); importing envs/ registers AntPush-v0 and the safety
     tasks"""
+    env_kwargs: str = "{}"
+    """keyword arguments for gym.make of the training and the evaluation env, a JSON object: e.g. '{"frame_skip": 10}'
+    or, on Ant-v4, '{"use_contact_forces": true}' (recorded in config.json, kept by --resume)"""
     seed: int = 1
     """seed of torch, numpy, python, the envs and the action space"""
     total_timesteps: int = 1_000_000
@@ -112,6 +115,15 @@ class Args:
     analysis/paths.py)"""
     capture_video: bool = False
     """record the first episode of each evaluation to run_dir/videos/ as MP4 (headless: MUJOCO_GL=egl)"""
+    track: bool = False
+    """send the run to Weights & Biases too: its TensorBoard scalars, eval rows, config and videos (CleanRL's
+    --track; needs `wandb login`, or WANDB_MODE=offline); a resumed run goes on in the same wandb run"""
+    wandb_project_name: str = "spp-rl"
+    """the wandb project of --track"""
+    wandb_entity: Optional[str] = None
+    """the wandb team or user of --track (default: your wandb default entity)"""
+    dry_run: bool = False
+    """print the resolved config (the presets and the protocol's switches filled in) as JSON and exit"""
     torch_threads: int = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     device: Literal["cpu", "cuda"] = "cpu"
@@ -122,16 +134,16 @@ class Args:
     """discount gamma (Table 6: 0.99)"""
     tau: float = 0.005
     """Polyak coefficient tau of the target critics (Table 6: 0.005)"""
-    learning_rate: Optional[float] = None
+    learning_rate: Annotated[Optional[float], preset_help("learning_rate")] = None
     """actor and critic learning rate l_theta = l_phi, Adam. preset: Table 6 1e-3"""
-    critic_learning_rate: Optional[float] = None
+    critic_learning_rate: Annotated[Optional[float], preset_help("critic_learning_rate")] = None
     """critic learning rate where it should differ from --learning-rate (Table 6: the same; the authors' code: 5e-4)"""
     lambda_learning_rate: float = 1e-4
     """learning rate l_lambda of the Lagrange multiplier's parameter p (Table 6: 1e-4)"""
-    eval_every: Optional[int] = None
+    eval_every: Annotated[Optional[int], preset_help("eval_every")] = None
     """env steps between evaluations, and the normaliser's epoch (Table 6 "test episodes 10 each 1000 frames";
     --protocol authors: 5000, their stats_freq 5 epochs of 1000)"""
-    eval_episodes: Optional[int] = None
+    eval_episodes: Annotated[Optional[int], preset_help("eval_episodes")] = None
     """episodes per evaluation, mean (deterministic) target (Table 6 "test episodes": 10; --protocol authors, SPP: 3)"""
     batch_size: int = 100
     """minibatch size of actor and critic updates (Table 6: 100)"""
@@ -151,30 +163,30 @@ class Args:
     soft_target: bool = True
     """subtract alpha * log pi(z'|s') in the critic target, as SAC (Haarnoja et al.) defines it. Alg. 2 as printed omits
     the term while its actor step keeps alpha log pi, which reads as a typo; --no-soft-target follows the printed y"""
-    buffer_size: Optional[int] = None
+    buffer_size: Annotated[Optional[int], preset_help("buffer_size")] = None
     """replay buffer capacity. preset: Table 6 1e6"""
-    buffer_mode: Optional[Literal["stop", "fifo"]] = None
+    buffer_mode: Annotated[Optional[Literal["stop", "fifo"]], preset_help("buffer_mode")] = None
     """when full: stop collecting and only train (Alg. 2, "if buffer D is not full") or overwrite the oldest. preset:
     Table 6 stop"""
 
     # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
-    consistency_threshold: Optional[float] = None
+    consistency_threshold: Annotated[Optional[float], preset_help("consistency_threshold")] = None
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 6: 0.2)"""
     lambda_init: float = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
-    normalize_every: Optional[int] = None
+    normalize_every: Annotated[Optional[int], preset_help("normalize_every")] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch; --protocol
     authors: 1000, their steps_per_epoch)"""
 
     # --- SPP: control model CM (the "CM hyper-parameters" of Table 6)
-    random_samples: Optional[int] = None
+    random_samples: Annotated[Optional[int], preset_help("random_samples")] = None
     """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 6
     10000 (the authors' code: 50000)"""
     cm_learning_rate: float = 1e-3
     """CM learning rate, Adam (Table 6: 0.001)"""
     cm_batch_size: int = 100
     """CM minibatch size (Table 6: 100)"""
-    cm_update_every: Optional[int] = None
+    cm_update_every: Annotated[Optional[int], preset_help("cm_update_every")] = None
     """env steps between CM updates (Table 6 "update frequency": 1000 steps; --protocol authors: 10000)"""
     cm_update_epochs: int = 1
     """repeats of the CM update's batches (not in Table 6; 1 as in Tables 2-5)"""
@@ -194,28 +206,28 @@ class Args:
     bounds"""
 
     # --- the authors' code where it differs from the paper's text (README, "Two protocols"); None: the protocol's
-    consistency_dims: Optional[Literal["varying", "all"]] = None
+    consistency_dims: Annotated[Optional[Literal["varying", "all"]], preset_help("consistency_dims")] = None
     """which planned dims eq. (1b)'s distance averages over: varying (paper: those whose buffer bounds differ; a
     constant dim has nothing to plan) or all (authors, ddpg_acm.py add_custom_loss: every planned dim, a constant one
     compared raw)"""
-    cm_arch: Optional[Literal["paper", "authors"]] = None
+    cm_arch: Annotated[Optional[Literal["paper", "authors"]], preset_help("cm_arch")] = None
     """the CM network: paper (App. D: 100 tanh, 50 tanh, tanh onto the action bounds) or authors (basic_acm.py: the
     50-unit layer also fed the input through a learnable gain, a learnable per-dim output scale, not bounded to the
     action range)"""
-    exploration_noise: Optional[float] = None
+    exploration_noise: Annotated[Optional[float], preset_help("exploration_noise")] = None
     """std of Gaussian noise added to the policy's sample u before it acts (paper, Alg. 2: 0, the sample alone; authors:
     0.1, their SAC_AcM inherits ddpg.py's act_noise default and noise_action)"""
-    exploration_clip: Optional[float] = None
+    exploration_clip: Annotated[Optional[float], preset_help("exploration_clip")] = None
     """clip of the noisy sample u (paper: inf, nothing to clip; authors: 1.1, ddpg_acm.py noise_action); vanilla clips
     at the action bounds"""
-    vanilla_noise: Optional[Literal["scaled", "absolute"]] = None
+    vanilla_noise: Annotated[Optional[Literal["scaled", "absolute"]], preset_help("vanilla_noise")] = None
     """vanilla SAC's exploration noise: scaled (in units of the half action range) or absolute (authors, ddpg.py
     noise_action: in action units)"""
-    frame_budget: Optional[Literal["all", "after-pretraining"]] = None
+    frame_budget: Annotated[Optional[Literal["all", "after-pretraining"]], preset_help("frame_budget")] = None
     """what --total-timesteps counts: every env step (paper) or the frames after the CM pre-training samples (authors,
     ddpg_acm.py collect_batch_and_train): the pre-training steps come on top, the x axis starts after them, and a buffer
     of --buffer-size stops collecting that many frames early, so the run ends with train-only frames"""
-    schedule: Optional[Literal["steps", "episodes"]] = None
+    schedule: Annotated[Optional[Literal["steps", "episodes"]], preset_help("schedule")] = None
     """the loop's epochs: every --normalize-every steps (paper) or the authors' (rl.py train, ddpg_acm.py
     collect_batch_and_train): an epoch ends at the first episode end after --normalize-every frames, with the bounds'
     update and, every --eval-every frames' worth of epochs, the evaluation; collection stops only at an episode start (a
@@ -270,6 +282,35 @@ PRESETS = {
 COMMON = dict(eval_every=1000, eval_episodes=10, consistency_threshold=0.2, cm_update_every=1000)  # Table 6
 
 
+TABLES = {"mujoco": "Table 6"}  # the paper's table of each preset
+DERIVED = {
+    "buffer_size": "--total-timesteps",
+    "normalize_every": "--eval-every",
+    "critic_learning_rate": "--learning-rate",
+}  # fields the tables leave to another flag
+
+
+def preset_help(name: str):
+    """--help's default of a field the tables fill (None until `resolve_args`): what each table, protocol and
+    config gives it, read from the tables themselves."""
+
+    def value(v) -> str:
+        return DERIVED[name] if v is None else f"{v:g}" if isinstance(v, float) else str(v)
+
+    def hint(_default: str) -> str:
+        shown = [f"--protocol {p} {value(t[name])}" for p, t in PROTOCOLS.items() if name in t]
+        shown += [f"{TABLES[f]} {value(t[name])}" for f, t in PRESETS.items() if name in t]
+        shown += [f"{'/'.join(TABLES.values())} {value(COMMON[name])}"] if name in COMMON else []
+        if name in DERIVED and not shown:
+            shown.append(f"as {DERIVED[name]}")
+        authors = [
+            f"{f}{' vanilla' if v else ''} {value(t[name])}" for (f, v), t in AUTHORS_PRESETS.items() if name in t
+        ]
+        return f"(default: {', '.join(shown)}{'; --protocol authors: ' + ', '.join(authors) if authors else ''})"
+
+    return tyro.conf.arg(help_behavior_hint=hint)
+
+
 def preset_for(env_id: str) -> str:
     return "mujoco"
 
@@ -294,7 +335,8 @@ def resolve_args(args: Args) -> Args:
 
 
 def validate(args: Args) -> None:
-    """Numbers out of range are refused before anything is built."""
+    """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
+    parse_env_kwargs(args.env_kwargs)
     positive = [
         "total_timesteps",
         "eval_every",
@@ -503,9 +545,8 @@ class ReplayBuffer:
         ends = np.cumsum(widths).tolist()
         self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
         self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
-        self.staged = [
-            self.staging.numpy()[field] for field in self.fields
-        ]  # numpy views: writing them allocates nothing
+        # numpy views of the staging row: writing them allocates nothing
+        self.staged = [self.staging.numpy()[field] for field in self.fields]
         self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
         self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
         self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
@@ -1105,14 +1146,16 @@ def evaluate_learner(learner: Learner, run: RunLog, args: Args, shown: int, step
     learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
     if result.success_rate is not None:
         learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
+    if args.capture_video:
+        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
     if args.save_eval_trajectories:
         run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
 
 
 def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list[int]]:
     """The run's agent with its env, replay buffer D and evaluation env."""
-    env = EpisodeRecorder(make_env(args.env))
-    eval_env = make_env(args.env, render_mode="rgb_array" if args.capture_video else None)
+    env = EpisodeRecorder(make_env(args.env, env_kwargs=args.env_kwargs))
+    eval_env = make_env(args.env, "rgb_array" if args.capture_video else None, args.env_kwargs)
     if args.capture_video:
         check_rendering(eval_env, args.env)
     target_dims = planning_target_dims(env)
@@ -1301,7 +1344,16 @@ def fail(message: str, code: int = 2) -> NoReturn:
 
 
 # Flags a resumed run may change: none of them alters what the run computes.
-RESUME_MAY_CHANGE = {"resume", "run_dir", "overwrite", "quiet"}
+RESUME_MAY_CHANGE = {
+    "resume",
+    "run_dir",
+    "overwrite",
+    "quiet",
+    "dry_run",
+    "track",
+    "wandb_project_name",
+    "wandb_entity",
+}
 
 
 def parse_cli(argv: list[str], default: Optional[Args] = None) -> Args:
@@ -1356,14 +1408,33 @@ def load_run_args(run_dir: str) -> Args:
 
 
 # ----------------------------------------------------------------------------- environment and episode replay
-def make_env(env_id: str, render_mode: Optional[str] = None) -> gym.Env:
-    """gym.make with a one-line error for unknown ids and for spaces SPP cannot plan in."""
+def parse_env_kwargs(text: str) -> dict:
+    """--env-kwargs: a JSON object of keyword arguments for gym.make, or one line saying what is wrong with it."""
     try:
-        env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))  # not every env takes it
+        kwargs = json.loads(text)
+    except ValueError as error:
+        fail(f"--env-kwargs {text!r} is not JSON ({error})")
+    if not isinstance(kwargs, dict):
+        fail(f"--env-kwargs {text!r} is not a JSON object like '{{\"use_contact_forces\": true}}'")
+    if "render_mode" in kwargs:
+        fail("--env-kwargs cannot set render_mode: the evaluation env renders under --capture-video")
+    return kwargs
+
+
+def make_env(env_id: str, render_mode: Optional[str] = None, env_kwargs: str = "{}") -> gym.Env:
+    """gym.make with --env-kwargs, and a one-line error for unknown ids, kwargs the env does not take and spaces SPP
+    cannot plan in."""
+    kwargs = parse_env_kwargs(env_kwargs)
+    try:
+        env = gym.make(env_id, **kwargs, **({"render_mode": render_mode} if render_mode else {}))  # not every env
     except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
         close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
         hint = f"; close ids: {', '.join(close)}" if close else ""
         fail(f"cannot make env {env_id!r}: {str(error).splitlines()[0]}{hint}")
+    except TypeError as error:  # a keyword the env's constructor does not take
+        unknown = re.search(r"unexpected keyword argument '(\w+)'", str(error))
+        what = f"keyword argument {unknown.group(1)!r}" if unknown else f"--env-kwargs ({error})"
+        fail(f"env {env_id!r} does not take the {what} of --env-kwargs {env_kwargs}")
     obs_space, act_space = env.observation_space, env.action_space
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
         fail(f"env {env_id!r} has observation space {obs_space}; SPP needs a flat Box")
@@ -1542,12 +1613,15 @@ class RunLog:
         "trajectories",
         "videos",
         "events.out.tfevents.*",
+        "wandb",
+        "wandb_id",
     ]
 
     def __init__(self, args: Args, extra: dict):
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
         self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
+        self.track, self.wandb = (args.wandb_project_name, args.wandb_entity) if args.track else None, None
         if self.resumed:
             self.lock = DirLock(self.dir)
         else:
@@ -1593,6 +1667,8 @@ class RunLog:
             self.eval_files[name] = open(path, "a", newline="")
             self.eval_csvs[name] = csv.writer(self.eval_files[name])
         self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
+        if self.track:
+            self.wandb = start_wandb(self.dir, *self.track)
         if not self.resumed:
             with open(os.path.join(self.dir, "config.json")) as f:
                 args = json.load(f)["args"]
@@ -1603,12 +1679,23 @@ class RunLog:
     def scalars(self, values: dict[str, float], step: int) -> None:
         for name, value in values.items():
             self.writer.add_scalar(name, value, step)
+        if self.wandb is not None:
+            self.wandb.log(values, step=step)
 
     def eval_row(self, step: int, returns: list[float], success_rate: Optional[float], name: str = "eval") -> None:
-        self.eval_csvs[name].writerow(
-            [step, float(np.mean(returns)), float(np.std(returns)), "" if success_rate is None else success_rate]
-        )
+        row = [step, float(np.mean(returns)), float(np.std(returns)), "" if success_rate is None else success_rate]
+        self.eval_csvs[name].writerow(row)
         self.eval_files[name].flush()
+        if self.wandb is not None:  # the row as eval.csv has it; the summary keeps the last one
+            self.wandb.log(
+                {f"{name}/{column}": value for column, value in zip(self.EVAL_HEADER[1:], row[1:])}, step=step
+            )
+
+    def attach_video(self, path: str, step: int, files: str = "") -> None:
+        if self.wandb is not None and os.path.exists(path):
+            import wandb
+
+            self.wandb.log({f"videos{files}": wandb.Video(path, format="mp4")}, step=step)
 
     def save_trajectory(
         self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int], files: str = ""
@@ -1629,7 +1716,41 @@ class RunLog:
                 self.writer.close()
             for f in self.eval_files.values():
                 f.close()
+        if self.wandb is not None:
+            with contextlib.suppress(Exception):  # nor may wandb's upload: the run's own files are written
+                self.wandb.finish()
         self.lock.release()
+
+
+def start_wandb(run_dir: str, project: str, entity: Optional[str]):
+    """--track: a wandb run of the TensorBoard scalars, the eval rows, the config and the videos. Its id is kept in
+    run_dir/wandb_id, so a resumed run goes on in the same wandb run. wandb is imported only here."""
+    try:
+        import wandb
+    except ImportError:
+        fail("--track needs wandb (pip install wandb)", code=1)
+    id_path = os.path.join(run_dir, "wandb_id")
+    if os.path.exists(id_path):
+        with open(id_path) as f:
+            run_id = f.read().strip()
+    else:
+        run_id = os.urandom(4).hex()  # wandb ids: lowercase letters and digits
+        write_atomically(id_path, lambda f: f.write(run_id.encode()))
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = json.load(f)
+    config = {**saved["args"], **{k: v for k, v in saved.items() if k != "args"}}  # the resolved Args, versions
+    try:
+        return wandb.init(
+            project=project,
+            entity=entity,
+            id=run_id,
+            resume="allow",
+            name=os.path.basename(os.path.abspath(run_dir)),
+            dir=run_dir,
+            config=config,
+        )
+    except Exception as error:  # no login, no network: say so in one line; the run directory is kept
+        fail(f"--track: wandb did not start ({type(error).__name__}: {str(error).splitlines()[0]})", code=1)
 
 
 class DirLock:
@@ -2053,6 +2174,9 @@ class StopRequests:
 if __name__ == "__main__":
     args = parse_args(sys.argv[1:])
     validate(args)
+    if args.dry_run:
+        print(json.dumps(dataclasses.asdict(args), indent=2))
+        sys.exit(0)
     run_dir = train(args)
     if not args.quiet:
         print(f"run written to {run_dir}")

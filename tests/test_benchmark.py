@@ -114,6 +114,20 @@ def test_dry_run_prints_every_command_of_a_suite_and_runs_nothing(tmp_path):
     assert not out.exists()
 
 
+def test_track_goes_to_every_run_started_and_resumed(tmp_path, capsys):
+    argv = ["--suite", "custom", "--envs", "Ant-v4", "--scripts", "spp_td3", "--seeds", "1", "--out", str(tmp_path)]
+    assert benchmark.main([*argv, "--dry-run", "--track", "--wandb-entity", "me", "--", "--eval-episodes", "3"]) == 0
+    commands = capsys.readouterr().out.splitlines()
+    track = "--track --wandb-project-name spp-rl --wandb-entity me --eval-episodes 3"
+    assert len(commands) == 2 and all(c.endswith(track) for c in commands)
+    os.makedirs(tmp_path / "Ant-v4__spp_td3__1" / "checkpoint")
+    assert benchmark.main([*argv, "--dry-run", "--track"]) == 0
+    resumed = capsys.readouterr().out.splitlines()[0]
+    assert resumed.endswith(
+        "--resume " + str(tmp_path / "Ant-v4__spp_td3__1") + " --quiet --track --wandb-project-name spp-rl"
+    )
+
+
 def test_relaunch_plan_follows_what_the_run_directory_holds(tmp_path):
     run = benchmark.Run("spp_td3.py", "Ant-v4", False, 7, str(tmp_path), 5000, ("--eval-episodes", "3"))
     fresh = [
