@@ -10,10 +10,14 @@ blue and vanilla in orange; layout `envs` (Fig. 4) one panel per env holding eve
 TD3 orange, SPP-SAC red, SAC green. An env whose runs report a success rate (AntPush-v0, Fig. 5a) gets a
 success-rate panel too. The table gives, per env and algorithm, the final evaluation's mean +- std over seeds
 and the interquartile mean with a 95% stratified-bootstrap confidence interval (Agarwal et al. 2021, rliable).
+Below it, per algorithm over the envs it ran on, rliable's aggregates of the min-max normalised final returns
+(IQM, mean, median, optimality gap, each with a 95% stratified-bootstrap CI), and {name}_profiles.png, their
+performance profiles (the fraction of runs above each normalised score tau).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -66,7 +70,10 @@ class Args:
     """pairs: a panel per env and algorithm, SPP vs vanilla (Fig. 3); envs: a panel per env with every algorithm (Fig.
     4); auto: envs for fig4, fig6 and fig7, else pairs"""
     bootstrap_reps: int = 50_000
-    """bootstrap resamples of the IQM's confidence interval (rliable's default: 50000)"""
+    """bootstrap resamples of each row's IQM confidence interval (rliable's default: 50000)"""
+    aggregate_reps: int = 2000
+    """bootstrap resamples of rliable's aggregates and performance profiles (rliable runs each resample in Python:
+    50000 took 30-50 s per algorithm here; 2000 is rliable's default for profiles)"""
     seed: int = 0
     """seed of the bootstrap's resampling"""
     at: tuple[int, ...] = ()
@@ -193,6 +200,92 @@ def iqm_ci(scores, reps: int = 50_000, size: float = 0.95, seed: int = 0) -> tup
         stats[start : start + n] = resample[:, cut : runs * tasks - cut].mean(axis=1)
     low, high = np.percentile(stats, [50 * (1 - size), 50 * (1 + size)])
     return float(low), float(high)
+
+
+def normalised_finals(curves: list[Curve]) -> dict[str, tuple[list[str], np.ndarray]]:
+    """Per algorithm: the envs it ran on and its seeds' final returns there, runs x envs, each env's returns mapped
+    onto [0, 1] by the lowest and highest final return of any run on that env (a score of 1: the best run seen).
+    An algorithm's envs keep as many seeds as its fewest-seeded env has (the lowest seeds)."""
+    by_env: dict[str, list[Curve]] = {}
+    for curve in curves:
+        by_env.setdefault(curve.env, []).append(curve)
+    bounds = {}
+    for env, members in by_env.items():
+        finals = np.concatenate([c.values[:, -1] for c in members])
+        bounds[env] = (finals.min(), finals.max())
+    scores: dict[str, tuple[list[str], list[np.ndarray]]] = {}
+    for curve in curves:
+        low, high = bounds[curve.env]
+        normalised = (curve.values[:, -1] - low) / (high - low) if high > low else np.ones(curve.seeds)
+        envs, columns = scores.setdefault(curve.label, ([], []))
+        envs.append(curve.env)
+        columns.append(normalised)
+    out = {}
+    for label, (envs, columns) in scores.items():
+        n = min(len(c) for c in columns)
+        out[label] = (envs, np.stack([c[:n] for c in columns], axis=1))
+    return out
+
+
+def rliable_aggregates(scores: dict[str, np.ndarray], reps: int, seed: int) -> tuple[dict, dict]:
+    """rliable's IQM, mean, median and optimality gap (threshold 1) with 95% stratified-bootstrap CIs:
+    ({label: point estimates}, {label: 2 x 4 interval})."""
+    import warnings
+
+    from rliable import library as rly
+    from rliable import metrics
+
+    def aggregates(x: np.ndarray) -> np.ndarray:
+        return np.array(
+            [
+                metrics.aggregate_iqm(x),
+                metrics.aggregate_mean(x),
+                metrics.aggregate_median(x),
+                metrics.aggregate_optimality_gap(x),
+            ]
+        )
+
+    with warnings.catch_warnings(), global_numpy_seed(seed):
+        warnings.simplefilter("ignore", FutureWarning)  # arch's notice that RandomState gives way to Generator
+        return rly.get_interval_estimates(scores, aggregates, reps=reps, random_state=np.random.RandomState(seed))
+
+
+@contextlib.contextmanager
+def global_numpy_seed(seed: int):
+    """rliable 1.2's StratifiedBootstrap draws its resamples from numpy's global RNG whatever random_state it is
+    given (update_indices calls np.random.choice), so its results are seeded there, and the state put back."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
+def draw_profiles(scores: dict[str, np.ndarray], reps: int, seed: int, title: str):
+    """rliable's performance profiles of the normalised final returns, with their 95% CIs."""
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import library as rly
+    from rliable import plot_utils
+
+    taus = np.linspace(0.0, 1.0, 101)
+    with warnings.catch_warnings(), global_numpy_seed(seed):
+        warnings.simplefilter("ignore", FutureWarning)
+        profiles, cis = rly.create_performance_profile(scores, taus, reps=reps)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    colours = {label: ALGO_COLOURS.get(label, "tab:gray") for label in scores}
+    plot_utils.plot_performance_profiles(
+        profiles, taus, performance_profile_cis=cis, colors=colours, ax=ax, xlabel="normalised final return (tau)"
+    )
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title(f"{title}: performance profiles")
+    fig.tight_layout()
+    return fig
 
 
 @dataclass
@@ -420,6 +513,29 @@ def table(
     return "\n".join(lines) + "\n"
 
 
+def aggregate_table(curves: list[Curve], reps: int, seed: int) -> str:
+    """Markdown: rliable's aggregates per algorithm over the envs it ran on."""
+    finals = normalised_finals(curves)
+    points, intervals = rliable_aggregates({label: x for label, (_, x) in finals.items()}, reps, seed)
+    header = ["algorithm", "envs", "seeds", "IQM", "mean", "median", "optimality gap"]
+    lines = ["", "## Aggregates over envs (rliable)", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for label, (envs, x) in finals.items():
+        cells = [label, ", ".join(envs), str(x.shape[0])]
+        cells += [f"{p:.3f} [{lo:.3f}, {hi:.3f}]" for p, lo, hi in zip(points[label], *intervals[label])]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "- Scores: each env's final returns mapped onto [0, 1] by the lowest and the highest final return of any run "
+        "on that env (every algorithm of this table): 1 is the best run seen, not an expert score.",
+        "- IQM and mean over all of an algorithm's runs and envs, median of its per-env means, optimality gap: "
+        "the mean shortfall below 1 (rliable's definitions). "
+        f"95% CIs: percentile intervals of {reps} stratified-bootstrap resamples (seeds resampled within each env), "
+        "rliable's get_interval_estimates.",
+        "- An algorithm's envs keep as many seeds as its fewest-seeded env has.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 # ----------------------------------------------------------------------------- main
 def plot_root(root: str, args: Args) -> list[str]:
     """Figure (PNG, PDF) and table (markdown) of one runs root; returns the paths written."""
@@ -444,6 +560,12 @@ def plot_root(root: str, args: Args) -> list[str]:
     fig.savefig(paths[0], dpi=150)
     fig.savefig(paths[1])
     text = table(curves, name, root, env_order, args.bootstrap_reps, args.seed, args.at)
+    text += aggregate_table(curves, args.aggregate_reps, args.seed)
+    profiles = draw_profiles(
+        {label: x for label, (_, x) in normalised_finals(curves).items()}, args.aggregate_reps, args.seed, name
+    )
+    paths.append(os.path.join(out, f"{name}_profiles.png"))
+    profiles.savefig(paths[-1], dpi=150)
     with open(paths[2], "w") as f:
         f.write(text)
     print(text)
@@ -454,8 +576,10 @@ def main(argv: list[str]) -> int:
     args = parse_cli(argv)
     if not args.roots:
         fail("give at least one runs root, e.g. python plot.py runs/fig3")
-    if args.bootstrap_reps <= 0:
-        fail(f"--bootstrap-reps must be positive, got {args.bootstrap_reps}")
+    if args.bootstrap_reps <= 0 or args.aggregate_reps <= 0:
+        fail(
+            f"--bootstrap-reps and --aggregate-reps must be positive, got {args.bootstrap_reps}, {args.aggregate_reps}"
+        )
     if any(a <= 0 for a in args.at):
         fail(f"--at takes positive env steps, got {' '.join(map(str, args.at))}")
     for root in args.roots:

@@ -687,6 +687,51 @@ def test_iqm_bootstrap_interval_resamples_runs_within_each_task():
     )
 
 
+def test_plot_table_of_a_fixed_grid_equals_the_stored_reference(tmp_path, monkeypatch):
+    """tests/data/plot_grid: 2 envs x SPP-TD3, TD3 x 4 seeds of made-up eval.csv files; plot_grid.md is what plot.py
+    wrote for them (rliable's bootstrap is seeded, numpy and rliable are pinned)."""
+    monkeypatch.chdir(ROOT)
+    argv = ["tests/data/plot_grid", "--out", str(tmp_path), "--bootstrap-reps", "2000", "--aggregate-reps", "500"]
+    assert plot.main([*argv, "--at", "2000"]) == 0
+    assert (tmp_path / "plot_grid.md").read_text() == (ROOT / "tests" / "data" / "plot_grid.md").read_text()
+    assert (tmp_path / "plot_grid_profiles.png").stat().st_size > 10_000
+
+
+def test_rliable_aggregates_are_those_of_the_min_max_normalised_finals(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    curves = plot.curves_of(plot.read_root("tests/data/plot_grid"))
+    finals = plot.normalised_finals(curves)
+    by = {(c.env, c.label): c.values[:, -1] for c in curves}
+    for env_index, env in enumerate(["EnvA-v0", "EnvB-v0"]):
+        everything = np.concatenate([by[env, "SPP-TD3"], by[env, "TD3"]])
+        low, high = everything.min(), everything.max()
+        for label in ["SPP-TD3", "TD3"]:
+            envs, x = finals[label]
+            assert envs == ["EnvA-v0", "EnvB-v0"]
+            np.testing.assert_allclose(x[:, env_index], (by[env, label] - low) / (high - low))
+    points, intervals = plot.rliable_aggregates({k: x for k, (_, x) in finals.items()}, reps=300, seed=0)
+    for label, (_, x) in finals.items():
+        iqm, mean, median, gap = points[label]
+        assert iqm == pytest.approx(plot.iqm(x)) and mean == pytest.approx(x.mean())
+        assert median == pytest.approx(np.median(x.mean(axis=0))) and gap == pytest.approx(
+            np.mean(np.maximum(1 - x, 0))
+        )
+        assert (intervals[label][0] <= points[label] + 1e-12).all() and (
+            points[label] <= intervals[label][1] + 1e-12
+        ).all()
+
+
+def test_the_tables_own_iqm_interval_agrees_with_rliables():
+    """Each row's IQM CI is computed here, vectorised (rliable's loop took 30 s a row at 50000 resamples): the same
+    stratified bootstrap, so the two intervals agree up to resampling noise."""
+    pytest.importorskip("rliable")
+    scores = np.array([[1.0, 10.0], [2.0, 30.0], [4.0, 20.0], [8.0, 60.0], [3.0, 50.0]])
+    ours = plot.iqm_ci(scores, reps=20_000, seed=1)
+    points, intervals = plot.rliable_aggregates({"x": scores}, reps=5000, seed=1)
+    assert points["x"][0] == pytest.approx(plot.iqm(scores))
+    assert np.allclose(ours, intervals["x"][:, 0], rtol=0.06), (ours, intervals["x"][:, 0])
+
+
 def test_plot_bad_input_gets_one_line(tmp_path):
     cases = [
         ([str(tmp_path / "nope")], "is not a directory"),
