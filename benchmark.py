@@ -42,15 +42,16 @@ import analysis
 from analysis import fail
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
-SCRIPTS = ("spp_ddpg", "spp_td3", "spp_sac")
+SCRIPTS = ("spp_ddpg", "spp_td3", "spp_sac", "d3g")
+NO_VANILLA = ("d3g",)  # D3G is its own baseline: no --vanilla, no --protocol
 MODES = ("spp", "vanilla")
 
 # The paper's grids: (envs, scripts, modes). Fig. 3: MuJoCo; Fig. 4: safety-gym level 0; Fig. 5: AntPush.
 SUITES = {
-    "fig3": (("Ant-v4", "Humanoid-v4"), ("spp_ddpg", "spp_td3", "spp_sac"), ("spp", "vanilla")),
+    "fig3": (("Ant-v4", "Humanoid-v4"), ("spp_ddpg", "spp_td3", "spp_sac", "d3g"), ("spp", "vanilla")),
     "fig4": (
         ("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0"),
-        ("spp_td3", "spp_sac"),
+        ("spp_td3", "spp_sac", "d3g"),
         ("spp", "vanilla"),
     ),
     "fig5": (("AntPush-v0",), ("spp_td3",), ("spp",)),
@@ -87,12 +88,16 @@ AUTHORS_ENVS = {
     ("Humanoid-v4", "spp_ddpg"): "HumanoidZeroContacts-v0",
     ("Humanoid-v4", "spp_td3"): "HumanoidZeroContacts-v0",
     ("Humanoid-v4", "spp_sac"): "HumanoidZeroContacts-v0",
+    # the paper ran D3G on MuJoCo 1.5 (Sec. 5.1), whose Ant-v2 observed live contact forces clipped to [-1, 1]
+    # and whose Humanoid-v2 filled cfrc_ext too: Ant as AntContacts-v0, Humanoid-v4 as it is
+    ("Ant-v4", "d3g"): "AntContacts-v0",
 }
 
 
 def authors_run_length(script: str, env: str) -> int:
     """Frames of the authors' yaml configs (max_frames, train/*/configs/ at 939f56b), for SPP and vanilla alike:
-    TD3 and DDPG 2M on MuJoCo, SAC 1M; TD3 3M on the safety tasks, SAC 2M (their sac_base.yaml); AntPush 2M."""
+    TD3 and DDPG 2M on MuJoCo, SAC 1M; TD3 3M on the safety tasks, SAC 2M (their sac_base.yaml); AntPush 2M. D3G
+    runs as long as TD3, beside which the paper draws it."""
     name = env.split(":")[-1]
     if name.startswith(("Doggo", "Car", "Point")):
         return 2_000_000 if script == "spp_sac" else 3_000_000
@@ -285,6 +290,7 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
             for env in env_ids
             for script in scripts
             for mode in modes
+            if not (script in NO_VANILLA and mode == "vanilla")
         ]
         return runs, out
     check_env_ids(tuple(AUTHORS_ENVS.values()))
@@ -296,12 +302,13 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
             seed,
             out,
             args.total_timesteps or authors_run_length(script, env),
-            ("--protocol", "authors", *extra),
+            extra if script in NO_VANILLA else ("--protocol", "authors", *extra),
         )
         for seed in seeds
         for env in env_ids
         for script in scripts
         for mode in modes
+        if not (script in NO_VANILLA and mode == "vanilla")
     ]
     return runs, out
 
@@ -742,6 +749,8 @@ def main(argv: list[str]) -> int:
     cut = argv.index("--") if "--" in argv else len(argv)
     args = parse_cli(argv[:cut])
     runs, out = build_grid(args, tuple(argv[cut + 1 :]))
+    if not runs:
+        fail(f"the grid is empty: {', '.join(NO_VANILLA)} has no vanilla mode; add --modes spp")
     if args.track:
         entity = ("--wandb-entity", args.wandb_entity) if args.wandb_entity else ()
         runs = [

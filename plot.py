@@ -43,7 +43,9 @@ ALGO_COLOURS = {
     "SPP-DDPG": "tab:pink",
     "DDPG": "tab:brown",
     "TD3 shadow": "black",
+    "D3G": "tab:purple",  # Fig. 4's D3G
 }
+D3G_PAIR_COLOUR = "tab:green"  # Fig. 3b, 3e: D3G in green in the TD3 panels
 OTHER_COLOURS = ["tab:gray", "tab:olive", "tab:cyan", "tab:purple"]
 LABELS = {
     "spp_ddpg": "SPP-DDPG",
@@ -52,7 +54,9 @@ LABELS = {
     "td3": "TD3",
     "spp_sac": "SPP-SAC",
     "sac": "SAC",
+    "d3g": "D3G",
 }
+BASE_OF = {"d3g": "td3"}  # Fig. 3 draws D3G in the TD3 panels
 BASE_ORDER = ["ddpg", "td3", "sac"]
 
 
@@ -133,6 +137,7 @@ def read_run(path: str, file: str = "eval.csv") -> Optional[RunData]:
     steps, returns, success = (np.array(column) for column in zip(*rows))
     exp_name = args.get("exp_name") or ""
     label, base, spp = LABELS.get(exp_name, exp_name), exp_name.removeprefix("spp_"), not args.get("vanilla", False)
+    base = BASE_OF.get(base, base)
     if args.get("shadow"):
         label, base, spp = SHADOW_FILES[file]
     return RunData(
@@ -389,7 +394,7 @@ def panels_of(curves: list[Curve], layout: str, env_order: list[str]) -> list[li
 
 def colour(curve: Curve, layout: str, others: dict[str, str]) -> str:
     if layout == "pairs":
-        return PAIR_COLOURS[curve.spp]
+        return D3G_PAIR_COLOUR if curve.label == "D3G" else PAIR_COLOURS[curve.spp]
     if curve.label in ALGO_COLOURS:
         return ALGO_COLOURS[curve.label]
     return others.setdefault(curve.label, OTHER_COLOURS[len(others) % len(OTHER_COLOURS)])

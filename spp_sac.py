@@ -1331,8 +1331,8 @@ def train(args: Args) -> str:
 # =============================================================================================================
 # The harness: what a run does beyond the algorithm. The command line, the envs and the replay of an episode,
 # evaluation and video, the run directory and its logs, checkpoints and exact resume, signals. This block is the
-# same in spp_ddpg.py, spp_td3.py and spp_sac.py but for the agent's class name and the algorithm's name and
-# number (tests/test_harness_sync.py holds them to it): a change here is made in all three.
+# same in spp_ddpg.py, spp_td3.py, spp_sac.py and d3g.py but for the agent's class name and the algorithm's name
+# and number (tests/test_harness_sync.py holds them to it): a change here is made in all four.
 # =============================================================================================================
 
 

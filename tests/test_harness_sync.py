@@ -1,6 +1,6 @@
-"""The three scripts stay standalone (a reader needs one file), so their harness is written out three times:
-this holds the copies to each other. The harness is the block from the `# ====` banner to `if __name__`; the
-copies may differ only in the agent's class name and the algorithm's name and number."""
+"""The scripts stay standalone (a reader needs one file), so their harness is written out four times: this holds
+the copies to each other. The harness is the block from the `# ====` banner to `if __name__`; the copies may differ
+only in the agent's class name and the algorithm's name and number (d3g.py's agent and algorithm are both "D3G")."""
 
 import ast
 import re
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SCRIPTS = ["spp_ddpg.py", "spp_td3.py", "spp_sac.py"]
+SCRIPTS = ["spp_ddpg.py", "spp_td3.py", "spp_sac.py", "d3g.py"]
 
 
 def harness(script: str) -> str:
@@ -18,12 +18,23 @@ def harness(script: str) -> str:
     block = text[start:end]
     block = re.sub(r"\bSPP(TD3|DDPG|SAC)\b", "AGENT", block)
     block = re.sub(r"\bAlg\. [123]\b", "Alg. N", block)
-    return re.sub(r"\b(TD3|DDPG|SAC)\b", "ALGO", block)
+    block = re.sub(r"\b(TD3|DDPG|SAC)\b", "ALGO", block)
+    if script == "d3g.py":  # one name for both
+        block = re.sub(r"\bD3G\b", "AGENT", block)
+    return block
 
 
-@pytest.mark.parametrize("script", ["spp_ddpg.py", "spp_sac.py"])
-def test_the_harness_blocks_are_the_same_in_all_three_scripts(script):
-    reference, other = harness("spp_td3.py").splitlines(), harness(script).splitlines()
+def merged(block: str) -> str:
+    """A block with the agent's and the algorithm's names as one, as d3g.py has them."""
+    return block.replace("ALGO", "AGENT")
+
+
+@pytest.mark.parametrize("script", ["spp_ddpg.py", "spp_sac.py", "d3g.py"])
+def test_the_harness_blocks_are_the_same_in_all_scripts(script):
+    reference, other = harness("spp_td3.py"), harness(script)
+    if script == "d3g.py":
+        reference, other = merged(reference), merged(other)
+    reference, other = reference.splitlines(), other.splitlines()
     differing = [(i + 1, a, b) for i, (a, b) in enumerate(zip(reference, other)) if a != b]
     assert len(reference) == len(other) and not differing, (
         f"{script}'s harness differs from spp_td3.py's (first: {differing[:1]}, lengths {len(other)} vs "

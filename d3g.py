@@ -1,0 +1,1583 @@
+"""D3G: Deep Deterministic Dynamics Gradients (Edwards et al., ICML 2020), the SPP-RL paper's third baseline.
+
+D3G learns Q(s, s') over pairs of states rather than Q(s, a). A model M proposes the next state s + M(s), an
+inverse dynamics model I(s, s') turns a pair of states into the action between them, and a forward model f(s, a)
+predicts where an action leads. M climbs Q through the "cycle" s -> s + M(s) -> a = I(s, s + M(s)) -> s + f(s, a),
+which keeps its proposals reachable (the role SPP's Lagrange constraint plays). The SPP-RL paper compares it with
+SPP-TD3 in Figures 3b, 3e and 4 and gives no D3G hyperparameters of its own (App. D covers only its algorithms), so
+every default here is the D3G code's MuJoCo default: github uber-research/D3G at 475a1f2, `D3G/D3G.py` (the agent)
+and `D3G/main.py` (the loop), cited below by file:line. That code runs on gym 0.x and mujoco-py; this file is a
+new implementation of it on gymnasium 1.x, with the harness of spp_td3.py.
+
+    python d3g.py --env Ant-v4
+    python d3g.py --env DoggoGoal-v0 --total-timesteps 2000000
+
+Where to change what (the algorithm comes first, top to bottom; the harness is the marked block at the end):
+- the critic Q(s, s') and its target: `TwinQNetwork` (over 2S inputs) and `D3G.td_target`, `D3G.update_critics`;
+- the proposal model M and its cycle loss: `StateModel`, `D3G.update_model`;
+- the inverse dynamics I(s, s') (D3G.py calls it the actor) and the forward model f(s, a): `InverseModel`,
+  `ForwardModel`, `D3G.update_inverse`, `D3G.update_forward_model`;
+- the schedule (random phase, one update per env step, evaluations): `train`, the main loop;
+- a new network, optimiser or learnable tensor on the agent: an attribute of `D3G` is checkpointed and restored on
+  resume by its type (`agent_state` in the harness); model.pt holds what `D3G.state_dict` names;
+- hyperparameters: `Args` (each field's help names the D3G code's default), `validate`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import ctypes
+import dataclasses
+import difflib
+import fcntl
+import glob
+import io
+import json
+import math
+import os
+import pickle
+import platform
+import random
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import warnings
+import weakref
+import zipfile
+from dataclasses import dataclass
+from typing import Iterator, Literal, NamedTuple, NoReturn, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+
+try:
+    import envs  # noqa: F401  registers AntPush-v0 and the safety-gym level-0 tasks
+except ModuleNotFoundError as error:
+    if error.name != "envs":
+        raise
+
+
+# ----------------------------------------------------------------------------- arguments
+@dataclass
+class Args:
+    """D3G on any gymnasium env with Box spaces, every default the D3G code's (uber-research/D3G, D3G/main.py and
+    D3G/D3G.py); the experiment and harness flags are spp_td3.py's."""
+
+    # --- experiment
+    env: str = "Ant-v4"
+    """gymnasium env id (Box observation and action spaces); importing envs/ registers AntPush-v0 and the safety
+    tasks"""
+    env_kwargs: str = "{}"
+    """keyword arguments for gym.make of the training and the evaluation env, a JSON object: e.g. '{"frame_skip": 10}'
+    or, on Ant-v4, '{"use_contact_forces": true}' (recorded in config.json, kept by --resume)"""
+    seed: int = 1
+    """seed of torch, numpy, python, the envs and the action space"""
+    total_timesteps: int = 1_000_000
+    """env steps in all, the random phase included (D3G/main.py --max_timesteps 1e6)"""
+    exp_name: str = "d3g"
+    """name of the run, in its directory name and config"""
+    run_dir: Optional[str] = None
+    """where the run writes; default runs/{env}__{exp_name}__{seed}__{time}"""
+    resume: Optional[str] = None
+    """continue the run in this directory from its last checkpoint, bit for bit; other flags may be left out, and any
+    given must match its config.json"""
+    overwrite: bool = False
+    """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
+    checkpoint_every: int = 10_000
+    """env steps between checkpoints (networks, optimisers, buffer, RNGs, env state) in run_dir/checkpoint/"""
+    quiet: bool = False
+    """no progress bar"""
+    save_eval_trajectories: bool = False
+    """store each evaluation's states s_t, proposed next states s_t + M(s_t) and s_{t+1} in run_dir/trajectories/"""
+    capture_video: bool = False
+    """record the first episode of each evaluation to run_dir/videos/ as MP4 (headless: MUJOCO_GL=egl)"""
+    track: bool = False
+    """send the run to Weights & Biases too: its TensorBoard scalars, eval rows, config and videos (CleanRL's
+    --track; needs `wandb login`, or WANDB_MODE=offline); a resumed run goes on in the same wandb run"""
+    wandb_project_name: str = "spp-rl"
+    """the wandb project of --track"""
+    wandb_entity: Optional[str] = None
+    """the wandb team or user of --track (default: your wandb default entity)"""
+    dry_run: bool = False
+    """print the resolved config as JSON and exit"""
+    torch_threads: int = 1
+    """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
+    device: Literal["cpu", "cuda"] = "cpu"
+    """where the networks and the replay buffer live"""
+
+    # --- D3G (the SPP-RL paper gives none: D3G/main.py's and D3G/D3G.py's defaults)
+    gamma: float = 0.99
+    """discount (main.py --discount 0.99)"""
+    tau: float = 0.005
+    """Polyak coefficient of the critic's and the model M's targets (main.py --tau 0.005)"""
+    learning_rate: float = 3e-4
+    """Adam learning rate of Q, M, I and f (D3G.py:114-126, lr=3e-4 each)"""
+    batch_size: int = 256
+    """minibatch size of every update (main.py --batch_size 256)"""
+    policy_delay: int = 2
+    """M and the targets move every policy_delay updates (main.py --policy_freq 2; D3G.py:204)"""
+    exploration_noise: float = 0.1
+    """std of the Gaussian noise on the executed action, in units of the half action range (main.py --expl_noise
+    0.1, times max_action)"""
+    random_samples: int = 10_000
+    """random-action steps that start the run; updates begin after them (main.py --start_timesteps 1e4, also in
+    mujoco_experiments/run_D3G_experiments.sh)"""
+    buffer_size: int = 1_000_000
+    """replay buffer capacity, a ring (utils.py ReplayBuffer max_size=1e6)"""
+    eval_every: int = 5000
+    """env steps between evaluations (main.py --eval_freq 5e3)"""
+    eval_episodes: int = 10
+    """episodes of the deterministic policy per evaluation (main.py eval_policy, eval_episodes=10)"""
+    log_every: int = 1000
+    """env steps between two logged updates' losses (one host sync each; D3G/main.py logs none)"""
+
+
+def resolve_args(args: Args) -> Args:
+    """Nothing is left to fill: every D3G default is one number (kept so the harness is spp_td3.py's)."""
+    return args
+
+
+def validate(args: Args) -> None:
+    """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
+    parse_env_kwargs(args.env_kwargs)
+    positive = [
+        "total_timesteps",
+        "checkpoint_every",
+        "torch_threads",
+        "learning_rate",
+        "batch_size",
+        "policy_delay",
+        "buffer_size",
+        "eval_every",
+        "eval_episodes",
+        "log_every",
+    ]
+    for name in positive:
+        if getattr(args, name) <= 0:
+            fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    if not 0 < args.gamma <= 1 or not 0 < args.tau <= 1:
+        fail(f"--gamma and --tau must lie in (0, 1], got {args.gamma} and {args.tau}")
+    if args.exploration_noise < 0:
+        fail(f"--exploration-noise must be >= 0, got {args.exploration_noise}")
+    if args.random_samples < 0:
+        fail(f"--random-samples must be >= 0, got {args.random_samples}")
+    if args.random_samples >= args.total_timesteps:
+        fail(
+            f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): "
+            "the run would never train"
+        )
+    if args.batch_size > max(args.random_samples, 1) and args.random_samples > 0:
+        fail(
+            f"--batch-size ({args.batch_size}) cannot exceed the random phase --random-samples ({args.random_samples})"
+        )
+    if args.device == "cuda" and not torch.cuda.is_available():
+        fail("--device cuda: no CUDA device here")
+
+
+# ----------------------------------------------------------------------------- networks (D3G/D3G.py)
+def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...], activation: type[nn.Module]) -> nn.Sequential:
+    layers, width = [], in_dim
+    for h in hidden:
+        layers += [nn.Linear(width, h), activation()]
+        width = h
+    return nn.Sequential(*layers, nn.Linear(width, out_dim))
+
+
+class StateModel(nn.Module):
+    """M(s): S -> 256 ReLU -> 256 ReLU -> S, the proposed change of state; s + M(s) is the next state D3G aims for
+    (D3G.py:26-37, `Model`)."""
+
+    def __init__(self, obs_dim: int):
+        super().__init__()
+        self.net = mlp(obs_dim, obs_dim, (256, 256), nn.ReLU)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+
+class ForwardModel(nn.Module):
+    """f(s, a): (S + A) -> 256 ReLU -> 256 ReLU -> S, the predicted change of state under a (D3G.py:11-23)."""
+
+    def __init__(self, obs_dim: int, action_dim: int):
+        super().__init__()
+        self.net = mlp(obs_dim + action_dim, obs_dim, (256, 256), nn.ReLU)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, action], -1))
+
+
+class InverseModel(nn.Module):
+    """I(s, s'): 2S -> 256 ReLU -> 256 ReLU -> A tanh, mapped onto the action bounds: the action that takes s to s'
+    (D3G.py:40-58, `Actor`: max_action * tanh, the same where the bounds are +-max_action)."""
+
+    def __init__(self, obs_dim: int, action_low: np.ndarray, action_high: np.ndarray):
+        super().__init__()
+        self.net = mlp(2 * obs_dim, len(action_low), (256, 256), nn.ReLU)
+        self.register_buffer("action_scale", torch.tensor((action_high - action_low) / 2, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.tensor((action_high + action_low) / 2, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        return self.action_bias + self.action_scale * torch.tanh(self.net(torch.cat([obs, next_obs], -1)))
+
+
+class TwinQNetwork(nn.Module):
+    """Q_phi1(s, s'), Q_phi2(s, s'): each 2S -> 256 ReLU -> 256 ReLU -> 1 (D3G.py:61-99, `Critic`), built as
+    spp_td3.py's twin critic over (s, a) with the next state in the action's place.
+
+    The twins are one batched network: a layer holds both critics' weights as one (2, in, out) tensor, so it
+    costs one batched matmul instead of two. It computes what two `mlp(S + A, 1, (256, 256), nn.ReLU)` critics
+    would, each starting as nn.Linear layers do (as D3G.py's), U(+-1/sqrt(fan_in)): critic i's layer l is
+    x @ weights[l][i] + biases[l][i] (weights[l][i] is an nn.Linear weight transposed).
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (256, 256), critics: int = 2):
+        super().__init__()
+        sizes = [obs_dim + action_dim, *hidden, 1]
+        self.weights, self.biases = nn.ParameterList(), nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+            bound = 1 / math.sqrt(fan_in)
+            self.weights.append(nn.Parameter(torch.empty(critics, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(critics, 1, fan_out).uniform_(-bound, bound)))
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, critics: Optional[slice] = None) -> torch.Tensor:
+        """(critics, B): every critic's (or the selected ones') Q of every (s, a) of the batch."""
+        layers = list(zip(self.weights, self.biases))
+        if critics is not None:  # only then: a sliced parameter's backward writes its gradient into a zeroed copy
+            layers = [(w[critics], b[critics]) for w, b in layers]
+        x = torch.cat([obs, action], -1).expand(len(layers[0][0]), -1, -1)
+        for layer, (w, b) in enumerate(layers):
+            x = torch.baddbmm(b, x, w)
+            if layer < len(layers) - 1:
+                x = F.relu(x)
+        return x.squeeze(-1)
+
+    def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Q_phi1 alone, at the cost of one critic: D3G's model M climbs Q_phi1 (D3G.py:210)."""
+        return self(obs, action, slice(0, 1))[0]
+
+
+# ----------------------------------------------------------------------------- replay buffer
+class Batch(NamedTuple):
+    obs: torch.Tensor  # s_t
+    actions: torch.Tensor  # a_t, the executed action
+    rewards: torch.Tensor  # r_{t+1}
+    next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
+    terminations: torch.Tensor  # 1.0 where s_{t+1} is terminal (not where the episode was only truncated)
+
+    def split(self, size: int) -> list[Batch]:
+        return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
+
+
+class ReplayBuffer:
+    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
+
+    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1,
+    written as soon as it is known. Where an episode ends, row t + 1 starts the next episode, so s_{t+1}
+    (the last state, kept even at a truncation) goes to a small side table of final states instead.
+    mode "stop": once full, collection stops; "fifo": a ring (D3G's utils.py ReplayBuffer, which d3g.py uses).
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
+        self.capacity, self.mode, self.device = capacity, mode, device
+        self.slots = capacity + 1  # one more row than transitions: the newest s_{t+1} lives in the row after it
+        widths = [obs_dim, action_dim, 1, 1]  # s_t, a_t, r_{t+1}, terminated
+        self.rows = torch.zeros((self.slots, sum(widths)), dtype=torch.float32, device=device)
+        ends = np.cumsum(widths).tolist()
+        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
+        self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
+        # numpy views of the staging row: writing them allocates nothing
+        self.staged = [self.staging.numpy()[field] for field in self.fields]
+        self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
+        self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
+        self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
+        # final states of episodes: for each transition that ended one, its row in `finals`, else -1 (a host
+        # copy keeps the bookkeeping free of device reads)
+        self.final_of = torch.full((self.slots,), -1, dtype=torch.long, device=device)
+        self.final_host = np.full(self.slots, -1, dtype=np.int64)
+        self.finals = torch.zeros((1024, obs_dim), dtype=torch.float32, device=device)
+        self.free_finals = list(range(len(self.finals) - 1, -1, -1))  # popped from the end: row 0 first
+        self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
+
+    @property
+    def full(self) -> bool:
+        return self.mode == "stop" and self.size == self.capacity
+
+    def add(self, obs, action, reward: float, next_obs, episode_ended: bool, terminated: bool) -> None:
+        i, after = self.ptr, (self.ptr + 1) % self.slots
+        if self.final_host[i] >= 0:  # a fifo ring overwrites a transition that ended an episode: free its final
+            self.free_finals.append(int(self.final_host[i]))
+        for view, value in zip(self.staged, (obs, action, reward, float(terminated))):
+            view[:] = value
+        self.rows[i].copy_(self.staging)
+        self.next_staging.numpy()[:] = next_obs
+        final = -1
+        if episode_ended:
+            if not self.free_finals:  # more episode ends stored than ever before: double the side table
+                self.free_finals = list(range(2 * len(self.finals) - 1, len(self.finals) - 1, -1))
+                self.finals = torch.cat([self.finals, torch.zeros_like(self.finals)])
+            final = self.free_finals.pop()
+            self.finals[final].copy_(self.next_staging)
+        else:
+            self.obs[after].copy_(self.next_staging)  # s_{t+1} is the next row's s_t
+        self.final_host[i] = final
+        self.final_of[i] = final
+        self.ptr = after
+        self.size = min(self.size + 1, self.capacity)
+        self.added += 1
+
+    def get(self, age: torch.Tensor) -> Batch:
+        """The transitions `age` steps before the newest (0 = the newest), for age in [0, size)."""
+        i = (self.ptr - 1 - age) % self.slots
+        picked = self.rows[i]  # one gather; the fields are views of it
+        obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
+        final = self.final_of[i]
+        next_obs = torch.where(
+            (final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots]
+        )
+        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
+
+    def sample(self, n: int) -> Batch:
+        """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
+        return self.get(torch.randint(0, self.size, (n,), device=self.device))
+
+    def next_states(self, since: int = 0, rows: int = 16384) -> Iterator[tuple[int, torch.Tensor]]:
+        """s_{t+1} of the stored transitions t >= since, oldest first, `rows` at a time, each chunk with its first t:
+        the target normaliser reads what D gained, never a copy of D (1.5 GB for a 1M Humanoid buffer)."""
+        for first in range(max(since, self.added - self.size), self.added, rows):
+            t = torch.arange(first, min(first + rows, self.added), device=self.device)
+            yield first, self.get(self.added - 1 - t).next_obs
+
+    def rows_since(self, added: int) -> dict[str, np.ndarray]:
+        """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
+        (and the row after the newest, which holds the newest s_{t+1}), their final-state slots and states."""
+        first = max(added, self.added + 1 - self.slots)  # rows before it were overwritten since
+        ring = np.arange(first, self.added + 1) % self.slots
+        final = self.final_host[ring]
+        ended = torch.from_numpy(final[final >= 0]).to(self.device)
+        return {
+            "first": np.array(first),
+            "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
+            "final_of": final,
+            "finals": self.finals[ended].cpu().numpy(),
+        }
+
+    def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
+        """Put a checkpoint chunk of rows_since() back where it was."""
+        ring = (int(chunk["first"]) + np.arange(len(chunk["rows"]))) % self.slots
+        index = torch.from_numpy(ring).to(self.device)
+        self.rows[index] = torch.from_numpy(chunk["rows"]).to(self.device)
+        self.final_host[ring] = chunk["final_of"]
+        self.final_of[index] = torch.from_numpy(chunk["final_of"]).to(self.device)
+        ended = chunk["final_of"][chunk["final_of"] >= 0]
+        self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
+
+    def counters(self) -> dict:
+        return {
+            "ptr": self.ptr,
+            "size": self.size,
+            "added": self.added,
+            "finals_rows": len(self.finals),
+            "free_finals": list(self.free_finals),
+        }
+
+    def load_counters(self, state: dict) -> None:
+        """Counters first, then the chunks (write_rows): the side table must have its saved size."""
+        self.ptr, self.size, self.added, self.free_finals = (
+            state["ptr"],
+            state["size"],
+            state["added"],
+            state["free_finals"],
+        )
+        self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
+
+
+# ----------------------------------------------------------------------------- the agent and its updates
+class D3G:
+    """Q_phi1(s, s'), Q_phi2(s, s') and their targets, the proposal model M and its target, the inverse model I, the
+    forward model f, an Adam optimiser each (D3G.py:103-136). D3G.py also copies f into a target that no update
+    reads: left out."""
+
+    def __init__(self, args: Args, obs_dim: int, action_space: gym.spaces.Box, device: torch.device):
+        self.args, self.device = args, device
+        low, high = action_space.low.astype(np.float64), action_space.high.astype(np.float64)
+        self.action_scale = torch.tensor((high - low) / 2, dtype=torch.float32, device=device)
+        self.action_low = torch.tensor(low, dtype=torch.float32, device=device)
+        self.action_high = torch.tensor(high, dtype=torch.float32, device=device)
+        self.qf, self.qf_target = TwinQNetwork(obs_dim, obs_dim).to(device), TwinQNetwork(obs_dim, obs_dim).to(device)
+        self.qf_target.load_state_dict(self.qf.state_dict())
+        self.model, self.model_target = StateModel(obs_dim).to(device), StateModel(obs_dim).to(device)
+        self.model_target.load_state_dict(self.model.state_dict())
+        self.inverse = InverseModel(obs_dim, low, high).to(device)
+        self.forward_model = ForwardModel(obs_dim, len(low)).to(device)
+        self.q_optimizer = torch.optim.Adam(self.qf.parameters(), lr=args.learning_rate)
+        self.model_optimizer = torch.optim.Adam(self.model.parameters(), lr=args.learning_rate)
+        self.inverse_optimizer = torch.optim.Adam(self.inverse.parameters(), lr=args.learning_rate)
+        self.forward_optimizer = torch.optim.Adam(self.forward_model.parameters(), lr=args.learning_rate)
+        self.model_params = list(self.model.parameters())
+        self.online_params = [*self.qf.parameters(), *self.model.parameters()]
+        self.target_params = [*self.qf_target.parameters(), *self.model_target.parameters()]
+        self.updates = 0  # D3G.py's total_it: for the delay of M and the targets
+        self.obs_buffer = torch.zeros(obs_dim, device=device)
+        self.noise_buffer = torch.zeros(len(low), device=device)
+
+    def proposal(self, obs: torch.Tensor, model: Optional[StateModel] = None) -> torch.Tensor:
+        """s + M(s): the next state D3G aims for."""
+        return obs + (model or self.model)(obs)
+
+    def cycle(self, obs: torch.Tensor, proposed: torch.Tensor) -> torch.Tensor:
+        """s + f(s, I(s, s')): where the action that I picks for reaching s' really leads, by f."""
+        return obs + self.forward_model(obs, self.inverse(obs, proposed))
+
+    @torch.inference_mode()
+    def explore(self, obs: np.ndarray) -> np.ndarray:
+        """main.py:196-199: a = I(s, s + M(s)) + N(0, expl_noise * max_action), clipped to the action bounds."""
+        s = self.obs_buffer.copy_(torch.from_numpy(obs))
+        noise = self.noise_buffer.normal_(0.0, self.args.exploration_noise).mul_(self.action_scale)
+        action = self.inverse(s, self.proposal(s)) + noise
+        return torch.maximum(torch.minimum(action, self.action_high), self.action_low).cpu().numpy()
+
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The deterministic policy of evaluation (D3G.py:138-146, select_action): a = I(s, s + M(s))."""
+        s = self.obs_buffer.copy_(torch.from_numpy(obs))
+        return self.inverse(s, self.proposal(s)).cpu().numpy()
+
+    @torch.inference_mode()
+    def planned_state(self, obs: np.ndarray) -> np.ndarray:
+        """The proposed next state s + M(s), for --save-eval-trajectories."""
+        s = self.obs_buffer.copy_(torch.from_numpy(obs))
+        return self.proposal(s).cpu().numpy()
+
+    @torch.no_grad()
+    def td_target(self, b: Batch) -> torch.Tensor:
+        # D3G.py:164-171: s'' = s' + M_targ(s'), then the cycle through the online I and f,
+        # y = r + gamma * (1 - terminal) * min_i Q_targ,i(s', s' + f(s', I(s', s'')))
+        next_cycle = self.cycle(b.next_obs, self.proposal(b.next_obs, self.model_target))
+        q_next = self.qf_target(b.next_obs, next_cycle).min(0).values
+        return b.rewards + self.args.gamma * (1.0 - b.terminations) * q_next
+
+    def update_critics(self, b: Batch) -> dict[str, torch.Tensor]:
+        y = self.td_target(b)
+        # D3G.py:174-182: Q(s, s') on the transitions as they happened, both critics to y
+        q1, q2 = self.qf(b.obs, b.next_obs)
+        qf1_loss, qf2_loss = F.mse_loss(q1, y), F.mse_loss(q2, y)
+        self.q_optimizer.zero_grad()
+        (qf1_loss + qf2_loss).backward()
+        self.q_optimizer.step()
+        return {
+            "losses/qf1_loss": qf1_loss.detach(),
+            "losses/qf2_loss": qf2_loss.detach(),
+            "losses/qf1_values": q1.detach().mean(),
+        }
+
+    def update_inverse(self, b: Batch) -> dict[str, torch.Tensor]:
+        # D3G.py:184-191: I(s, s') regresses the action taken
+        loss = F.mse_loss(self.inverse(b.obs, b.next_obs), b.actions)
+        self.inverse_optimizer.zero_grad()
+        loss.backward()
+        self.inverse_optimizer.step()
+        return {"losses/inverse_loss": loss.detach()}
+
+    def update_forward_model(self, b: Batch) -> dict[str, torch.Tensor]:
+        # D3G.py:193-201: f(s, a) regresses the change of state s' - s
+        loss = F.mse_loss(self.forward_model(b.obs, b.actions), b.next_obs - b.obs)
+        self.forward_optimizer.zero_grad()
+        loss.backward()
+        self.forward_optimizer.step()
+        return {"losses/forward_loss": loss.detach()}
+
+    def update_model(self, b: Batch) -> dict[str, torch.Tensor]:
+        # D3G.py:205-217: M climbs Q_phi1 at the cycled state, and the cycle must return to the proposal:
+        # loss = -Q_phi1(s, s + f(s, I(s, s + M(s)))) + ||s + f(s, I(s, s + M(s))) - (s + M(s))||^2
+        proposed = self.proposal(b.obs)
+        cycled = self.cycle(b.obs, proposed)
+        gradient_loss = -self.qf.q1(b.obs, cycled).mean()
+        cycle_loss = F.mse_loss(cycled, proposed)
+        self.model_optimizer.zero_grad()
+        # only M moves here: the gradient flows through Q, I and f, whose own updates start by zeroing their grads
+        (gradient_loss + cycle_loss).backward(inputs=self.model_params)
+        self.model_optimizer.step()
+        return {"losses/model_loss": gradient_loss.detach(), "losses/cycle_loss": cycle_loss.detach()}
+
+    @torch.no_grad()
+    def update_targets(self) -> None:
+        # D3G.py:220-225: phi_targ = (1 - tau) phi_targ + tau phi, and M's target the same
+        torch._foreach_lerp_(self.target_params, self.online_params, self.args.tau)
+
+    def state_dict(self) -> dict:
+        names = ["qf", "qf_target", "model", "model_target", "inverse", "forward_model"]
+        return {name: getattr(self, name).state_dict() for name in names}
+
+
+def update_block(agent: D3G, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
+    """D3G.py:158-225, train(): one minibatch for the critic, I and f, and every policy_delay updates M and the
+    targets."""
+    batch = buffer.sample(args.batch_size)
+    agent.updates += 1
+    stats = agent.update_critics(batch)
+    stats.update(agent.update_inverse(batch))
+    stats.update(agent.update_forward_model(batch))
+    if agent.updates % args.policy_delay == 0:
+        stats.update(agent.update_model(batch))
+        agent.update_targets()
+    return stats
+
+
+# ----------------------------------------------------------------------------- main loop (D3G/main.py)
+@dataclass
+class Loop:
+    """The main loop's counters, saved in every checkpoint."""
+
+    step: int = 0
+    episode_return: float = 0.0
+    episode_length: int = 0
+    last_eval: float = float("nan")
+
+
+def env_step(
+    env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, step: int
+) -> tuple[np.ndarray, float, bool]:
+    """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D.
+
+    gymnasium 1.x: the stored s_{t+1} is the real last state even when the episode was truncated, and only
+    termination (not truncation) marks it terminal, so the critic still bootstraps at a time limit (main.py:203 sets
+    done_bool to 0 at the time limit to the same end).
+    """
+    next_obs, reward, terminated, truncated, _ = env.step(action)
+    if not (np.isfinite(next_obs).all() and np.isfinite(reward)):
+        raise FloatingPointError(f"non-finite observation or reward from the env at env step {step}")
+    buffer.add(obs, action, float(reward), next_obs, terminated or truncated, terminated)
+    if terminated or truncated:
+        next_obs, _ = env.reset()
+    return next_obs, float(reward), terminated or truncated
+
+
+def to_floats(stats: dict) -> dict[str, float]:
+    """An update's statistics as floats with one host sync for all of them (not one per statistic).
+
+    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
+    being one number: a tensor of several elements is refused by name.
+    """
+    tensors = {}
+    for name, value in stats.items():
+        if torch.is_tensor(value):
+            if value.numel() != 1:
+                raise TypeError(f"statistic {name!r} has shape {tuple(value.shape)}: log one number (e.g. its mean)")
+            tensors[name] = value.detach().reshape(()).float()
+    synced = dict(zip(tensors, torch.stack(list(tensors.values())).tolist())) if tensors else {}
+    return {name: synced[name] if name in synced else float(value) for name, value in stats.items()}
+
+
+@dataclass
+class Learner:
+    """The run's agent with what it collects on and is evaluated on (the harness's unit of a checkpoint)."""
+
+    name: str  # "d3g"
+    agent: D3G
+    eval_env: gym.Env
+    env: Optional[EpisodeRecorder] = None
+    buffer: Optional[ReplayBuffer] = None
+    obs: Optional[np.ndarray] = None
+    loop: Loop = dataclasses.field(default_factory=Loop)
+    files: str = ""  # the suffix of its eval and model files: eval.csv and model.pt
+
+    def scalars(self, run: RunLog, values: dict[str, float], step: int) -> None:
+        prefix = f"{self.name}/" if self.files else ""
+        run.scalars({prefix + k: v for k, v in values.items()}, step)
+
+
+def evaluate_learner(learner: Learner, run: RunLog, args: Args, shown: int, step: int, target_dims: list[int]) -> None:
+    """The evaluation of the learner (10 episodes of its deterministic policy), into its eval file and scalars."""
+    try:
+        result = evaluate(
+            learner.agent,
+            learner.eval_env,
+            args.eval_episodes,
+            args.save_eval_trajectories,
+            run.video_path(shown, learner.files) if args.capture_video else None,
+        )
+    except FloatingPointError as error:
+        raise FloatingPointError(f"{error} at env step {step}") from None
+    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
+    learner.loop.last_eval = float(np.mean(result.returns))
+    learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
+    if result.success_rate is not None:
+        learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
+    if args.capture_video:
+        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
+    if args.save_eval_trajectories:
+        run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
+
+
+def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list[int]]:
+    """The run's agent with its env, replay buffer D (a ring, as utils.py's) and evaluation env."""
+    env = EpisodeRecorder(make_env(args.env, env_kwargs=args.env_kwargs))
+    eval_env = make_env(args.env, "rgb_array" if args.capture_video else None, args.env_kwargs)
+    if args.capture_video:
+        check_rendering(eval_env, args.env)
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    target_dims = list(range(obs_dim))  # M proposes the whole next state
+    seed_everything(args.seed, env, eval_env)
+    agent = D3G(args, obs_dim, env.action_space, device)
+    buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, "fifo", device)
+    obs, _ = env.reset(seed=args.seed)
+    return [Learner("d3g", agent, eval_env, env, buffer, obs)], target_dims
+
+
+def train(args: Args) -> str:
+    """D3G/main.py's loop: random actions for --random-samples steps, then one D3G update per env step, an
+    evaluation every --eval-every steps."""
+    torch.set_num_threads(args.torch_threads)
+    learners, target_dims = make_learners(args, torch.device(args.device))
+    learner = learners[0]
+    obs_dim, action_dim = learner.env.observation_space.shape[0], learner.env.action_space.shape[0]
+    run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
+    checkpoints = Checkpoints(run.dir)
+    elapsed = 0.0
+    if args.resume:
+        state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
+        if state is not None and state["finished"]:
+            print(f"the run in {run.dir} finished at env step {state['step']}; nothing to resume")
+            return run.dir
+        if state is not None:
+            with checkpoints.refusing():
+                restore(state, learners, args.env)
+            elapsed = state["elapsed"]
+        else:
+            print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
+    progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
+    finished, step, loop = False, learner.loop.step, learner.loop
+    try:
+        run.open(step, elapsed)
+        if not args.quiet:
+            from tqdm import tqdm
+
+            progress = tqdm(total=args.total_timesteps, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
+        while not finished and stop.signal is None:
+            step += 1
+            # main.py:188-199: a random action for the first --random-samples steps, then I(s, s + M(s)) + noise
+            random_phase = step <= args.random_samples
+            action = learner.env.action_space.sample() if random_phase else learner.agent.explore(learner.obs)
+            learner.obs, reward, ended = env_step(learner.env, learner.buffer, learner.obs, action, step)
+            loop.episode_return += reward
+            loop.episode_length += 1
+            if ended:
+                learner.scalars(
+                    run,
+                    {"charts/episodic_return": loop.episode_return, "charts/episodic_length": loop.episode_length},
+                    step,
+                )
+                loop.episode_return, loop.episode_length = 0.0, 0
+            # main.py:211-212: one update per env step once the random phase is over
+            if not random_phase:
+                stats = update_block(learner.agent, learner.buffer, args)
+                if step % args.log_every == 0:
+                    stats = to_floats(stats)
+                    if not all(np.isfinite(v) for v in stats.values()):
+                        raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
+                    stats["charts/SPS"] = step / (time.time() - run.start)
+                    learner.scalars(run, stats, step)
+            # main.py:224: an evaluation every --eval-every steps (the random phase's too), and at the end
+            finished = step == args.total_timesteps
+            if step % args.eval_every == 0 or finished:
+                evaluate_learner(learner, run, args, step, step, target_dims)
+            if progress is not None and (step % 100 == 0 or finished):
+                progress.update(step - progress.n)
+                progress.set_postfix(
+                    SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False
+                )
+            loop.step = step
+            if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
+                save_checkpoint(checkpoints, learners, run)
+        if finished:
+            run.save_model(learner.agent.state_dict(), "model.pt")
+            save_checkpoint(checkpoints, learners, run, finished=True)
+    except FloatingPointError as error:
+        stopped = (f"{error}; stopped", 1)
+    except KeyboardInterrupt:
+        stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
+    except OSError as error:  # a full or read-only disk: what was written before stays
+        stopped = (
+            f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
+            f"step {checkpoints.step}",
+            1,
+        )
+    finally:
+        stop.restore()
+        if progress is not None:
+            progress.close()
+        learner.eval_env.close()
+        learner.env.close()
+        run.close()
+    if stopped:
+        fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
+    if stop.signal is not None:
+        print(
+            f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
+            f"python {os.path.basename(__file__)} --resume {run.dir}",
+            file=sys.stderr,
+        )
+        sys.exit(128 + stop.signal.value)
+    return run.dir
+
+
+# =============================================================================================================
+# The harness: what a run does beyond the algorithm. The command line, the envs and the replay of an episode,
+# evaluation and video, the run directory and its logs, checkpoints and exact resume, signals. This block is the
+# same in spp_ddpg.py, spp_td3.py, spp_sac.py and d3g.py but for the agent's class name and the algorithm's name
+# and number (tests/test_harness_sync.py holds them to it): a change here is made in all four.
+# =============================================================================================================
+
+
+# ----------------------------------------------------------------------------- command line
+def fail(message: str, code: int = 2) -> NoReturn:
+    """Bad input ends the run with one line on stderr, never a traceback."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+# Flags a resumed run may change: none of them alters what the run computes.
+RESUME_MAY_CHANGE = {
+    "resume",
+    "run_dir",
+    "overwrite",
+    "quiet",
+    "dry_run",
+    "track",
+    "wandb_project_name",
+    "wandb_entity",
+}
+
+
+def parse_cli(argv: list[str], default: Optional[Args] = None) -> Args:
+    """tyro's parse, its boxed usage errors turned into one `error:` line."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(Args, args=argv, default=default)
+    except SystemExit as exit_:
+        if not exit_.code:  # --help
+            raise
+        box = [line.strip().strip("\u2502").strip() for line in captured.getvalue().splitlines()[1:]]
+        message = []
+        for line in box:  # the message runs from below the title to the box's first rule
+            if not line or set(line) <= set("\u2500\u2570\u256f"):
+                break
+            message.append(line)
+        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
+
+
+def parse_args(argv: list[str]) -> Args:
+    """The command line. With --resume DIR the defaults are DIR's config: a flag left out keeps the run's value,
+    and a flag that contradicts it is refused, so a resumed run computes what the uninterrupted one would."""
+    resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
+    resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
+    if resume is None:
+        return resolve_args(parse_cli(argv))
+    saved = load_run_args(resume)
+    args = resolve_args(parse_cli(argv, default=saved))
+    differing = [
+        f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
+        for f in dataclasses.fields(Args)
+        if f.name not in RESUME_MAY_CHANGE and getattr(args, f.name) != getattr(saved, f.name)
+    ]
+    if differing:
+        fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
+    return dataclasses.replace(args, resume=resume, run_dir=resume)
+
+
+def load_run_args(run_dir: str) -> Args:
+    """The resolved Args a run recorded in its config.json."""
+    if not os.path.isdir(run_dir):
+        fail(f"--resume {run_dir}: no such run directory")
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        fail(f"--resume {run_dir}: no run there (it has no config.json)")
+    try:
+        with open(path) as f:
+            return Args(**json.load(f)["args"])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
+
+
+# ----------------------------------------------------------------------------- environment and episode replay
+def parse_env_kwargs(text: str) -> dict:
+    """--env-kwargs: a JSON object of keyword arguments for gym.make, or one line saying what is wrong with it."""
+    try:
+        kwargs = json.loads(text)
+    except ValueError as error:
+        fail(f"--env-kwargs {text!r} is not JSON ({error})")
+    if not isinstance(kwargs, dict):
+        fail(f"--env-kwargs {text!r} is not a JSON object like '{{\"use_contact_forces\": true}}'")
+    if "render_mode" in kwargs:
+        fail("--env-kwargs cannot set render_mode: the evaluation env renders under --capture-video")
+    return kwargs
+
+
+def make_env(env_id: str, render_mode: Optional[str] = None, env_kwargs: str = "{}") -> gym.Env:
+    """gym.make with --env-kwargs, and a one-line error for unknown ids, kwargs the env does not take and spaces SPP
+    cannot plan in."""
+    kwargs = parse_env_kwargs(env_kwargs)
+    try:
+        env = gym.make(env_id, **kwargs, **({"render_mode": render_mode} if render_mode else {}))  # not every env
+    except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
+        close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
+        hint = f"; close ids: {', '.join(close)}" if close else ""
+        fail(f"cannot make env {env_id!r}: {str(error).splitlines()[0]}{hint}")
+    except TypeError as error:  # a keyword the env's constructor does not take
+        unknown = re.search(r"unexpected keyword argument '(\w+)'", str(error))
+        what = f"keyword argument {unknown.group(1)!r}" if unknown else f"--env-kwargs ({error})"
+        fail(f"env {env_id!r} does not take the {what} of --env-kwargs {env_kwargs}")
+    obs_space, act_space = env.observation_space, env.action_space
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        fail(f"env {env_id!r} has observation space {obs_space}; SPP needs a flat Box")
+    if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
+        fail(f"env {env_id!r} has action space {act_space}; D3G needs a flat Box")
+    if not (np.isfinite(act_space.low).all() and np.isfinite(act_space.high).all()):
+        fail(f"env {env_id!r} has unbounded actions {act_space}; the actor needs finite bounds")
+    return env
+
+
+class EpisodeRecorder(gym.Wrapper):
+    """Records what brings the env back to this point of its episode: its RNG state before the episode's reset
+    and the actions taken since. A resumed run replays them, which is exact for any env that is deterministic
+    given its seed and actions (MuJoCo is) and reaches what a copy of the simulator's arrays would miss: the
+    solver's warm start, the time limit's counter, an env's own Python state.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.reset_seed, self.reset_rng = None, None
+        self.actions = np.zeros((1024, env.action_space.shape[0]), dtype=np.float64)
+        self.single = np.zeros(1024, dtype=bool)  # the action came as float32 (an env may compute in its dtype)
+        self.taken = 0
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        if options is not None:
+            raise ValueError("EpisodeRecorder replays resets without options only")
+        self.reset_seed = seed
+        self.reset_rng = None if seed is not None else self.env.unwrapped.np_random.bit_generator.state
+        self.taken = 0
+        return self.env.reset(seed=seed)
+
+    def step(self, action: np.ndarray):
+        if self.taken == len(self.actions):  # a longer episode than any before: double the record
+            self.actions = np.concatenate([self.actions, np.zeros_like(self.actions)])
+            self.single = np.concatenate([self.single, np.zeros_like(self.single)])
+        self.actions[self.taken] = action
+        self.single[self.taken] = action.dtype == np.float32
+        self.taken += 1
+        return self.env.step(action)
+
+    def state(self) -> dict:
+        return {
+            "reset_seed": self.reset_seed,
+            "reset_rng": self.reset_rng,
+            "actions": self.actions[: self.taken].copy(),
+            "single": self.single[: self.taken].copy(),
+        }
+
+    def replay(self, state: dict) -> np.ndarray:
+        """Reset as the episode began and take its actions again; the observation reached."""
+        if state["reset_seed"] is None:
+            self.env.unwrapped.np_random.bit_generator.state = state["reset_rng"]
+        obs, _ = self.reset(seed=state["reset_seed"])
+        for action, single in zip(state["actions"], state["single"]):
+            obs = self.step(action.astype(np.float32) if single else action)[0]
+        return obs
+
+
+def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    env.action_space.seed(seed)
+    eval_env.action_space.seed(seed + 1)
+    eval_env.reset(seed=seed + 1)  # later evaluation resets continue from this seed's stream
+
+
+# ----------------------------------------------------------------------------- evaluation and video
+class Evaluation(NamedTuple):
+    returns: list[float]
+    success_rate: Optional[float]  # where the env reports info["success"]
+    trajectory: Optional[dict[str, np.ndarray]]  # every step's s_t, planned z_t, s_{t+1} and episode index
+
+
+def evaluate(
+    agent: D3G, env: gym.Env, episodes: int, trajectories: bool = False, video: Optional[str] = None
+) -> Evaluation:
+    """The deterministic actor on its own env, `episodes` times; the first episode filmed to `video` (MP4)."""
+    returns, successes, steps = [], [], []
+    for episode in range(episodes):
+        obs, _ = env.reset()
+        film = open_video(video, env) if video and episode == 0 else None
+        if film is not None:
+            film.append_data(env.render())
+        done, total, info = False, 0.0, {}
+        while not done:
+            next_obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+            if trajectories:
+                steps.append((episode, obs, agent.planned_state(obs), next_obs))
+            if film is not None:
+                film.append_data(env.render())
+            obs, total, done = next_obs, total + float(reward), terminated or truncated
+        if film is not None:
+            film.close()
+        if not np.isfinite(total):
+            raise FloatingPointError("non-finite return in evaluation")
+        returns.append(total)
+        if "success" in info:
+            successes.append(float(info["success"]))
+    trajectory = None
+    if trajectories:
+        episode, obs, planned, next_obs = zip(*steps)
+        trajectory = {
+            "episode": np.array(episode, dtype=np.int64),
+            "obs": np.array(obs, dtype=np.float64),
+            "targets": np.array(planned, dtype=np.float32),
+            "next_obs": np.array(next_obs, dtype=np.float64),
+        }
+    return Evaluation(returns, float(np.mean(successes)) if successes else None, trajectory)
+
+
+def open_video(path: str, env: gym.Env):
+    """An MP4 writer at the env's frame rate (imageio's ffmpeg); frames go to disk as they come, not to memory."""
+    import imageio.v2 as imageio
+
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    return imageio.get_writer(path, fps=env.metadata.get("render_fps", 30), macro_block_size=1)
+
+
+def check_rendering(env: gym.Env, env_id: str) -> None:
+    """--capture-video needs an OpenGL context: say so at the start, not at the first evaluation."""
+    try:
+        with warnings.catch_warnings():  # GLFW warns on its way to failing: the one line below says it all
+            warnings.simplefilter("ignore")
+            env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
+            env.render()
+    except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
+        first_line = (str(error).splitlines() or [""])[0]
+        fail(
+            f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
+            f"set MUJOCO_GL=egl (or osmesa)"
+        )
+
+
+# ----------------------------------------------------------------------------- run directory and logs
+def versions() -> dict:
+    import mujoco
+
+    try:
+        commit = (
+            subprocess.run(
+                ["git", "rev-parse", "HEAD"],
+                cwd=os.path.dirname(os.path.abspath(__file__)),
+                capture_output=True,
+                text=True,
+                timeout=5,
+            ).stdout.strip()
+            or None
+        )
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "gymnasium": gym.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "git_commit": commit,
+    }
+
+
+class RunLog:
+    """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
+
+    eval.csv holds only what the seed determines (TensorBoard's events carry the wall time), so a resumed run
+    and an uninterrupted one compare byte for byte.
+    """
+
+    EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
+    RUN_FILES = [
+        "config.json",
+        "eval*.csv",
+        "model*.pt",
+        "checkpoint",
+        "trajectories",
+        "videos",
+        "events.out.tfevents.*",
+        "wandb",
+        "wandb_id",
+    ]
+
+    def __init__(self, args: Args, extra: dict):
+        env_name = args.env.replace("/", "_").replace(":", "_")
+        self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
+        self.track, self.wandb = (args.wandb_project_name, args.wandb_entity) if args.track else None, None
+        if self.resumed:
+            self.lock = DirLock(self.dir)
+        else:
+            self.claim(args, extra)
+
+    def claim(self, args: Args, extra: dict) -> None:
+        """A new run's directory: refused where an earlier run left its files, unless --overwrite says replace them.
+        Other files (a launcher's log, say) are left alone."""
+        try:
+            os.makedirs(self.dir, exist_ok=True)
+        except OSError as error:
+            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+        self.lock = DirLock(self.dir)  # before anything in it is looked at or replaced
+        here = glob.escape(self.dir)
+        earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
+        if earlier and not args.overwrite:
+            names = dict.fromkeys(
+                "events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier
+            )
+            fail(
+                f"run directory {self.dir} already holds a run ({', '.join(names)}); "
+                f"continue it with --resume {self.dir} or replace it with --overwrite"
+            )
+        try:
+            for path in earlier:
+                shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
+            with open(os.path.join(self.dir, "config.json"), "w") as f:
+                json.dump({"args": dataclasses.asdict(args), **extra, "versions": versions()}, f, indent=2)
+        except OSError as error:
+            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+
+    def open(self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",)) -> None:
+        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step`,
+        and TensorBoard drops the events a killed run logged after it."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        for name in evals:
+            path, rows = os.path.join(self.dir, f"{name}.csv"), []
+            if self.resumed and os.path.exists(path):
+                with open(path, newline="") as f:
+                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
+            write_atomically(path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
+            self.eval_files[name] = open(path, "a", newline="")
+            self.eval_csvs[name] = csv.writer(self.eval_files[name])
+        self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
+        if self.track:
+            self.wandb = start_wandb(self.dir, *self.track)
+        if not self.resumed:
+            with open(os.path.join(self.dir, "config.json")) as f:
+                args = json.load(f)["args"]
+            table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
+            self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
+        self.start = time.time() - elapsed
+
+    def scalars(self, values: dict[str, float], step: int) -> None:
+        for name, value in values.items():
+            self.writer.add_scalar(name, value, step)
+        if self.wandb is not None:
+            self.wandb.log(values, step=step)
+
+    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float], name: str = "eval") -> None:
+        row = [step, float(np.mean(returns)), float(np.std(returns)), "" if success_rate is None else success_rate]
+        self.eval_csvs[name].writerow(row)
+        self.eval_files[name].flush()
+        if self.wandb is not None:  # the row as eval.csv has it; the summary keeps the last one
+            self.wandb.log(
+                {f"{name}/{column}": value for column, value in zip(self.EVAL_HEADER[1:], row[1:])}, step=step
+            )
+
+    def attach_video(self, path: str, step: int, files: str = "") -> None:
+        if self.wandb is not None and os.path.exists(path):
+            import wandb
+
+            self.wandb.log({f"videos{files}": wandb.Video(path, format="mp4")}, step=step)
+
+    def save_trajectory(
+        self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int], files: str = ""
+    ) -> None:
+        os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
+        path = os.path.join(self.dir, "trajectories", f"step_{step:09d}{files}.npz")
+        write_atomically(path, lambda f: np.savez(f, target_dims=np.array(target_dims, dtype=np.int64), **trajectory))
+
+    def video_path(self, step: int, files: str = "") -> str:
+        return os.path.join(self.dir, "videos", f"step_{step:09d}{files}.mp4")
+
+    def save_model(self, model: dict, name: str = "model.pt") -> None:
+        write_atomically(os.path.join(self.dir, name), lambda f: torch.save(model, f))
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
+            if self.writer is not None:
+                self.writer.close()
+            for f in self.eval_files.values():
+                f.close()
+        if self.wandb is not None:
+            with contextlib.suppress(Exception):  # nor may wandb's upload: the run's own files are written
+                self.wandb.finish()
+        self.lock.release()
+
+
+def start_wandb(run_dir: str, project: str, entity: Optional[str]):
+    """--track: a wandb run of the TensorBoard scalars, the eval rows, the config and the videos. Its id is kept in
+    run_dir/wandb_id, so a resumed run goes on in the same wandb run. wandb is imported only here."""
+    try:
+        import wandb
+    except ImportError:
+        fail("--track needs wandb (pip install wandb)", code=1)
+    id_path = os.path.join(run_dir, "wandb_id")
+    if os.path.exists(id_path):
+        with open(id_path) as f:
+            run_id = f.read().strip()
+    else:
+        run_id = os.urandom(4).hex()  # wandb ids: lowercase letters and digits
+        write_atomically(id_path, lambda f: f.write(run_id.encode()))
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = json.load(f)
+    config = {**saved["args"], **{k: v for k, v in saved.items() if k != "args"}}  # the resolved Args, versions
+    try:
+        return wandb.init(
+            project=project,
+            entity=entity,
+            id=run_id,
+            resume="allow",
+            name=os.path.basename(os.path.abspath(run_dir)),
+            dir=run_dir,
+            config=config,
+        )
+    except Exception as error:  # no login, no network: say so in one line; the run directory is kept
+        fail(f"--track: wandb did not start ({type(error).__name__}: {str(error).splitlines()[0]})", code=1)
+
+
+class DirLock:
+    """An flock on the run directory itself, held for the run's lifetime: a second process on the same directory
+    (a resume while the run goes on, two launches by hand) refuses in one line before it reads or writes anything
+    there. The kernel releases it when the process ends, however it ends, so a killed run's resume takes it."""
+
+    def __init__(self, path: str):
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            holder = lock_holder(path)
+            fail(
+                f"run directory {path} is in use by another run "
+                f"({f'pid {holder}' if holder else 'it holds the lock'}); "
+                f"wait for it to end, or stop it (SIGTERM: it checkpoints and exits)",
+                code=1,
+            )
+        self.release = weakref.finalize(self, os.close, fd)  # also when a run ends by an exception
+
+
+def lock_holder(path: str) -> Optional[int]:
+    """The pid that holds an flock on `path`, from Linux's /proc/locks; None where that cannot be told."""
+    try:
+        st = os.stat(path)
+        inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+        with open("/proc/locks") as f:
+            for fields in map(str.split, f):
+                if "FLOCK" in fields and inode in fields:
+                    return int(fields[fields.index(inode) - 1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def csv_text(rows: list[list]) -> str:
+    text = io.StringIO()
+    csv.writer(text).writerows(rows)
+    return text.getvalue()
+
+
+def write_atomically(path: str, write) -> None:
+    """Write to a temporary name, flush it to disk, then rename: `path` is the old file or the new, never half."""
+    temporary = path + ".tmp"
+    with open(temporary, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(temporary, path)
+
+
+# ----------------------------------------------------------------------------- checkpoints and exact resume
+# state.pt holds tensors and plain values only, read back with torch.load(weights_only=True): a checkpoint from
+# anywhere (a shared folder, a download) cannot run code on the machine that resumes it. The format names the
+# algorithm, so that another script's checkpoint, or an older format, is refused by name.
+CHECKPOINT_FORMAT = {"algorithm": os.path.splitext(os.path.basename(__file__))[0], "version": 4}
+
+
+class BadCheckpoint(ValueError):
+    """A checkpoint that is not what this script writes, with the first entry that differs."""
+
+
+def to_plain(value):
+    """The checkpoint's form of `value`: numpy arrays (the obs, numpy's RNG state, the episode's actions) become
+    tagged tensors, so that torch.load(weights_only=True) can read everything back."""
+    if isinstance(value, np.ndarray):
+        return {"numpy": torch.from_numpy(np.array(value, copy=True))}
+    if isinstance(value, dict):
+        return {key: to_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(to_plain(item) for item in value)
+    return value
+
+
+def from_plain(value):
+    if isinstance(value, dict):
+        if value.keys() == {"numpy"} and isinstance(value["numpy"], torch.Tensor):
+            return value["numpy"].numpy()
+        return {key: from_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(from_plain(item) for item in value)
+    return value
+
+
+def check_like(value, like, where: str, any_rows: bool = False) -> None:
+    """Raise BadCheckpoint at the first entry of `value` (loaded) that differs in kind from `like` (what this run
+    would save): dict keys, tensor and array dtypes and shapes (any length along dim 0 where `like` has none, or
+    with any_rows), tuple lengths, the types of numbers and strings. A list may have any length, each item like
+    like's first; None on either side stands for an entry that is sometimes empty (a seed, a state not yet set)."""
+    if like is None or value is None:
+        return
+    if isinstance(like, dict):
+        if not isinstance(value, dict):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a dict")
+        if like and value.keys() != like.keys():
+            odd = sorted(map(str, like.keys() - value.keys())) or sorted(map(str, value.keys() - like.keys()))
+            raise BadCheckpoint(
+                f"{where} {'lacks' if like.keys() - value.keys() else 'has an unknown'} entry {odd[0]!r}"
+            )
+        for key in like:
+            check_like(value[key], like[key], f"{where}.{key}", any_rows)
+    elif isinstance(like, (torch.Tensor, np.ndarray)):
+        if type(value) is not type(like):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
+        rows = any_rows or (like.ndim > 0 and like.shape[0] == 0)
+        shape, expected = tuple(value.shape), tuple(like.shape)
+        if value.dtype != like.dtype or len(shape) != len(expected) or shape[rows:] != expected[rows:]:
+            raise BadCheckpoint(f"{where} is {value.dtype} {list(shape)}, not {like.dtype} {list(expected)}")
+    elif isinstance(like, tuple):
+        if not isinstance(value, tuple) or len(value) != len(like):
+            raise BadCheckpoint(f"{where} is not a tuple of {len(like)}")
+        for i, (item, template) in enumerate(zip(value, like)):
+            check_like(item, template, f"{where}[{i}]", any_rows)
+    elif isinstance(like, list):
+        if not isinstance(value, list):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a list")
+        for i, item in enumerate(value if like else []):
+            check_like(item, like[0], f"{where}[{i}]", any_rows)
+    elif type(value) is not type(like) and not (type(like) is float and type(value) is int):
+        raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
+
+
+def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> None:
+    """An optimiser's saved moments must have their parameters' shapes and dtypes: torch would cast or fail later."""
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    for index, moments in saved["state"].items():
+        if not (isinstance(index, int) and 0 <= index < len(params) and isinstance(moments, dict)):
+            raise BadCheckpoint(f"{where}.state has an entry {index!r} for no parameter")
+        for key, moment in moments.items():
+            p = params[index]
+            if (
+                not isinstance(moment, torch.Tensor)
+                or moment.ndim
+                and (moment.shape != p.shape or moment.dtype != p.dtype)
+            ):
+                raise BadCheckpoint(
+                    f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}"
+                )
+
+
+class Checkpoints:
+    """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
+
+    A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
+    state.pt names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt
+    last, so a crash at any moment leaves the previous checkpoint whole. Loading trusts nothing in them: state.pt
+    is read with weights_only=True and checked against what this run would save, each chunk against the buffer's
+    rows (np.load without pickles), and any difference is refused in one line before the run directory changes.
+    """
+
+    def __init__(self, run_dir: str):
+        self.dir = os.path.join(run_dir, "checkpoint")
+        self.state_path, self.chunk_dir = os.path.join(self.dir, "state.pt"), os.path.join(self.dir, "buffer")
+        self.chunks: dict[str, list[tuple[str, int]]] = {}  # per buffer: (file, transitions stored when written)
+        self.saved_added: dict[str, int] = {}
+        self.step = 0
+
+    def save(self, state: dict, buffers: dict[str, ReplayBuffer]) -> None:
+        os.makedirs(self.chunk_dir, exist_ok=True)
+        for name, buffer in buffers.items():
+            chunks, saved = self.chunks.setdefault(name, []), self.saved_added.get(name, 0)
+            if buffer.added > saved or not chunks:
+                chunk = buffer.rows_since(saved)
+                file = f"{name}-{int(chunk['first']):012d}-{buffer.added:012d}.npz"
+                write_atomically(os.path.join(self.chunk_dir, file), lambda f: np.savez(f, **chunk))
+                chunks.append((file, buffer.added))
+            # a chunk whose every row has been written again since is needed no more
+            self.chunks[name] = [(file, added) for file, added in chunks if buffer.added - added <= buffer.slots]
+        counters = {name: buffer.counters() for name, buffer in buffers.items()}
+        payload = to_plain({"format": CHECKPOINT_FORMAT, **state, "buffers": counters, "chunks": self.chunks})
+        write_atomically(self.state_path, lambda f: torch.save(payload, f))
+        directory = os.open(self.dir, os.O_RDONLY)
+        try:  # the renames themselves reach the disk
+            os.fsync(directory)
+        finally:
+            os.close(directory)
+        self.step, self.saved_added = state["step"], {name: b.added for name, b in buffers.items()}
+        needed = {file for chunks in self.chunks.values() for file, _ in chunks}
+        for file in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
+            os.remove(os.path.join(self.chunk_dir, file))
+
+    def load(self, buffers: dict[str, ReplayBuffer], like: Optional[dict] = None) -> Optional[dict]:
+        """The last checkpoint's state, its rows written into `buffers`; None where there is none yet. like: the
+        state this run would save now (what save() is given), which the loaded one must match entry for entry
+        (without it, as analysis/ reads a buffer, only the buffers' part is checked)."""
+        if not os.path.exists(self.state_path):
+            return None
+        try:
+            plain = torch.load(self.state_path, map_location="cpu", weights_only=True)
+        except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
+            if isinstance(error, pickle.UnpicklingError) and zipfile.is_zipfile(self.state_path):  # torch.save's
+                fail(
+                    f"checkpoint {self.state_path} holds objects beyond tensors and plain values (a checkpoint of "
+                    f"an older version of this script, or not one it wrote); nothing in it was run. Start the run "
+                    f"again with --overwrite",
+                    code=1,
+                )
+            fail(
+                f"checkpoint {self.state_path} is unreadable ({type(error).__name__}: {first_line(error)}); start "
+                f"the run again with --overwrite",
+                code=1,
+            )
+        rows_like = {name: buffer.rows_since(buffer.added) for name, buffer in buffers.items()}
+        with self.refusing():
+            written = plain.get("format") if isinstance(plain, dict) else None
+            if written != CHECKPOINT_FORMAT:
+                raise BadCheckpoint(
+                    f"its format is {written!r}, not {CHECKPOINT_FORMAT!r}: another script's "
+                    f"checkpoint, or another version's"
+                )
+            template = {
+                "format": CHECKPOINT_FORMAT,
+                **(like or {}),
+                "buffers": {name: buffer.counters() for name, buffer in buffers.items()},
+                "chunks": {name: [] for name in buffers},
+            }
+            if like is None:  # a reader of some of the buffers (analysis/): their entries alone
+
+                def only(part):
+                    return {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
+
+                plain = {
+                    "format": written,
+                    "buffers": only(plain.get("buffers")),
+                    "chunks": only(plain.get("chunks")),
+                    "step": plain.get("step"),
+                }
+                template["step"] = 0
+            check_like(plain, to_plain(template), "state")
+            state = from_plain(plain)
+            for name, buffer in buffers.items():
+                counters = state["buffers"][name]
+                if not (
+                    0 <= counters["ptr"] < buffer.slots
+                    and 0 <= counters["size"] <= min(buffer.slots, counters["added"])
+                    and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])
+                ):
+                    raise BadCheckpoint(
+                        f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}"
+                    )
+                buffer.load_counters(counters)
+                for entry in state["chunks"][name]:
+                    if not (
+                        isinstance(entry, tuple)
+                        and len(entry) == 2
+                        and isinstance(entry[0], str)
+                        and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])
+                    ):
+                        raise BadCheckpoint(f"state.chunks.{name} names {entry!r}, not a chunk file of its own")
+                    with np.load(os.path.join(self.chunk_dir, entry[0]), allow_pickle=False) as chunk:
+                        rows = dict(chunk)
+                    check_like(rows, rows_like[name], f"chunk {entry[0]}", any_rows=True)
+                    buffer.write_rows(rows)
+            self.chunks, self.step = state["chunks"], state["step"]
+        self.saved_added = {name: buffer.added for name, buffer in buffers.items()}
+        return state
+
+    @contextlib.contextmanager
+    def refusing(self) -> Iterator[None]:
+        """Any error while a loaded checkpoint is checked or put back (restore()) refuses it in one line: a foreign,
+        crafted or damaged checkpoint, caught before the run directory changes."""
+        try:
+            yield
+        except Exception as error:
+            fail(
+                f"checkpoint {self.state_path} is not one this version of {os.path.basename(__file__)} resumes "
+                f"({type(error).__name__}: {first_line(error)}); start the run again with --overwrite",
+                code=1,
+            )
+
+
+def first_line(error: BaseException) -> str:
+    return (str(error).splitlines() or [""])[0]
+
+
+def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
+    """Every random stream the run draws from; a training env's own comes back with its episode's replay."""
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
+        "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
+        "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs],
+    }
+
+
+def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) -> None:
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])
+    torch.set_rng_state(states["torch"])
+    if states["cuda"] is not None:
+        torch.cuda.set_rng_state_all(states["cuda"])
+    for env, state in zip(envs + eval_envs, states["action_spaces"], strict=True):
+        env.action_space.np_random.bit_generator.state = state
+    for env, state in zip(eval_envs, states["eval_envs"], strict=True):
+        env.unwrapped.np_random.bit_generator.state = state
+
+
+def agent_state(agent) -> dict:
+    """What a resume brings back of the agent, found by type over its attributes, so that a network, optimiser or
+    learnable tensor added to the agent is checkpointed without being named anywhere: the state_dict of every
+    module, optimiser and other object that has one (the normaliser), every tensor that requires grad (lambda's p,
+    SAC's log alpha), every int counter (TD3's critic steps). Constants and scratch tensors the constructor
+    rebuilds. (model.pt, the networks a user loads, is the agent's own state_dict().)"""
+    state = {"modules": {}, "optimizers": {}, "tensors": {}, "counters": {}}
+    for name, value in vars(agent).items():
+        if isinstance(value, torch.optim.Optimizer):
+            state["optimizers"][name] = value.state_dict()
+        elif isinstance(value, nn.Module) or hasattr(value, "load_state_dict"):
+            state["modules"][name] = value.state_dict()
+        elif isinstance(value, torch.Tensor) and value.requires_grad:
+            state["tensors"][name] = value.detach().cpu().clone()
+        elif type(value) is int:
+            state["counters"][name] = value
+    return state
+
+
+@torch.no_grad()
+def load_agent_state(agent, state: dict) -> None:
+    """Put agent_state() back (its names were checked against this agent's own by Checkpoints.load)."""
+    for name, value in state["modules"].items():
+        getattr(agent, name).load_state_dict(value)
+    for name, value in state["tensors"].items():
+        getattr(agent, name).copy_(value)  # in place: the optimiser holds this tensor
+    for name, value in state["optimizers"].items():
+        check_moments(getattr(agent, name), value, f"state.agent.optimizers.{name}")
+        getattr(agent, name).load_state_dict(value)
+    for name, value in state["counters"].items():
+        setattr(agent, name, value)
+
+
+def buffers_of(learners: list) -> dict:
+    """The replay buffers a checkpoint saves, by name: "replay" for a run's one, else each collector's name."""
+    collectors = [learner for learner in learners if learner.env is not None]
+    return {("replay" if len(collectors) == 1 else learner.name): learner.buffer for learner in collectors}
+
+
+def checkpoint_state(learners: list, elapsed: float, finished: bool = False) -> dict:
+    """What a checkpoint holds besides the buffers; at a resume, what the loaded one is checked against."""
+    collectors = [learner for learner in learners if learner.env is not None]
+    saved = {
+        learner.name: {
+            "agent": agent_state(learner.agent),
+            "loop": dataclasses.asdict(learner.loop),
+            "obs": learner.obs,
+            "episode": learner.env.state() if learner.env is not None else None,
+        }
+        for learner in learners
+    }
+    return {
+        "step": learners[0].loop.step,
+        "finished": finished,
+        "elapsed": elapsed,
+        "learners": saved,
+        "rng": rng_states([learner.env for learner in collectors], [learner.eval_env for learner in learners]),
+    }
+
+
+def save_checkpoint(checkpoints: Checkpoints, learners: list, run: RunLog, finished: bool = False) -> None:
+    checkpoints.save(checkpoint_state(learners, time.time() - run.start, finished), buffers_of(learners))
+
+
+def restore(state: dict, learners: list, env_id: str) -> None:
+    """Bring agents, envs and random streams back to the checkpoint (the buffers are back already)."""
+    for learner in learners:
+        saved = state["learners"][learner.name]
+        load_agent_state(learner.agent, saved["agent"])
+        learner.loop = Loop(**saved["loop"])
+        if learner.env is not None:
+            learner.obs = learner.env.replay(saved["episode"])
+            if not np.array_equal(learner.obs, saved["obs"]):
+                fail(
+                    f"replaying the episode's {len(saved['episode']['actions'])} actions did not bring {env_id} "
+                    f"back to its checkpointed state: the env is not deterministic given its seed and actions, so "
+                    f"it cannot resume exactly",
+                    code=1,
+                )
+    collectors = [learner for learner in learners if learner.env is not None]
+    set_rng_states(state["rng"], [learner.env for learner in collectors], [learner.eval_env for learner in learners])
+
+
+# ----------------------------------------------------------------------------- signals
+class StopRequests:
+    """SIGTERM, SIGUSR1 (what SLURM sends before it preempts a job) and Ctrl-C ask the run to stop after the
+    current env step with a checkpoint, rather than die mid-write. A second Ctrl-C stops at once."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT)
+
+    def __init__(self):
+        self.signal: Optional[signal.Signals] = None
+        self.previous = {}
+        with contextlib.suppress(ValueError):  # signal handlers can only be set from the main thread
+            self.previous = {sig: signal.signal(sig, self.handle) for sig in self.SIGNALS}
+        if self.previous:
+            self.watch_launcher()
+
+    def watch_launcher(self) -> None:
+        """benchmark.py's local launchers give their pid in SPP_LAUNCHER_PID: the kernel then sends this run SIGTERM
+        when that process dies, even by SIGKILL (Linux's parent-death signal), and the run checkpoints and exits as
+        on any SIGTERM rather than train on with no one to report to."""
+        launcher = os.environ.get("SPP_LAUNCHER_PID", "")
+        if not launcher.isdigit() or not sys.platform.startswith("linux"):
+            return
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
+        if os.getppid() != int(launcher):  # it died before the request was made
+            self.signal = signal.SIGTERM
+
+    def handle(self, signum: int, frame) -> None:
+        if signum == signal.SIGINT and self.signal == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum)
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
+if __name__ == "__main__":
+    args = parse_args(sys.argv[1:])
+    validate(args)
+    if args.dry_run:
+        print(json.dumps(dataclasses.asdict(args), indent=2))
+        sys.exit(0)
+    run_dir = train(args)
+    if not args.quiet:
+        print(f"run written to {run_dir}")
