@@ -98,18 +98,19 @@ def test_dry_run_prints_every_command_of_a_suite_and_runs_nothing(tmp_path):
     result = bench("--suite", "fig3", "--seeds", "1-2", "--out", str(out), "--dry-run", "--", "--eval-episodes", "3")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert len(lines) == 2 * 3 * 2 * 2  # envs x scripts x modes x seeds
+    assert len(lines) == 2 * (3 * 2 + 1) * 2  # envs x (scripts x modes, and D3G) x seeds
     dirs = {line.split("--run-dir ")[1].split()[0] for line in lines}
     assert dirs == {
         str(out / f"{env}__{algo}__{seed}")
         for env in ("Ant-v4", "Humanoid-v4")
         for seed in (1, 2)
-        for algo in ("spp_ddpg", "ddpg", "spp_td3", "td3", "spp_sac", "sac")
+        for algo in ("spp_ddpg", "ddpg", "spp_td3", "td3", "spp_sac", "sac", "d3g")
     }
     for line in lines:
         algo = line.split("--run-dir ")[1].split("__")[1]
-        assert line.startswith(f"OMP_NUM_THREADS=1 {sys.executable} {ROOT}/spp_{algo.removeprefix('spp_')}.py --env ")
-        assert ("--vanilla" in line) == (not algo.startswith("spp_"))
+        script = "d3g" if algo == "d3g" else f"spp_{algo.removeprefix('spp_')}"
+        assert line.startswith(f"OMP_NUM_THREADS=1 {sys.executable} {ROOT}/{script}.py --env ")
+        assert ("--vanilla" in line) == (not algo.startswith("spp_") and algo != "d3g")
         assert "--quiet --torch-threads 1 --eval-episodes 3" in line and line.endswith("--eval-episodes 3")
     assert not out.exists()
 
@@ -602,6 +603,7 @@ def fake_run(root, env, exp_name, seed, returns, success=None, finished=True):
     (run_dir / "eval.csv").write_text("\n".join(rows) + "\n")
     if finished:
         (run_dir / "model.pt").write_bytes(b"")
+    return run_dir
 
 
 def test_plot_pairs_spp_in_blue_with_vanilla_in_orange_per_panel_as_figure_3(tmp_path):
@@ -626,6 +628,26 @@ def test_plot_pairs_spp_in_blue_with_vanilla_in_orange_per_panel_as_figure_3(tmp
     table = (tmp_path / "fig3.md").read_text()
     assert "| Ant-v4 | SPP-TD3 | 3 | 10000 | 4.0 ± 1.6 | 4.0 [2.0, 6.0] |" in table  # final 2, 4, 6
     assert "git commit 0123456" in table and "each the mean of 10 episodes" in table
+
+
+def test_plot_draws_d3g_green_in_the_td3_panel_of_figure_3_and_purple_in_figure_4(tmp_path):
+    for seed in (1, 2):
+        fake_run(tmp_path, "Ant-v4", "spp_td3", seed, [1.0, 2.0])
+        fake_run(tmp_path, "Ant-v4", "td3", seed, [1.0, 1.5])
+        d = fake_run(tmp_path, "Ant-v4", "d3g", seed, [0.5, 1.0])
+        config = json.loads((d / "config.json").read_text())
+        del config["args"]["vanilla"]  # d3g.py has no --vanilla
+        (d / "config.json").write_text(json.dumps(config))
+    curves = plot.curves_of(plot.read_root(str(tmp_path)))
+    (panel,) = plot.draw(curves, "pairs", "fig3", ["Ant-v4"]).axes
+    assert sorted(line.get_color() for line in panel.get_lines()) == ["tab:blue", "tab:green", "tab:orange"]
+    assert "D3G" in panel.get_title() and "TD3" in panel.get_title()
+    (panel,) = plot.draw(curves, "envs", "fig4", ["Ant-v4"]).axes
+    colours = {
+        t.get_text().split(" (")[0]: line.get_color()
+        for t, line in zip(panel.get_legend().get_texts(), panel.get_lines())
+    }
+    assert colours == {"SPP-TD3": "tab:blue", "TD3": "tab:orange", "D3G": "tab:purple"}
 
 
 def test_plot_gives_antpush_a_success_rate_panel_and_column(tmp_path):
@@ -749,8 +771,13 @@ def test_plot_bad_input_gets_one_line(tmp_path):
 def test_authors_protocol_gives_fig3_their_observations_and_run_lengths(tmp_path):
     result = bench("--suite", "fig3", "--protocol", "authors", "--seeds", "1", "--out", str(tmp_path), "--dry-run")
     assert result.returncode == 0, result.stderr
-    lines = result.stdout.splitlines()
+    every = result.stdout.splitlines()
+    lines = [line for line in every if "/d3g.py" not in line]
+    d3g = [line for line in every if "/d3g.py" in line]
     assert len(lines) == 12 and all(line.endswith("--protocol authors") for line in lines)
+    # D3G: MuJoCo 1.5's observations (Sec. 5.1): Ant's live contact forces, Humanoid-v4 as it is; TD3's length
+    assert [line.split("--env ")[1].split()[0] for line in d3g] == ["AntContacts-v0", "Humanoid-v4"]
+    assert all("--protocol" not in line and "--total-timesteps 2000000" in line for line in d3g)
     algo = [line.split("/spp_")[1].split(".py")[0] for line in lines]
     env_of = {
         (a, "--vanilla" in line): line.split("--env ")[1].split()[0] for a, line in zip(algo, lines) if "Ant" in line
