@@ -1648,8 +1648,10 @@ class RunLog:
         try:
             for path in earlier:
                 shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
-            with open(os.path.join(self.dir, "config.json"), "w") as f:
-                json.dump({"args": dataclasses.asdict(args), **extra, "versions": versions()}, f, indent=2)
+            config = {"args": dataclasses.asdict(args), **extra, "versions": versions()}
+            # atomically: a run killed while writing it must leave no half a config for --resume to trip on
+            text = json.dumps(config, indent=2).encode()
+            write_atomically(os.path.join(self.dir, "config.json"), lambda f: f.write(text))
         except OSError as error:
             fail(f"cannot write the run directory {self.dir}: {error.strerror}")
 
