@@ -174,7 +174,7 @@ def validate(args: Args) -> None:
             f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): "
             "the run would never train"
         )
-    if args.batch_size > max(args.random_samples, 1) and args.random_samples > 0:
+    if 0 < args.random_samples < args.batch_size:  # the first update samples a batch from the random phase
         fail(
             f"--batch-size ({args.batch_size}) cannot exceed the random phase --random-samples ({args.random_samples})"
         )
@@ -204,7 +204,7 @@ class StateModel(nn.Module):
 
 
 class ForwardModel(nn.Module):
-    """f(s, a): (S + A) -> 256 ReLU -> 256 ReLU -> S, the predicted change of state under a (D3G.py:11-23)."""
+    """f(s, a): (S + A) -> 256 ReLU -> 256 ReLU -> S, the predicted change of state under a (D3G.py:11-24)."""
 
     def __init__(self, obs_dim: int, action_dim: int):
         super().__init__()
@@ -216,7 +216,7 @@ class ForwardModel(nn.Module):
 
 class InverseModel(nn.Module):
     """I(s, s'): 2S -> 256 ReLU -> 256 ReLU -> A tanh, mapped onto the action bounds: the action that takes s to s'
-    (D3G.py:40-58, `Actor`: max_action * tanh, the same where the bounds are +-max_action)."""
+    (D3G.py:40-59, `Actor`: max_action * tanh, the same where the bounds are +-max_action)."""
 
     def __init__(self, obs_dim: int, action_low: np.ndarray, action_high: np.ndarray):
         super().__init__()
@@ -229,7 +229,7 @@ class InverseModel(nn.Module):
 
 
 class TwinQNetwork(nn.Module):
-    """Q_phi1(s, s'), Q_phi2(s, s'): each 2S -> 256 ReLU -> 256 ReLU -> 1 (D3G.py:61-99, `Critic`), built as
+    """Q_phi1(s, s'), Q_phi2(s, s'): each 2S -> 256 ReLU -> 256 ReLU -> 1 (D3G.py:62-97, `Critic`), built as
     spp_td3.py's twin critic over (s, a) with the next state in the action's place.
 
     The twins are one batched network: a layer holds both critics' weights as one (2, in, out) tensor, so it
@@ -402,7 +402,7 @@ class ReplayBuffer:
 # ----------------------------------------------------------------------------- the agent and its updates
 class D3G:
     """Q_phi1(s, s'), Q_phi2(s, s') and their targets, the proposal model M and its target, the inverse model I, the
-    forward model f, an Adam optimiser each (D3G.py:103-136). D3G.py also copies f into a target that no update
+    forward model f, an Adam optimiser each (D3G.py:99-136). D3G.py also copies f into a target that no update
     reads: left out."""
 
     def __init__(self, args: Args, obs_dim: int, action_space: gym.spaces.Box, device: torch.device):
@@ -518,7 +518,7 @@ class D3G:
 
 
 def update_block(agent: D3G, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
-    """D3G.py:158-225, train(): one minibatch for the critic, I and f, and every policy_delay updates M and the
+    """D3G.py:156-225, train(): one minibatch for the critic, I and f, and every policy_delay updates M and the
     targets."""
     batch = buffer.sample(args.batch_size)
     agent.updates += 1
