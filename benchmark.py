@@ -416,6 +416,10 @@ class RunBusy(Exception):
     pass
 
 
+class RunStopped(RunFailed):
+    """The training was told to stop (SIGTERM or Ctrl-C: a Ctrl-C here, `kill`, `scancel`) and wrote a checkpoint."""
+
+
 def last_line(path: str) -> str:
     try:
         with open(path, errors="replace") as f:
@@ -502,6 +506,9 @@ class RunJob:
                 # SLURM's time-limit or preemption notice reached the run before it reached this job: give
                 # submitit's handler (the same signal) the moment it needs to requeue the job, which then resumes
                 time.sleep(10)
+            stopped_by = {128 + signal.SIGTERM: "SIGTERM", 128 + signal.SIGINT: "SIGINT"}.get(code)
+            if stopped_by and os.path.isdir(os.path.join(run.run_dir, "checkpoint")):
+                raise RunStopped(f"{run.name} ({action}) stopped by {stopped_by}; its checkpoint resumes on relaunch")
             if code != 0:
                 raise RunFailed(
                     f"{run.name} ({action}) exited with {code}: {last_line(run.log_path)} [log {run.log_path}]"
@@ -580,7 +587,7 @@ class Progress:
     def failed(self, run: Run, error: Exception, stopping: bool = False) -> None:
         if isinstance(error, RunBusy):
             self.event(run, "busy", "busy", " (another launch is running it; left alone)")
-        elif stopping:
+        elif stopping or isinstance(error, RunStopped):
             self.event(run, "stopped", "stopped", " (a checkpoint it wrote resumes on relaunch)")
         else:
             with self.lock:
@@ -653,17 +660,60 @@ def launch_local(runs: list[Run], jobs: int, progress: Progress) -> Optional[int
     return stopped[0] if stopped else None
 
 
-JOB_ERROR = re.compile(r"^(?:[\w.]+\.)?(RunFailed|RunBusy): (.*)$")
+JOB_ERRORS = {"RunFailed": RunFailed, "RunBusy": RunBusy, "RunStopped": RunStopped}
+JOB_ERROR = re.compile(rf"^(?:[\w.]+\.)?({'|'.join(JOB_ERRORS)}): (.*)$")
 
 
 def job_error(job) -> Exception:
-    """The RunFailed or RunBusy a submitit job raised, from the traceback text submitit hands back."""
+    """The RunFailed, RunBusy or RunStopped a submitit job raised, from the traceback text submitit hands back."""
     text = str(job.exception() or "").strip()
     for line in reversed(text.splitlines()):
         match = JOB_ERROR.match(line.strip())
         if match:
-            return (RunBusy if match.group(1) == "RunBusy" else RunFailed)(match.group(2))
+            return JOB_ERRORS[match.group(1)](match.group(2))
     return RunFailed(text.splitlines()[-1] if text else f"job {job.job_id} ended without a result")
+
+
+def sacct_refusal() -> Optional[str]:
+    """Why sacct cannot answer on this cluster (no accounting storage, or no sacct at all), or None when it can."""
+    try:
+        result = subprocess.run(["sacct", "-n", "-X", "-o", "JobID", "-S", "now"], capture_output=True, text=True)
+    except OSError as error:
+        return f"sacct: {error.strerror}"
+    if result.returncode == 0:
+        return None
+    lines = (result.stderr or result.stdout).strip().splitlines()
+    return lines[-1] if lines else f"sacct exited with {result.returncode}"
+
+
+def squeue_watcher(submitit, delay_s: int = 15):
+    """A submitit job watcher that reads the jobs' states from squeue, for a cluster that keeps no accounting.
+
+    submitit follows SLURM jobs with sacct. Where accounting storage is disabled, sacct fails on every poll: submitit
+    logs a warning each time (twice per poll here, and sacct's own complaint on top) and, knowing no state, never
+    sees a job start or end, so a job that ended without writing its result (scancel before it started, a node
+    failure) would be waited for forever. squeue knows the jobs of this user that slurmctld still holds, ended ones
+    for its MinJobAge (`-t all`); a job of ours that squeue no longer lists has ended, whatever its last state was.
+    """
+
+    class SqueueWatcher(submitit.slurm.slurm.SlurmInfoWatcher):
+        def _make_command(self) -> Optional[list[str]]:
+            if not self._registered - self._finished:
+                return None
+            return ["squeue", "--noheader", "--array", "--states", "all", "--user", str(os.getuid()), "--format",
+                    "%i|%T|%N"]  # fmt: skip
+
+        def read_info(self, string) -> dict:
+            text = string if isinstance(string, str) else string.decode()
+            info = super().read_info("JobID|State|NodeList\n" + text)  # sacct's --parsable2 layout, which it reads
+            for job_id in self._registered - self._finished - info.keys():
+                info[job_id] = {"JobID": job_id, "State": "ENDED", "NodeList": ""}
+            return info
+
+    return SqueueWatcher(delay_s=delay_s)
+
+
+REQUEUED = ("PENDING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED")  # SLURM states of a job waiting to run again
 
 
 def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -> bool:
@@ -679,6 +729,9 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
 
     if args.cluster == "slurm" and shutil.which("sbatch") is None:
         fail("sbatch is not on PATH: submit from the cluster's login node, or try the jobs here with --cluster local")
+    if args.cluster == "slurm" and args.wait and (refusal := sacct_refusal()) is not None:
+        print(f"{refusal}: following the jobs with squeue instead of sacct", flush=True)
+        submitit.slurm.slurm.SlurmJob.watcher = squeue_watcher(submitit)
     executor = submitit.AutoExecutor(
         folder=os.path.join(out, "submitit"), cluster=args.cluster, slurm_max_num_timeout=args.slurm_max_requeues
     )
@@ -726,8 +779,11 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
                 active[executor.submit(make(run))] = run
                 progress.started(run, plan(run)[0])
             for job, run in active.items():
-                if progress.state[run.name] == "queued" and job.state == "RUNNING":  # SLURM started it
+                state = job.state
+                if progress.state[run.name] == "queued" and state == "RUNNING":  # SLURM started it
                     progress.started(run, plan(run)[0])
+                elif progress.state[run.name] == "running" and state in REQUEUED:  # time limit or preemption
+                    progress.event(run, "queued", "requeued", f" (SLURM job {job.job_id}: it resumes when it starts)")
             for job in [job for job in active if job.done()]:
                 run = active.pop(job)
                 if job.exception() is None:

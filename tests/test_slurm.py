@@ -1,0 +1,174 @@
+"""benchmark.py against a real SLURM cluster: `--launcher slurm --cluster slurm`, sbatch, squeue, requeues, scancel.
+
+They need a cluster: `sudo bash benchmarks/slurm_local.sh up` starts a one-node one on this machine (CI does), with
+the partition `debug`. Without one they skip, with the command in the reason; in CI (CI=true) they fail instead.
+Select them with `-m slurm`. The jobs run as the submitting user on this machine, so they share its paths.
+
+The time-limit test is the slow one: SLURM's smallest time limit is one minute and its warning signal may come up
+to a minute early (sbatch --signal), so it runs a job of about two minutes of training under a two-minute limit,
+signalled 30 s before it: the signal lands 30 to 90 s into each start. A requeued job is held for about two
+minutes by SLURM (its begin time; seen here: the requeue time + 121 s), so that the end of its last start, which
+may take KillWait (30 s here), is not taken for the end of the next; the test releases it with `scontrol update
+StartTime=now` as soon as the last start's slurmstepd has gone, which only shortens the wait. The file takes about
+5 minutes.
+"""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from test_benchmark import RESUME_FLAGS, TINY, log_actions, same_model, wait_for_first_evaluation
+
+ROOT = Path(__file__).resolve().parent.parent
+PARTITION = "debug"
+pytestmark = pytest.mark.slurm
+SLURM = ["--launcher", "slurm", "--cluster", "slurm", "--wait", "--slurm-partition", PARTITION, "--slurm-mem-gb", "1"]
+PAIR = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--seeds", "1"]
+ONE = [*PAIR, "--modes", "spp", "--jobs", "1"]
+RUN = "InvertedPendulum-v5__spp_td3__1"
+# the time-limit test's run: ~100 s of training here (~1.5 ms an env step), long enough for a 90 s start to end
+# before it does, so that its job is signalled at least once
+LONG_STEPS = 80000
+LONG_FLAGS = [*TINY[:2], "--eval-every", "5000", *TINY[4:]]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def cluster():
+    """The partition answers, or the tests skip (fail in CI) with how to bring a cluster up."""
+    up = shutil.which("sinfo") and subprocess.run(
+        ["sinfo", "--noheader", "--partition", PARTITION, "--format", "%a"], capture_output=True, text=True
+    ).stdout.strip().startswith("up")
+    if not up:
+        reason = f"no SLURM cluster with an up partition {PARTITION!r} here: sudo bash benchmarks/slurm_local.sh up"
+        if os.environ.get("CI") == "true":
+            pytest.fail(reason)
+        pytest.skip(reason)
+
+
+def bench(*flags, timeout=600):
+    return subprocess.run(
+        [sys.executable, str(ROOT / "benchmark.py"), *flags], capture_output=True, text=True, cwd=ROOT, timeout=timeout
+    )
+
+
+def train(run_dir, steps, flags):
+    """The run a grid's run must equal, trained directly."""
+    cmd = [sys.executable, str(ROOT / "spp_td3.py"), "--env", "InvertedPendulum-v5", "--seed", "1"]
+    cmd += ["--total-timesteps", str(steps), "--run-dir", str(run_dir), "--quiet", "--torch-threads", "1", *flags]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+class Lines:
+    """A process's stdout read in a thread, so that the test can watch it and still not block the process."""
+
+    def __init__(self, proc):
+        self.lines: list[str] = []
+        self.thread = threading.Thread(target=lambda: self.lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+        self.thread.start()
+
+    def job_id(self, deadline_s=60) -> str:
+        deadline = time.time() + deadline_s
+        while time.time() < deadline:
+            for line in list(self.lines):
+                if match := re.search(r"\(SLURM job ([\d_]+)", line):
+                    return match.group(1)
+            time.sleep(0.1)
+        raise AssertionError(f"no SLURM job id in benchmark.py's output: {self.lines}")
+
+    def text(self) -> str:
+        self.thread.join(timeout=10)
+        return "".join(self.lines)
+
+
+def release_held(job_id, lines, log):
+    """Make a requeued job waiting for its begin time eligible now (see the module's docstring), once its last start
+    has ended on the node (SLURM holds it so that the last start's end is not taken for the new start's) and
+    benchmark.py has shown it waiting (it looks every 15 s)."""
+    if "".join(lines.lines).count("requeued ") < (log.read_text().count("stopped by SIGUSR1") if log.exists() else 0):
+        return
+    squeue = ["squeue", "--noheader", "--jobs", job_id, "--format", "%T %r"]
+    if subprocess.run(squeue, capture_output=True, text=True).stdout.split() != ["PENDING", "BeginTime"]:
+        return
+    if subprocess.run(["pgrep", "-f", rf"^slurmstepd: \[{job_id}\."], capture_output=True).returncode == 0:
+        return  # slurmstepd of the last start still there
+    subprocess.run(["scontrol", "update", f"JobId={job_id}", "StartTime=now"], capture_output=True)
+
+
+def test_a_grid_on_slurm_equals_the_same_grid_run_here(tmp_path):
+    slurm, local = tmp_path / "slurm", tmp_path / "local"
+    result = bench(*PAIR, "--total-timesteps", "400", "--out", str(slurm), *SLURM, "--", *TINY)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.splitlines()[-1].startswith("2 runs: 2 ran to the end")
+    assert "Bypassing sacct" not in result.stderr and "accounting storage is disabled" not in result.stderr
+    assert result.stdout.count("started  ") == 2  # squeue, standing in for sacct, saw both jobs start
+    assert len(list((slurm / "submitit").glob("*_submitted.pkl"))) == 2  # one job array of two, through sbatch
+
+    result = bench(*PAIR, "--total-timesteps", "400", "--out", str(local), "--jobs", "2", "--", *TINY)
+    assert result.returncode == 0, result.stderr
+    for name in (RUN, "InvertedPendulum-v5__td3__1"):
+        assert (slurm / name / "eval.csv").read_bytes() == (local / name / "eval.csv").read_bytes()
+        assert same_model(slurm / name, local / name)
+
+
+def test_a_job_at_its_time_limit_is_requeued_and_resumes_bit_for_bit(tmp_path, capsys):
+    reference = train(tmp_path / "reference", LONG_STEPS, LONG_FLAGS)  # on the other core meanwhile
+    out = tmp_path / "grid"
+    limit = ["--slurm-time", "2", "--slurm-signal-delay-s", "30"]
+    cmd = [sys.executable, str(ROOT / "benchmark.py"), *ONE, "--total-timesteps", str(LONG_STEPS), "--out", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, *SLURM, *limit, "--", *LONG_FLAGS], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
+    )
+    lines = Lines(proc)
+    job_id = lines.job_id()
+    deadline = time.time() + 900
+    while proc.poll() is None and time.time() < deadline:
+        release_held(job_id, lines, out / "logs" / f"{RUN}.log")
+        time.sleep(1)
+    if proc.poll() is None:
+        proc.kill()
+    stderr = proc.communicate()[1]
+    assert proc.returncode == 0, lines.text() + stderr
+    assert reference.wait(timeout=600) == 0, reference.stderr.read()
+
+    log = (out / "logs" / f"{RUN}.log").read_text()
+    actions = log_actions(out / "logs" / f"{RUN}.log")
+    requeues = len(actions) - 1
+    with capsys.disabled():
+        print(f"\n    SLURM time limit: the job was signalled, checkpointed and requeued {requeues} times: {actions}")
+    assert requeues >= 1 and actions == ["start"] + ["resume"] * requeues
+    assert log.count("stopped by SIGUSR1") == requeues
+    assert lines.text().count("requeued ") == requeues  # the progress display saw it wait each time
+    assert (out / RUN / "eval.csv").read_bytes() == (tmp_path / "reference" / "eval.csv").read_bytes()
+    assert (out / RUN / "model.pt").read_bytes() == (tmp_path / "reference" / "model.pt").read_bytes()
+
+
+def test_scancel_checkpoints_the_run_and_the_same_command_resumes_it(tmp_path):
+    reference = train(tmp_path / "reference", 4000, RESUME_FLAGS)
+    out = tmp_path / "grid"
+    cmd = [sys.executable, str(ROOT / "benchmark.py"), *ONE, "--total-timesteps", "4000", "--out", str(out), *SLURM]
+    cmd += ["--", *RESUME_FLAGS]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    lines = Lines(proc)
+    job_id = lines.job_id()
+    wait_for_first_evaluation(out / RUN, proc)
+    subprocess.run(["scancel", job_id], check=True)
+    stderr = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 1, lines.text() + stderr
+    assert f"stopped  {RUN}" in lines.text() and "1 stopped" in lines.text()
+    assert (out / RUN / "checkpoint").is_dir() and not (out / RUN / "model.pt").exists()
+    assert "stopped by SIGTERM" in (out / "logs" / f"{RUN}.log").read_text()
+
+    result = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert f"finished {RUN} (resume" in result.stdout
+    assert log_actions(out / "logs" / f"{RUN}.log") == ["start", "resume"]
+    assert reference.wait(timeout=300) == 0, reference.stderr.read()
+    assert (out / RUN / "eval.csv").read_bytes() == (tmp_path / "reference" / "eval.csv").read_bytes()
+    assert (out / RUN / "model.pt").read_bytes() == (tmp_path / "reference" / "model.pt").read_bytes()
