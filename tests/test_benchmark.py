@@ -316,6 +316,27 @@ def test_slurm_submits_one_job_array_with_the_cluster_flags_and_returns(tmp_path
     assert not any((out / name).exists() for name in NAMES)  # nothing ran here
 
 
+def test_the_squeue_watcher_reads_squeue_and_takes_a_job_it_no_longer_lists_for_ended():
+    """Where sacct refuses (no accounting), submitit follows the jobs with squeue's states (tests/test_slurm.py on a
+    real cluster); here its parsing alone, on squeue's --array output in the format benchmark.py asks for."""
+    import submitit
+
+    watcher = benchmark.squeue_watcher(submitit)
+    for job_id in ("7_0", "7_1", "7_2", "9"):
+        watcher.register_job(job_id)
+    command = watcher._make_command()
+    assert command[0] == "squeue" and "%i|%T|%N" in command and "--array" in command
+    info = watcher.read_info("7_0|RUNNING|vm\n7_1|PENDING|\n9|COMPLETING|vm\n8|RUNNING|vm\n")
+    assert {job: info[job]["State"] for job in ("7_0", "7_1", "7_2", "9")} == {
+        "7_0": "RUNNING",
+        "7_1": "PENDING",
+        "7_2": "ENDED",  # gone from squeue: not one of submitit's incomplete states, so the job is done
+        "9": "COMPLETING",
+    }
+    watcher._info_dict.update(info)
+    assert [watcher.is_done(job, mode="cache") for job in ("7_0", "7_1", "7_2", "9")] == [False, False, True, False]
+
+
 # ----------------------------------------------------------------------------- stopping and resuming
 RESUME_FLAGS = [*TINY[:2], "--eval-every", "500", *TINY[4:]]  # 8 evaluations in 4000 steps
 RESUME_GRID = [
