@@ -19,13 +19,14 @@ PARTITION=debug
 fail() { echo "slurm_local.sh: $*" >&2; exit 1; }
 
 install_packages() {
-    command -v slurmctld >/dev/null && command -v slurmd >/dev/null && command -v sbatch >/dev/null \
-        && command -v munged >/dev/null && return
-    command -v apt-get >/dev/null || fail "slurmctld, slurmd, sbatch or munged missing and no apt-get to install them"
-    echo "installing slurmctld slurmd slurm-client munge (apt-get)"
+    local tool missing=0
+    for tool in slurmctld slurmd sbatch munged pgrep; do command -v $tool >/dev/null || missing=1; done
+    [ $missing = 0 ] && return
+    command -v apt-get >/dev/null || fail "slurmctld, slurmd, sbatch, munged or pgrep missing, and no apt-get"
+    echo "installing slurmctld slurmd slurm-client munge procps (apt-get)"
     DEBIAN_FRONTEND=noninteractive apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
-        slurmctld slurmd slurm-client munge >/dev/null
+        slurmctld slurmd slurm-client munge procps >/dev/null
 }
 
 start_munge() {
