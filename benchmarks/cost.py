@@ -1,0 +1,82 @@
+"""What a full reproduction costs, from the speed of the runs made here: CPU-hours for S seeds of F frames each.
+
+    python benchmarks/cost.py results/fig3-authors-300k results/fig4-authors-300k --seeds 10 --frames 3000000
+
+Per finished run under the roots: its learning phase's wall-clock seconds per env frame, from the TensorBoard
+event files it wrote (they stay on the machine that ran it; git keeps eval.csv, config.json and the FINISHED
+marker only): between two consecutive evaluations past the random phase (and, for SPP under the authors'
+protocol, past the CM pre-training samples), within one process (a resumed run writes a new event file, so the
+time between sessions is not counted), evaluations included. Then per env and algorithm: the median over its
+runs, hence hours for `--seeds` runs of `--frames` frames, one torch thread each (what benchmark.py launches). The
+random phase and the pre-training samples (no updates) are left out of the cost: a few minutes a run.
+
+The rate is what this machine gave with two trainings at once on its two cores; a cluster node's core is
+typically faster. Prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import statistics
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import plot  # noqa: E402  (the labels of runs, as the figures name them)
+
+
+def learning_rates(run_dir: str) -> tuple[float, int]:
+    """(seconds per frame, frames measured) over the run's evaluation intervals past its random phase."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    with open(os.path.join(run_dir, "config.json")) as f:
+        args = json.load(f)["args"]
+    # the evaluations' x axis: frames after the CM pre-training samples (authors' protocol, SPP), else every frame
+    shifted = args.get("frame_budget") == "after-pretraining" and not args.get("vanilla", False)
+    start = 0 if shifted else args.get("random_samples") or 0
+    seconds = frames = 0.0
+    for path in sorted(glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))):
+        events = EventAccumulator(path, size_guidance={"scalars": 0})
+        events.Reload()
+        if "charts/eval_return" not in events.Tags()["scalars"]:
+            continue
+        points = [(e.step, e.wall_time) for e in events.Scalars("charts/eval_return")]
+        past = [(step, wall) for step, wall in points if step > start]
+        for (s0, w0), (s1, w1) in zip(past, past[1:]):
+            seconds, frames = seconds + (w1 - w0), frames + (s1 - s0)
+    return (seconds / frames if frames else float("nan")), int(frames)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("roots", nargs="+")
+    parser.add_argument("--seeds", type=int, default=10, help="runs per env and algorithm (the paper: 10)")
+    parser.add_argument("--frames", type=int, default=3_000_000, help="frames per run (the paper's curves: 2-3M)")
+    options = parser.parse_args()
+    groups: dict[tuple[str, str], list[tuple[float, int]]] = {}
+    for root in options.roots:
+        for run in plot.read_root(root):
+            if run.finished and glob.glob(os.path.join(run.path, "events.out.tfevents.*")):
+                groups.setdefault((run.env, run.label), []).append(learning_rates(run.path))
+    if not groups:
+        print("error: no finished run with event files under the roots", file=sys.stderr)
+        return 2
+    print(f"| env | algorithm | runs | ms per frame (median, range) | hours for {options.seeds} x {options.frames:,} |")
+    print("|---|---|---|---|---|")
+    total = 0.0
+    for (env, label), rates in sorted(groups.items()):
+        ms = sorted(1000 * rate for rate, _ in rates)
+        hours = statistics.median(ms) / 1000 * options.frames * options.seeds / 3600
+        total += hours
+        spread = f"{ms[0]:.1f}-{ms[-1]:.1f}" if len(ms) > 1 else "one run"
+        print(f"| {env} | {label} | {len(ms)} | {statistics.median(ms):.1f} ({spread}) | {hours:,.0f} |")
+    print(f"| all | | | | {total:,.0f} CPU-hours |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
