@@ -9,8 +9,8 @@ to a minute early (sbatch --signal), so it runs a job of about two minutes of tr
 signalled 30 s before it: the signal lands 30 to 90 s into each start. A requeued job is held for about two
 minutes by SLURM (its begin time; seen here: the requeue time + 121 s), so that the end of its last start, which
 may take KillWait (30 s here), is not taken for the end of the next; the test releases it with `scontrol update
-StartTime=now` as soon as the last start's slurmstepd has gone, which only shortens the wait. The file takes about
-5 minutes.
+StartTime=now` as soon as the last start's slurmstepd has gone, which only shortens the wait. The file took 8
+minutes here beside two trainings.
 """
 
 import os
@@ -33,9 +33,9 @@ SLURM = ["--launcher", "slurm", "--cluster", "slurm", "--wait", "--slurm-partiti
 PAIR = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--seeds", "1"]
 ONE = [*PAIR, "--modes", "spp", "--jobs", "1"]
 RUN = "InvertedPendulum-v5__spp_td3__1"
-# the time-limit test's run: ~100 s of training here (~1.5 ms an env step), long enough for a 90 s start to end
-# before it does, so that its job is signalled at least once
-LONG_STEPS = 80000
+# the time-limit test's run: 150k env steps, 3 to 4 minutes of training here (1.2-1.8 ms a step), so that its job,
+# signalled 30 to 90 s into each start, is requeued a few times (at least once: the test asserts that much)
+LONG_STEPS = 150000
 LONG_FLAGS = [*TINY[:2], "--eval-every", "5000", *TINY[4:]]
 
 
@@ -133,7 +133,8 @@ def test_a_job_at_its_time_limit_is_requeued_and_resumes_bit_for_bit(tmp_path, c
         time.sleep(1)
     if proc.poll() is None:
         proc.kill()
-    stderr = proc.communicate()[1]
+    proc.wait()
+    stderr = proc.stderr.read()  # not communicate(): it would take stdout's lines from the reading thread
     assert proc.returncode == 0, lines.text() + stderr
     assert reference.wait(timeout=600) == 0, reference.stderr.read()
 
@@ -159,7 +160,8 @@ def test_scancel_checkpoints_the_run_and_the_same_command_resumes_it(tmp_path):
     job_id = lines.job_id()
     wait_for_first_evaluation(out / RUN, proc)
     subprocess.run(["scancel", job_id], check=True)
-    stderr = proc.communicate(timeout=120)[1]
+    proc.wait(timeout=120)
+    stderr = proc.stderr.read()
     assert proc.returncode == 1, lines.text() + stderr
     assert f"stopped  {RUN}" in lines.text() and "1 stopped" in lines.text()
     assert (out / RUN / "checkpoint").is_dir() and not (out / RUN / "model.pt").exists()
