@@ -100,3 +100,36 @@ def test_protocol_check_groups_runs_by_protocol_and_switch(tmp_path):
     assert "| paper SPP-TD3 + cm_arch=authors | 1 | 20 ± 0 (n=1) | 30 ± 0 |" in out
     assert (tmp_path / "out" / "check.png").exists() and (tmp_path / "out" / "runs" / "a1" / "FINISHED").exists()
     assert not (tmp_path / "out" / "runs" / "a2" / "FINISHED").exists()
+
+
+def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(tmp_path):
+    import json
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    def fake(name, args, evals):
+        d = tmp_path / "grid" / name
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"args": {"env": "Ant-v4", "seed": 1, **args}}))
+        rows = "".join(f"{step},0.0,0.0,\n" for step, _ in evals)
+        (d / "eval.csv").write_text("env_step,return_mean,return_std,success_rate\n" + rows)
+        (d / "FINISHED").write_text("{}")
+        with SummaryWriter(str(d)) as writer:
+            for step, wall in evals:
+                writer.add_scalar("charts/eval_return", 0.0, step, walltime=1e9 + wall)
+
+    # vanilla: the random phase (1000 frames) is on the x axis; only the intervals after it count: 30 s, 2000 frames
+    fake(
+        "td3",
+        {"exp_name": "td3", "vanilla": True, "random_samples": 1000},
+        [(1000, 0), (2000, 10), (3000, 20), (4000, 40)],
+    )
+    # SPP under the authors' protocol: the x axis starts after the pre-training samples: 6 s, 2000 frames
+    args = {"exp_name": "spp_td3", "vanilla": False, "random_samples": 5000, "frame_budget": "after-pretraining"}
+    fake("spp", args, [(1000, 100), (2000, 102), (3000, 106)])
+    fake("unfinished", {"exp_name": "spp_ddpg", "random_samples": 0}, [(1000, 0), (2000, 1)])
+    (tmp_path / "grid" / "unfinished" / "FINISHED").unlink()
+    out = run("benchmarks/cost.py", str(tmp_path / "grid"), "--seeds", "10", "--frames", "3000000")
+    assert "| Ant-v4 | TD3 | 1 | 15.0 (one run) | 125 |" in out  # 15 ms x 3M x 10 / 3600 s
+    assert "| Ant-v4 | SPP-TD3 | 1 | 3.0 (one run) | 25 |" in out
+    assert "SPP-DDPG" not in out and "| all | | | | 150 CPU-hours |" in out
