@@ -1,6 +1,7 @@
 """What a full reproduction costs, from the speed of the runs made here: CPU-hours for S seeds of F frames each.
 
     python benchmarks/cost.py results/fig3-authors-300k results/fig4-authors-300k --seeds 10 --frames 3000000
+    python benchmarks/cost.py results/fig3-authors-300k results/fig4-authors-300k --suite fig3 fig4 --protocol authors
 
 Per finished run under the roots: its learning phase's wall-clock seconds per env frame, from the TensorBoard
 event files it wrote (they stay on the machine that ran it; git keeps eval.csv, config.json and the FINISHED
@@ -10,8 +11,12 @@ time between sessions is not counted), evaluations included. Then per env and al
 runs, hence hours for `--seeds` runs of `--frames` frames, one torch thread each (what benchmark.py launches). The
 random phase and the pre-training samples (no updates) are left out of the cost: a few minutes a run.
 
+With --suite, a second table prices benchmark.py's grid of those suites (its runs and their frames, e.g. the
+authors' run lengths under --protocol authors) at the measured rates; an env and algorithm with no run measured
+here is listed with its frames and left out of the total.
+
 The rate is what this machine gave with two trainings at once on its two cores; a cluster node's core is
-typically faster. Prints a markdown table.
+typically faster. Prints markdown tables.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+import benchmark  # noqa: E402  (the grid of a suite)
 import plot  # noqa: E402  (the labels of runs, as the figures name them)
 
 
@@ -56,12 +62,18 @@ def main() -> int:
     parser.add_argument("roots", nargs="+")
     parser.add_argument("--seeds", type=int, default=10, help="runs per env and algorithm (the paper: 10)")
     parser.add_argument("--frames", type=int, default=3_000_000, help="frames per run (the paper's curves: 2-3M)")
+    parser.add_argument("--suite", nargs="*", default=[], help="price benchmark.py's grid of these suites, too")
+    parser.add_argument("--protocol", default="authors", choices=["paper", "authors"], help="the suites' protocol")
     options = parser.parse_args()
     groups: dict[tuple[str, str], list[tuple[float, int]]] = {}
     for root in options.roots:
         for run in plot.read_root(root):
             if run.finished and glob.glob(os.path.join(run.path, "events.out.tfevents.*")):
-                groups.setdefault((run.env, run.label), []).append(learning_rates(run.path))
+                rate, frames = learning_rates(run.path)
+                if frames:
+                    groups.setdefault((run.env, run.label), []).append((rate, frames))
+                else:
+                    print(f"note: {run.path} has no two evaluations past its random phase; left out", file=sys.stderr)
     if not groups:
         print("error: no finished run with event files under the roots", file=sys.stderr)
         return 2
@@ -75,7 +87,39 @@ def main() -> int:
         spread = f"{ms[0]:.1f}-{ms[-1]:.1f}" if len(ms) > 1 else "one run"
         print(f"| {env} | {label} | {len(ms)} | {statistics.median(ms):.1f} ({spread}) | {hours:,.0f} |")
     print(f"| all | | | | {total:,.0f} CPU-hours |")
+    if options.suite:
+        median = {key: statistics.median(rate for rate, _ in rates) for key, rates in groups.items()}
+        print()
+        price_suites(options.suite, options.protocol, options.seeds, median)
     return 0
+
+
+def price_suites(suites: list[str], protocol: str, seeds: int, rate: dict[tuple[str, str], float]) -> None:
+    """benchmark.py's runs of the suites with `seeds` seeds, at the measured seconds per frame of their env and
+    algorithm."""
+    cost: dict[tuple[str, str, str], list[int]] = {}
+    for suite in suites:
+        args = benchmark.parse_cli(["--suite", suite, "--protocol", protocol, "--seeds", f"1-{seeds}"])
+        for run in benchmark.build_grid(args, ())[0]:
+            script = run.script.removesuffix(".py")
+            label = plot.LABELS[script.removeprefix("spp_") if run.vanilla else script]
+            cost.setdefault((suite, run.env, label), []).append(run.total_timesteps)
+    print(f"| suite | env | algorithm | runs | frames each | CPU-hours ({protocol} protocol, {seeds} seeds) |")
+    print("|---|---|---|---|---|---|")
+    measured = 0.0
+    missing = []
+    for (suite, env, label), frames in cost.items():
+        if (env, label) in rate:
+            hours = rate[(env, label)] * sum(frames) / 3600
+            measured += hours
+            shown = f"{hours:,.0f}"
+        else:
+            missing.append(len(frames))
+            shown = "not measured here"
+        print(f"| {suite} | {env} | {label} | {len(frames)} | {frames[0]:,} | {shown} |")
+    print(f"| all measured | | | | | {measured:,.0f} |")
+    if missing:
+        print(f"\n{len(missing)} of {len(cost)} env-algorithm pairs ({sum(missing)} runs) have no measured rate here.")
 
 
 if __name__ == "__main__":

@@ -107,10 +107,10 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
 
     from torch.utils.tensorboard import SummaryWriter
 
-    def fake(name, args, evals):
+    def fake(name, args, evals, env="Ant-v4"):
         d = tmp_path / "grid" / name
         d.mkdir(parents=True)
-        (d / "config.json").write_text(json.dumps({"args": {"env": "Ant-v4", "seed": 1, **args}}))
+        (d / "config.json").write_text(json.dumps({"args": {"env": env, "seed": 1, **args}}))
         rows = "".join(f"{step},0.0,0.0,\n" for step, _ in evals)
         (d / "eval.csv").write_text("env_step,return_mean,return_std,success_rate\n" + rows)
         (d / "FINISHED").write_text("{}")
@@ -133,3 +133,15 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
     assert "| Ant-v4 | TD3 | 1 | 15.0 (one run) | 125 |" in out  # 15 ms x 3M x 10 / 3600 s
     assert "| Ant-v4 | SPP-TD3 | 1 | 3.0 (one run) | 25 |" in out
     assert "SPP-DDPG" not in out and "| all | | | | 150 CPU-hours |" in out
+
+    # the authors' fig4 grid at the measured rate: TD3 on DoggoGoal, 10 runs of 3M frames at 1.5 ms
+    fake(
+        "doggo",
+        {"exp_name": "td3", "vanilla": True, "random_samples": 0},
+        [(0, 0), (1000, 1.5), (2000, 3)],
+        env="DoggoGoal-v0",
+    )
+    out = run("benchmarks/cost.py", str(tmp_path / "grid"), "--suite", "fig4", "--protocol", "authors")
+    assert "| fig4 | DoggoGoal-v0 | TD3 | 10 | 3,000,000 | 12 |" in out  # 1.5 ms x 30M frames
+    assert "| fig4 | DoggoGoal-v0 | SPP-TD3 | 10 | 3,000,000 | not measured here |" in out
+    assert "| all measured | | | | | 12 |" in out and "19 of 20 env-algorithm pairs (190 runs)" in out
