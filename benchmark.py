@@ -664,9 +664,10 @@ JOB_ERRORS = {"RunFailed": RunFailed, "RunBusy": RunBusy, "RunStopped": RunStopp
 JOB_ERROR = re.compile(rf"^(?:[\w.]+\.)?({'|'.join(JOB_ERRORS)}): (.*)$")
 
 
-def job_error(job) -> Exception:
-    """The RunFailed, RunBusy or RunStopped a submitit job raised, from the traceback text submitit hands back."""
-    text = str(job.exception() or "").strip()
+def job_error(job, error: BaseException) -> Exception:
+    """The RunFailed, RunBusy or RunStopped a submitit job raised, from the traceback text submitit hands back as
+    `error` (job.exception(): asked once, since a job that ended without a result makes it wait 15 s each time)."""
+    text = str(error or "").strip()
     for line in reversed(text.splitlines()):
         match = JOB_ERROR.match(line.strip())
         if match:
@@ -677,9 +678,13 @@ def job_error(job) -> Exception:
 def sacct_refusal() -> Optional[str]:
     """Why sacct cannot answer on this cluster (no accounting storage, or no sacct at all), or None when it can."""
     try:
-        result = subprocess.run(["sacct", "-n", "-X", "-o", "JobID", "-S", "now"], capture_output=True, text=True)
+        result = subprocess.run(
+            ["sacct", "-n", "-X", "-o", "JobID", "-S", "now"], capture_output=True, text=True, timeout=60
+        )
     except OSError as error:
         return f"sacct: {error.strerror}"
+    except subprocess.TimeoutExpired:
+        return "sacct did not answer in 60 s"
     if result.returncode == 0:
         return None
     lines = (result.stderr or result.stdout).strip().splitlines()
@@ -694,14 +699,20 @@ def squeue_watcher(submitit, delay_s: int = 15):
     sees a job start or end, so a job that ended without writing its result (scancel before it started, a node
     failure) would be waited for forever. squeue knows the jobs of this user that slurmctld still holds, ended ones
     for its MinJobAge (`-t all`); a job of ours that squeue no longer lists has ended, whatever its last state was.
+    squeue names more states than sacct: only the ones that end a job count as done (submitit's own test takes
+    every state but a few for an end, which would take a job that is CONFIGURING or SUSPENDED for ended).
     """
 
     class SqueueWatcher(submitit.slurm.slurm.SlurmInfoWatcher):
         def _make_command(self) -> Optional[list[str]]:
             if not self._registered - self._finished:
                 return None
-            return ["squeue", "--noheader", "--array", "--states", "all", "--user", str(os.getuid()), "--format",
-                    "%i|%T|%N"]  # fmt: skip
+            # --all: jobs in hidden partitions too, which would otherwise look ended
+            return ["squeue", "--noheader", "--all", "--array", "--states", "all", "--user", str(os.getuid()),
+                    "--format", "%i|%T|%N"]  # fmt: skip
+
+        def is_done(self, job_id: str, mode: str = "standard") -> bool:
+            return self.get_state(job_id, mode=mode).upper().split(" ")[0] in JOB_ENDS
 
         def read_info(self, string) -> dict:
             text = string if isinstance(string, str) else string.decode()
@@ -714,6 +725,9 @@ def squeue_watcher(submitit, delay_s: int = 15):
 
 
 REQUEUED = ("PENDING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED")  # SLURM states of a job waiting to run again
+# the states of an ended job (squeue(1) "JOB STATE CODES"), and ENDED: no longer listed by squeue
+JOB_ENDS = {"BOOT_FAIL", "CANCELLED", "COMPLETED", "DEADLINE", "FAILED", "NODE_FAIL", "OUT_OF_MEMORY", "REVOKED"}
+JOB_ENDS |= {"TIMEOUT", "ENDED"}
 
 
 def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -> bool:
@@ -786,10 +800,11 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
                     progress.event(run, "queued", "requeued", f" (SLURM job {job.job_id}: it resumes when it starts)")
             for job in [job for job in active if job.done()]:
                 run = active.pop(job)
-                if job.exception() is None:
+                error = job.exception()
+                if error is None:
                     progress.finished(run, job.result())
                 else:
-                    progress.failed(run, job_error(job))
+                    progress.failed(run, job_error(job, error))
             time.sleep(0.5)
     except KeyboardInterrupt:
         if args.cluster != "slurm":  # on SLURM the jobs go on without us

@@ -1,20 +1,26 @@
 #!/usr/bin/env bash
 # A one-node SLURM cluster on this machine, to try `benchmark.py --launcher slurm` without a cluster (CI uses it).
 #
-#   sudo bash benchmarks/slurm_local.sh up       install (Debian/Ubuntu: apt-get) and start munge, slurmctld, slurmd
+#   sudo bash benchmarks/slurm_local.sh up       install (apt-get: Debian 12, Ubuntu 22.04 or later) and start munge,
+#                                                slurmctld and slurmd; once up, `up` again does nothing
 #   sudo bash benchmarks/slurm_local.sh status   the partition and the queue
-#   sudo bash benchmarks/slurm_local.sh down     cancel every job and stop the daemons
+#   sudo bash benchmarks/slurm_local.sh down     cancel every job (all users') and stop the daemons
+#
+# It is for a machine without SLURM (a laptop, a container, CI): it refuses to touch a slurm.conf it did not write.
+# The daemons are started by hand, not by systemd.
 #
 # The cluster: one node (this host's short name, all its cores and memory as `slurmd -C` reads them), one partition
 # `debug` (the default, no time limit of its own), no accounting database (sacct answers "accounting storage is
 # disabled": benchmark.py says so once and follows the jobs with squeue), process tracking without cgroups (works in
-# a container), and the shortest time-limit grain SLURM has (OverTimeLimit=0, KillWait=30 s). The daemons run as
+# a container), the time limit met to the minute (OverTimeLimit=0, KillWait=30 s) and a requeued job held 20 s, not
+# the default 2 minutes, before it may start again (AuthInfo cred_expire: slurm.conf(5)). The daemons run as
 # root, as CI does; their logs and state live under $SLURM_LOCAL_DIR (default /var/tmp/slurm-local).
 set -euo pipefail
 
 DIR=${SLURM_LOCAL_DIR:-/var/tmp/slurm-local}
 CONF=/etc/slurm/slurm.conf
 PARTITION=debug
+MARK="# written by benchmarks/slurm_local.sh"
 
 fail() { echo "slurm_local.sh: $*" >&2; exit 1; }
 
@@ -47,16 +53,18 @@ write_conf() {
     host=$(hostname -s)
     # slurmd -C prints this node's line as slurmd sees it: CPUs, sockets, cores, threads, RealMemory
     read -r cpus mem < <(slurmd -C | awk '/^NodeName/ {
-        for (i = 1; i <= NF; i++) { split($i, kv, "="); v[kv[1]] = kv[2] } print v["CPUs"], v["RealMemory"] }')
+        for (i = 1; i <= NF; i++) { split($i, kv, "="); v[kv[1]] = kv[2] } print v["CPUs"], v["RealMemory"] }') || true
     [ -n "$cpus" ] && [ -n "$mem" ] || fail "could not read this node's CPUs and memory from slurmd -C"
     mkdir -p "$DIR/state" "$DIR/spool" "$DIR/log" /etc/slurm
     cat >"$CONF" <<EOF
-# written by benchmarks/slurm_local.sh: a one-node cluster on $host
+$MARK: a one-node cluster on $host
 ClusterName=spp-local
 SlurmctldHost=$host
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
+# a job's credential lifetime, which is also how long a requeued job waits before it may start again
+AuthInfo=cred_expire=20
 StateSaveLocation=$DIR/state
 SlurmdSpoolDir=$DIR/spool
 SlurmctldPidFile=$DIR/slurmctld.pid
@@ -92,8 +100,18 @@ wait_idle() {
     fail "the node did not come up (state: ${state:-none}); logs in $DIR/log"
 }
 
+ours() {  # no slurm.conf yet, or the one this script wrote
+    [ ! -e "$CONF" ] || head -1 "$CONF" | grep -q "^$MARK"
+}
+
 up() {
     [ "$(id -u)" = 0 ] || fail "run as root (the daemons need it): sudo bash $0 up"
+    ours || fail "$CONF exists and was not written by this script: this machine has SLURM already; use it"
+    if [ -e "$CONF" ] && pgrep -x slurmctld >/dev/null && pgrep -x slurmd >/dev/null \
+        && sinfo -h -p "$PARTITION" -o %a 2>/dev/null | grep -q up; then
+        echo "SLURM already up: partition $PARTITION on $(hostname -s)"  # its jobs go on
+        return
+    fi
     install_packages
     start_munge
     write_conf
@@ -118,8 +136,9 @@ down_daemons() {
 }
 
 down() {
+    ours || fail "$CONF was not written by this script: not stopping this machine's SLURM"
     if command -v scancel >/dev/null && sinfo -h >/dev/null 2>&1; then
-        scancel --full --quiet --user "$(id -un)" 2>/dev/null || true
+        squeue -h -o %A 2>/dev/null | sort -u | xargs -r scancel --full --quiet 2>/dev/null || true
         for _ in $(seq 100); do [ -z "$(squeue -h 2>/dev/null)" ] && break; sleep 0.3; done
     fi
     down_daemons

@@ -322,19 +322,24 @@ def test_the_squeue_watcher_reads_squeue_and_takes_a_job_it_no_longer_lists_for_
     import submitit
 
     watcher = benchmark.squeue_watcher(submitit)
-    for job_id in ("7_0", "7_1", "7_2", "9"):
+    jobs = ("7_0", "7_1", "7_2", "7_3", "7_4", "9")
+    for job_id in jobs:
         watcher.register_job(job_id)
     command = watcher._make_command()
-    assert command[0] == "squeue" and "%i|%T|%N" in command and "--array" in command
-    info = watcher.read_info("7_0|RUNNING|vm\n7_1|PENDING|\n9|COMPLETING|vm\n8|RUNNING|vm\n")
-    assert {job: info[job]["State"] for job in ("7_0", "7_1", "7_2", "9")} == {
-        "7_0": "RUNNING",
-        "7_1": "PENDING",
-        "7_2": "ENDED",  # gone from squeue: not one of submitit's incomplete states, so the job is done
-        "9": "COMPLETING",
-    }
+    assert command[0] == "squeue" and "%i|%T|%N" in command and "--array" in command and "--all" in command
+    out = "7_0|RUNNING|vm\n7_1|PENDING|\n7_3|CONFIGURING|vm\n7_4|CANCELLED|vm\n9|COMPLETING|vm\n8|RUNNING|vm\n"
+    info = watcher.read_info(out)
+    assert [info[job]["State"] for job in jobs] == [
+        "RUNNING",
+        "PENDING",
+        "ENDED",
+        "CONFIGURING",
+        "CANCELLED",
+        "COMPLETING",
+    ]
     watcher._info_dict.update(info)
-    assert [watcher.is_done(job, mode="cache") for job in ("7_0", "7_1", "7_2", "9")] == [False, False, True, False]
+    # 7_2 is gone from squeue: it has ended; a job still CONFIGURING has not (submitit's own test would say it had)
+    assert [watcher.is_done(job, mode="cache") for job in jobs] == [False, False, True, False, True, False]
 
 
 # ----------------------------------------------------------------------------- stopping and resuming

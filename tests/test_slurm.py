@@ -6,11 +6,10 @@ Select them with `-m slurm`. The jobs run as the submitting user on this machine
 
 The time-limit test is the slow one: SLURM's smallest time limit is one minute and its warning signal may come up
 to a minute early (sbatch --signal), so it runs a job of about two minutes of training under a two-minute limit,
-signalled 30 s before it: the signal lands 30 to 90 s into each start. A requeued job is held for about two
-minutes by SLURM (its begin time; seen here: the requeue time + 121 s), so that the end of its last start, which
-may take KillWait (30 s here), is not taken for the end of the next; the test releases it with `scontrol update
-StartTime=now` as soon as the last start's slurmstepd has gone, which only shortens the wait. The file took 8
-minutes here beside two trainings.
+signalled 30 s before it: the signal lands 30 to 90 s into each start. A requeued job waits before it may start
+again for as long as a job credential lives (AuthInfo cred_expire, 2 minutes by default: seen as the requeue
+time + 121 s); slurm_local.sh sets 20 s, and the job starts again about 27 s after its requeue. The time-limit
+test took 7 min 49 s here beside two trainings (4 requeues).
 """
 
 import os
@@ -87,20 +86,6 @@ class Lines:
         return "".join(self.lines)
 
 
-def release_held(job_id, lines, log):
-    """Make a requeued job waiting for its begin time eligible now (see the module's docstring), once its last start
-    has ended on the node (SLURM holds it so that the last start's end is not taken for the new start's) and
-    benchmark.py has shown it waiting (it looks every 15 s)."""
-    if "".join(lines.lines).count("requeued ") < (log.read_text().count("stopped by SIGUSR1") if log.exists() else 0):
-        return
-    squeue = ["squeue", "--noheader", "--jobs", job_id, "--format", "%T %r"]
-    if subprocess.run(squeue, capture_output=True, text=True).stdout.split() != ["PENDING", "BeginTime"]:
-        return
-    if subprocess.run(["pgrep", "-f", rf"^slurmstepd: \[{job_id}\."], capture_output=True).returncode == 0:
-        return  # slurmstepd of the last start still there
-    subprocess.run(["scontrol", "update", f"JobId={job_id}", "StartTime=now"], capture_output=True)
-
-
 def test_a_grid_on_slurm_equals_the_same_grid_run_here(tmp_path):
     slurm, local = tmp_path / "slurm", tmp_path / "local"
     result = bench(*PAIR, "--total-timesteps", "400", "--out", str(slurm), *SLURM, "--", *TINY)
@@ -127,10 +112,9 @@ def test_a_job_at_its_time_limit_is_requeued_and_resumes_bit_for_bit(tmp_path, c
         [*cmd, *SLURM, *limit, "--", *LONG_FLAGS], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
     )
     lines = Lines(proc)
-    job_id = lines.job_id()
+    lines.job_id()  # submitted
     deadline = time.time() + 900
     while proc.poll() is None and time.time() < deadline:
-        release_held(job_id, lines, out / "logs" / f"{RUN}.log")
         time.sleep(1)
     if proc.poll() is None:
         proc.kill()
@@ -146,7 +130,9 @@ def test_a_job_at_its_time_limit_is_requeued_and_resumes_bit_for_bit(tmp_path, c
         print(f"\n    SLURM time limit: the job was signalled, checkpointed and requeued {requeues} times: {actions}")
     assert requeues >= 1 and actions == ["start"] + ["resume"] * requeues
     assert log.count("stopped by SIGUSR1") == requeues
-    assert lines.text().count("requeued ") == requeues  # the progress display saw it wait each time
+    # the progress display saw it wait each time (polls every 15 s, the wait ~27 s); once more if a signal came as
+    # the run ended: that start finds the run finished and skips
+    assert lines.text().count("requeued ") >= requeues
     assert (out / RUN / "eval.csv").read_bytes() == (tmp_path / "reference" / "eval.csv").read_bytes()
     assert (out / RUN / "model.pt").read_bytes() == (tmp_path / "reference" / "model.pt").read_bytes()
 
