@@ -145,3 +145,34 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
     assert "| fig4 | DoggoGoal-v0 | TD3 | 10 | 3,000,000 | 12 |" in out  # 1.5 ms x 30M frames
     assert "| fig4 | DoggoGoal-v0 | SPP-TD3 | 10 | 3,000,000 | not measured here |" in out
     assert "| all measured | | | | | 12 |" in out and "19 of 20 env-algorithm pairs (190 runs)" in out
+
+
+def test_claims_tests_each_pair_with_a_welch_interval_and_the_papers_rule(tmp_path):
+    import json
+
+    def fake(env, algo, seed, returns, vanilla):
+        d = tmp_path / "grid" / f"{env}__{algo}__{seed}"
+        d.mkdir(parents=True)
+        args = {"env": env, "seed": seed, "exp_name": algo, "vanilla": vanilla, "eval_every": 5000}
+        (d / "config.json").write_text(json.dumps({"args": args}))
+        rows = "".join(f"{5000 * (i + 1)},{r},0.0,\n" for i, r in enumerate(returns))
+        (d / "eval.csv").write_text("env_step,return_mean,return_std,success_rate\n" + rows)
+
+    for seed, offset in zip((1, 2, 3), (0, 1, 2)):
+        fake("DoggoGoal-v0", "spp_td3", seed, [5, 10 + offset], vanilla=False)  # 10, 11, 12 at 10000
+        fake("DoggoGoal-v0", "td3", seed, [5, offset], vanilla=True)  # 0, 1, 2
+        fake("Ant-v4", "spp_td3", seed, [5, 100 + offset], vanilla=False)
+        fake("Ant-v4", "td3", seed, [5, 100 + offset], vanilla=True)
+        fake("Ant-v4", "spp_ddpg", seed, [5, 10 * offset], vanilla=False)  # 0, 10, 20
+        fake("Ant-v4", "ddpg", seed, [5, 5 + offset], vanilla=True)
+    out = run("benchmarks/claims.py", str(tmp_path / "grid"), "--at", "10000")
+    # difference 10, se sqrt(1/3 + 1/3), 4 degrees of freedom: t 2.776, half-width 2.27
+    doggo = "| DoggoGoal-v0 | SPP-TD3 vs TD3 | SPP better | 10,000 | 3, 3 | 11.0 ± 0.8 | 1.0 ± 0.8 |"
+    assert f"{doggo} 10.0 [7.7, 12.3] | holds |" in out
+    # the same seeds in both modes: difference 0 [-2.3, 2.3], within 20% of 101
+    assert (
+        "| Ant-v4 | SPP-TD3 vs TD3 | on par | 10,000 | 3, 3 | 101.0 ± 0.8 | 101.0 ± 0.8 | 0.0 [-2.3, 2.3] | holds |"
+        in out
+    )
+    # SPP-DDPG 0, 10, 20 against 5, 6, 7: the interval holds 0
+    assert re.search(r"\| Ant-v4 \| SPP-DDPG vs DDPG \| SPP better \| 10,000 \| 3, 3 \| .* \| cannot tell \|", out)

@@ -1,0 +1,108 @@
+"""The paper's claims, tested on a grid's runs: SPP against its vanilla algorithm at given frame counts.
+
+    python benchmarks/claims.py results/fig3-authors-300k results/fig4-authors-300k --at 100000 200000 300000
+
+For each env and each algorithm run in both modes (SPP-TD3 and TD3, ...), at each --at frame count: every seed's
+evaluation return there (as plot.py's table reads it: the first evaluation at or after the frame count, each
+seed's curve read at the multiples of --eval-every under the authors' schedule), the difference of the means SPP -
+vanilla and its 95% Welch t-interval (two independent groups of seeds, unequal variances). The rules, fixed before
+the 300k grid's last seeds were in:
+
+- "SPP better" (Fig. 3a: SPP-DDPG vs DDPG; Fig. 4: SPP-TD3 vs TD3): holds when the interval lies above 0; does
+  not hold when it lies below 0 (vanilla better); cannot tell when it contains 0.
+- "on par" (Fig. 3b: SPP-TD3 vs TD3 on Ant): holds when the interval lies within +-20% of the vanilla mean;
+  does not hold when it excludes 0; cannot tell otherwise (too few seeds to tell a small difference from none).
+
+With 3 seeds a group the interval has 2 to 4 degrees of freedom: only large differences can be told apart.
+Prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+from scipy import stats
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import plot  # noqa: E402  (the runs and curves, read as the figures read them)
+
+PAR_MARGIN = 0.2  # "on par": the difference within 20% of the vanilla mean
+
+
+def claim_of(env: str, base: str) -> str:
+    """The paper's claim for an env and algorithm: on par for TD3 on MuJoCo Ant, SPP better elsewhere."""
+    return "on par" if base == "td3" and env.startswith("Ant") else "SPP better"
+
+
+def seeds_at(curve: plot.Curve, step: int) -> np.ndarray | None:
+    """Each seed's return at the curve's first point at or after `step` (plot.py's value_at), or None."""
+    later = np.nonzero(curve.steps >= step)[0]
+    every = curve.runs[0].eval_every or 0
+    if not len(later) or curve.steps[later[0]] - step > 2 * every:
+        return None
+    return curve.values[:, later[0]]
+
+
+def welch(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """mean(a) - mean(b) and its Welch t-interval."""
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    diff = a.mean() - b.mean()
+    se = np.sqrt(va + vb)
+    if se == 0:
+        return diff, diff, diff
+    dof = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    half = stats.t.ppf(0.5 + level / 2, dof) * se
+    return diff, diff - half, diff + half
+
+
+def verdict(claim: str, low: float, high: float, vanilla_mean: float) -> str:
+    if claim == "SPP better":
+        return "holds" if low > 0 else "does not hold" if high < 0 else "cannot tell"
+    margin = PAR_MARGIN * abs(vanilla_mean)
+    if -margin <= low and high <= margin:
+        return "holds"
+    return "does not hold" if low > 0 or high < 0 else "cannot tell"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("roots", nargs="+")
+    parser.add_argument("--at", type=int, nargs="+", default=[300_000], help="frame counts")
+    options = parser.parse_args()
+    curves = plot.curves_of([run for root in options.roots for run in plot.read_root(root)])
+    pairs = {}
+    for curve in curves:
+        pairs.setdefault((curve.env, curve.base), {})[curve.spp] = curve
+    print("| env | SPP vs vanilla | claim | frames | seeds | SPP | vanilla | SPP - vanilla [95% Welch CI] | verdict |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = 0
+    for (env, base), modes in pairs.items():
+        if set(modes) != {True, False}:
+            continue
+        spp, vanilla = modes[True], modes[False]
+        claim = claim_of(env, base)
+        for step in options.at:
+            a, b = seeds_at(spp, step), seeds_at(vanilla, step)
+            if a is None or b is None or len(a) < 2 or len(b) < 2:
+                print(f"| {env} | {spp.label} vs {vanilla.label} | {claim} | {step:,} | | | | not reached | |")
+                continue
+            diff, low, high = welch(a, b)
+            print(
+                f"| {env} | {spp.label} vs {vanilla.label} | {claim} | {step:,} | {len(a)}, {len(b)} | "
+                f"{a.mean():.1f} ± {a.std():.1f} | {b.mean():.1f} ± {b.std():.1f} | "
+                f"{diff:.1f} [{low:.1f}, {high:.1f}] | {verdict(claim, low, high, b.mean())} |"
+            )
+            rows += 1
+    if not rows:
+        print("error: no env with both an SPP and a vanilla curve of 2 seeds or more at those frames", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
