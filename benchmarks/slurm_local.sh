@@ -59,7 +59,8 @@ write_conf() {
     cat >"$CONF" <<EOF
 $MARK: a one-node cluster on $host
 ClusterName=spp-local
-SlurmctldHost=$host
+# loopback addresses: the host's name need not resolve (a container's may not)
+SlurmctldHost=$host(127.0.0.1)
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
@@ -85,7 +86,7 @@ ReturnToService=2
 OverTimeLimit=0
 KillWait=30
 MinJobAge=60
-NodeName=$host CPUs=$cpus RealMemory=$mem State=UNKNOWN
+NodeName=$host NodeAddr=127.0.0.1 CPUs=$cpus RealMemory=$mem State=UNKNOWN
 PartitionName=$PARTITION Nodes=$host Default=YES MaxTime=INFINITE State=UP
 EOF
 }
