@@ -22,6 +22,7 @@ import csv
 import json
 import os
 import sys
+import textwrap
 from dataclasses import dataclass, field
 from typing import Literal, Optional
 
@@ -437,7 +438,9 @@ def draw(curves: list[Curve], layout: str, title: str, env_order: list[str], xla
                 ax.set_ylim(-0.05, 1.05)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8, loc="best")
-    fig.suptitle(f"{title}: evaluation return, mean over seeds ± 1 std", fontsize=11)
+    # about 8 characters an inch at this size: a one-panel figure's title wraps rather than being cut at its edges
+    heading = textwrap.fill(f"{title}: evaluation return, mean over seeds ± 1 std", int(8 * fig.get_figwidth()))
+    fig.suptitle(heading, fontsize=11)
     fig.tight_layout()
     return fig
 
