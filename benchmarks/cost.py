@@ -15,6 +15,11 @@ With --suite, a second table prices benchmark.py's grid of those suites (its run
 authors' run lengths under --protocol authors) at the measured rates; an env and algorithm with no run measured
 here is listed with its frames and left out of the total.
 
+--probes ROOT...: short runs made only to time a pair that the long runs do not cover, e.g. every pair of both
+suites at 10k frames with a 2k random phase and a small buffer (results/README.md has the command). A probe's
+rate prices a pair only where no run under the roots measures it; where both measure a pair, a table sets the
+probe's rate beside the long runs' (how far an early, short run's speed is from a long run's).
+
 The rate is what this machine gave with two trainings at once on its two cores; a cluster node's core is
 typically faster. Prints markdown tables.
 """
@@ -64,16 +69,9 @@ def main() -> int:
     parser.add_argument("--frames", type=int, default=3_000_000, help="frames per run (the paper's curves: 2-3M)")
     parser.add_argument("--suite", nargs="*", default=[], help="price benchmark.py's grid of these suites, too")
     parser.add_argument("--protocol", default="authors", choices=["paper", "authors"], help="the suites' protocol")
+    parser.add_argument("--probes", nargs="*", default=[], help="roots of short timing runs, for pairs the roots lack")
     options = parser.parse_args()
-    groups: dict[tuple[str, str], list[tuple[float, int]]] = {}
-    for root in options.roots:
-        for run in plot.read_root(root):
-            if run.finished and glob.glob(os.path.join(run.path, "events.out.tfevents.*")):
-                rate, frames = learning_rates(run.path)
-                if frames:
-                    groups.setdefault((run.env, run.label), []).append((rate, frames))
-                else:
-                    print(f"note: {run.path} has no two evaluations past its random phase; left out", file=sys.stderr)
+    groups = measured_rates(options.roots)
     if not groups:
         print("error: no finished run with event files under the roots", file=sys.stderr)
         return 2
@@ -87,16 +85,44 @@ def main() -> int:
         spread = f"{ms[0]:.1f}-{ms[-1]:.1f}" if len(ms) > 1 else "one run"
         print(f"| {env} | {label} | {len(ms)} | {statistics.median(ms):.1f} ({spread}) | {hours:,.0f} |")
     print(f"| all | | | | {total:,.0f} CPU-hours |")
-    if options.suite:
-        median = {key: statistics.median(rate for rate, _ in rates) for key, rates in groups.items()}
+    median = {key: statistics.median(rate for rate, _ in rates) for key, rates in groups.items()}
+    source = dict.fromkeys(median, "runs")
+    if options.probes:
+        probed = {key: statistics.median(r for r, _ in rates) for key, rates in measured_rates(options.probes).items()}
         print()
-        price_suites(options.suite, options.protocol, options.seeds, median)
+        print("| env | algorithm | probe ms per frame | long runs' ms per frame | probe / long runs |")
+        print("|---|---|---|---|---|")
+        for key, rate in sorted(probed.items()):
+            long_runs = f"{1000 * median[key]:.1f} | {rate / median[key]:.2f}" if key in median else "none | "
+            print(f"| {key[0]} | {key[1]} | {1000 * rate:.1f} | {long_runs} |")
+        for key, rate in probed.items():
+            if key not in median:
+                median[key], source[key] = rate, "probe"
+    if options.suite:
+        print()
+        price_suites(options.suite, options.protocol, options.seeds, median, source)
     return 0
 
 
-def price_suites(suites: list[str], protocol: str, seeds: int, rate: dict[tuple[str, str], float]) -> None:
+def measured_rates(roots: list[str]) -> dict[tuple[str, str], list[tuple[float, int]]]:
+    """(env, algorithm) -> [(seconds per frame, frames measured)] of the finished runs under the roots."""
+    groups: dict[tuple[str, str], list[tuple[float, int]]] = {}
+    for root in roots:
+        for run in plot.read_root(root):
+            if run.finished and glob.glob(os.path.join(run.path, "events.out.tfevents.*")):
+                rate, frames = learning_rates(run.path)
+                if frames:
+                    groups.setdefault((run.env, run.label), []).append((rate, frames))
+                else:
+                    print(f"note: {run.path} has no two evaluations past its random phase; left out", file=sys.stderr)
+    return groups
+
+
+def price_suites(
+    suites: list[str], protocol: str, seeds: int, rate: dict[tuple[str, str], float], source: dict[tuple[str, str], str]
+) -> None:
     """benchmark.py's runs of the suites with `seeds` seeds, at the measured seconds per frame of their env and
-    algorithm."""
+    algorithm (`source`: measured by the long runs or by a probe)."""
     cost: dict[tuple[str, str, str], list[int]] = {}
     for suite in suites:
         args = benchmark.parse_cli(["--suite", suite, "--protocol", protocol, "--seeds", f"1-{seeds}"])
@@ -104,20 +130,22 @@ def price_suites(suites: list[str], protocol: str, seeds: int, rate: dict[tuple[
             script = run.script.removesuffix(".py")
             label = plot.LABELS[script.removeprefix("spp_") if run.vanilla else script]
             cost.setdefault((suite, run.env, label), []).append(run.total_timesteps)
-    print(f"| suite | env | algorithm | runs | frames each | CPU-hours ({protocol} protocol, {seeds} seeds) |")
-    print("|---|---|---|---|---|---|")
+    print(
+        f"| suite | env | algorithm | runs | frames each | rate from | CPU-hours ({protocol} protocol, {seeds} seeds) |"
+    )
+    print("|---|---|---|---|---|---|---|")
     measured = 0.0
     missing = []
     for (suite, env, label), frames in cost.items():
         if (env, label) in rate:
             hours = rate[(env, label)] * sum(frames) / 3600
             measured += hours
-            shown = f"{hours:,.0f}"
+            shown = f"{source[(env, label)]} | {hours:,.0f}"
         else:
             missing.append(len(frames))
-            shown = "not measured here"
+            shown = "none | not measured here"
         print(f"| {suite} | {env} | {label} | {len(frames)} | {frames[0]:,} | {shown} |")
-    print(f"| all measured | | | | | {measured:,.0f} |")
+    print(f"| all measured | | | | | | {measured:,.0f} |")
     if missing:
         print(f"\n{len(missing)} of {len(cost)} env-algorithm pairs ({sum(missing)} runs) have no measured rate here.")
 

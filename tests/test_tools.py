@@ -107,8 +107,8 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
 
     from torch.utils.tensorboard import SummaryWriter
 
-    def fake(name, args, evals, env="Ant-v4"):
-        d = tmp_path / "grid" / name
+    def fake(name, args, evals, env="Ant-v4", root="grid"):
+        d = tmp_path / root / name
         d.mkdir(parents=True)
         (d / "config.json").write_text(json.dumps({"args": {"env": env, "seed": 1, **args}}))
         rows = "".join(f"{step},0.0,0.0,\n" for step, _ in evals)
@@ -142,9 +142,28 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
         env="DoggoGoal-v0",
     )
     out = run("benchmarks/cost.py", str(tmp_path / "grid"), "--suite", "fig4", "--protocol", "authors")
-    assert "| fig4 | DoggoGoal-v0 | TD3 | 10 | 3,000,000 | 12 |" in out  # 1.5 ms x 30M frames
-    assert "| fig4 | DoggoGoal-v0 | SPP-TD3 | 10 | 3,000,000 | not measured here |" in out
-    assert "| all measured | | | | | 12 |" in out and "19 of 20 env-algorithm pairs (190 runs)" in out
+    assert "| fig4 | DoggoGoal-v0 | TD3 | 10 | 3,000,000 | runs | 12 |" in out  # 1.5 ms x 30M frames
+    assert "| fig4 | DoggoGoal-v0 | SPP-TD3 | 10 | 3,000,000 | none | not measured here |" in out
+    assert "| all measured | | | | | | 12 |" in out and "19 of 20 env-algorithm pairs (190 runs)" in out
+
+    # probes: SPP-TD3 on DoggoGoal (3 ms) prices its pair; TD3's probe (3 ms) is only set beside the long run's
+    probe = {"exp_name": "td3", "vanilla": True, "random_samples": 0}
+    fake("doggo_td3", probe, [(0, 0), (1000, 3), (2000, 6)], env="DoggoGoal-v0", root="probes")
+    fake(
+        "doggo_spp",
+        {**probe, "exp_name": "spp_td3", "vanilla": False},
+        [(0, 0), (1000, 3), (2000, 6)],
+        env="DoggoGoal-v0",
+        root="probes",
+    )
+    probes = str(tmp_path / "probes")
+    out = run(
+        "benchmarks/cost.py", str(tmp_path / "grid"), "--suite", "fig4", "--protocol", "authors", "--probes", probes
+    )
+    assert "| DoggoGoal-v0 | TD3 | 3.0 | 1.5 | 2.00 |" in out and "| DoggoGoal-v0 | SPP-TD3 | 3.0 | none |  |" in out
+    assert "| fig4 | DoggoGoal-v0 | TD3 | 10 | 3,000,000 | runs | 12 |" in out
+    assert "| fig4 | DoggoGoal-v0 | SPP-TD3 | 10 | 3,000,000 | probe | 25 |" in out  # 3 ms x 30M frames
+    assert "| all measured | | | | | | 38 |" in out  # 12.5 + 25 and "18 of 20 env-algorithm pairs (180 runs)" in out
 
 
 def test_claims_tests_each_pair_with_a_welch_interval_and_the_papers_rule(tmp_path):
