@@ -446,15 +446,20 @@ def draw(curves: list[Curve], layout: str, title: str, env_order: list[str], xla
 
 
 # ----------------------------------------------------------------------------- table
-def value_at(curve: Curve, step: int) -> str:
-    """mean ± std over seeds at the curve's first point at or after `step`, within two evaluation intervals (the
-    authors' epochs run past --eval-every frames to the end of an episode)."""
+def seeds_at(curve: Curve, step: int) -> Optional[np.ndarray]:
+    """Each seed's return at the curve's first point at or after `step`, within two evaluation intervals (the
+    authors' epochs run past --eval-every frames to the end of an episode), or None where it has none there."""
     later = np.nonzero(curve.steps >= step)[0]
     every = curve.runs[0].eval_every or 0
     if not len(later) or curve.steps[later[0]] - step > 2 * every:
-        return "-"
-    values = curve.values[:, later[0]]
-    return f"{values.mean():.1f} ± {values.std():.1f}"
+        return None
+    return curve.values[:, later[0]]
+
+
+def value_at(curve: Curve, step: int) -> str:
+    """mean ± std over seeds at `step` (seeds_at), or - where the curve has no point there yet."""
+    values = seeds_at(curve, step)
+    return "-" if values is None else f"{values.mean():.1f} ± {values.std():.1f}"
 
 
 def table(

@@ -39,15 +39,6 @@ def claim_of(env: str, base: str) -> str:
     return "on par" if base == "td3" and env.startswith("Ant") else "SPP better"
 
 
-def seeds_at(curve: plot.Curve, step: int) -> np.ndarray | None:
-    """Each seed's return at the curve's first point at or after `step` (plot.py's value_at), or None."""
-    later = np.nonzero(curve.steps >= step)[0]
-    every = curve.runs[0].eval_every or 0
-    if not len(later) or curve.steps[later[0]] - step > 2 * every:
-        return None
-    return curve.values[:, later[0]]
-
-
 def welch(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
     """mean(a) - mean(b) and its Welch t-interval."""
     va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
@@ -87,7 +78,7 @@ def main() -> int:
         spp, vanilla = modes[True], modes[False]
         claim = claim_of(env, base)
         for step in options.at:
-            a, b = seeds_at(spp, step), seeds_at(vanilla, step)
+            a, b = plot.seeds_at(spp, step), plot.seeds_at(vanilla, step)
             if a is None or b is None or len(a) < 2 or len(b) < 2:
                 print(f"| {env} | {spp.label} vs {vanilla.label} | {claim} | {step:,} | | | | not reached | |")
                 continue

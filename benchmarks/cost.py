@@ -20,8 +20,8 @@ suites at 10k frames with a 2k random phase and a small buffer (results/README.m
 rate prices a pair only where no run under the roots measures it; where both measure a pair, a table sets the
 probe's rate beside the long runs' (how far an early, short run's speed is from a long run's).
 
-The rate is what this machine gave with two trainings at once on its two cores; a cluster node's core is
-typically faster. Prints markdown tables.
+The rate is what this machine gave with two trainings at once on its two cores (and, at times, other work
+beside them: the rate depends on the load). Prints markdown tables.
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ The time-limit test is the slow one: SLURM's smallest time limit is one minute a
 to a minute early (sbatch --signal), so it runs a job of about two minutes of training under a two-minute limit,
 signalled 30 s before it: the signal lands 30 to 90 s into each start. A requeued job waits before it may start
 again for as long as a job credential lives (AuthInfo cred_expire, 2 minutes by default: seen as the requeue
-time + 121 s); slurm_local.sh sets 20 s, and the job starts again about 27 s after its requeue. The time-limit
-test took 7 min 49 s here beside two trainings (4 requeues).
+time + 121 s); slurm_local.sh sets 20 s, and the job starts again about 27 s after its requeue. The file took
+8 min 29 s here beside two trainings, nearly all of it the time-limit test (4 requeues).
 """
 
 import os

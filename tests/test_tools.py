@@ -163,7 +163,8 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
     assert "| DoggoGoal-v0 | TD3 | 3.0 | 1.5 | 2.00 |" in out and "| DoggoGoal-v0 | SPP-TD3 | 3.0 | none |  |" in out
     assert "| fig4 | DoggoGoal-v0 | TD3 | 10 | 3,000,000 | runs | 12 |" in out
     assert "| fig4 | DoggoGoal-v0 | SPP-TD3 | 10 | 3,000,000 | probe | 25 |" in out  # 3 ms x 30M frames
-    assert "| all measured | | | | | | 38 |" in out  # 12.5 + 25 and "18 of 20 env-algorithm pairs (180 runs)" in out
+    assert "| all measured | | | | | | 38 |" in out  # 12.5 + 25
+    assert "18 of 20 env-algorithm pairs (180 runs)" in out
 
 
 def test_claims_tests_each_pair_with_a_welch_interval_and_the_papers_rule(tmp_path):
@@ -184,6 +185,10 @@ def test_claims_tests_each_pair_with_a_welch_interval_and_the_papers_rule(tmp_pa
         fake("Ant-v4", "td3", seed, [5, 100 + offset], vanilla=True)
         fake("Ant-v4", "spp_ddpg", seed, [5, 10 * offset], vanilla=False)  # 0, 10, 20
         fake("Ant-v4", "ddpg", seed, [5, 5 + offset], vanilla=True)
+        fake("AntZeroContacts-v0", "spp_td3", seed, [5, 100 + offset], vanilla=False)  # 100 below TD3
+        fake("AntZeroContacts-v0", "td3", seed, [5, 200 + offset], vanilla=True)
+        fake("Humanoid-v4", "spp_ddpg", seed, [5, offset], vanilla=False)  # 10 below DDPG
+        fake("Humanoid-v4", "ddpg", seed, [5, 10 + offset], vanilla=True)
     out = run("benchmarks/claims.py", str(tmp_path / "grid"), "--at", "10000")
     # difference 10, se sqrt(1/3 + 1/3), 4 degrees of freedom: t 2.776, half-width 2.27
     doggo = "| DoggoGoal-v0 | SPP-TD3 vs TD3 | SPP better | 10,000 | 3, 3 | 11.0 ± 0.8 | 1.0 ± 0.8 |"
@@ -195,3 +200,8 @@ def test_claims_tests_each_pair_with_a_welch_interval_and_the_papers_rule(tmp_pa
     )
     # SPP-DDPG 0, 10, 20 against 5, 6, 7: the interval holds 0
     assert re.search(r"\| Ant-v4 \| SPP-DDPG vs DDPG \| SPP better \| 10,000 \| 3, 3 \| .* \| cannot tell \|", out)
+    # an interval that excludes 0 the wrong way: "on par" and "SPP better" do not hold
+    par = "| AntZeroContacts-v0 | SPP-TD3 vs TD3 | on par | 10,000 | 3, 3 | 101.0 ± 0.8 | 201.0 ± 0.8 |"
+    assert f"{par} -100.0 [-102.3, -97.7] | does not hold |" in out
+    better = "| Humanoid-v4 | SPP-DDPG vs DDPG | SPP better | 10,000 | 3, 3 | 1.0 ± 0.8 | 11.0 ± 0.8 |"
+    assert f"{better} -10.0 [-12.3, -7.7] | does not hold |" in out
