@@ -12,6 +12,11 @@ DoggoColumns (github MIMUW-RL/spp-rl at 939f56b), plus two cheap ones
 (PointGoal-v0, CarGoal-v0). Every env declares, on its unwrapped instance,
 `obs_layout` (observation component name -> slice, in observation order) and
 `spp_target_dims` (the observation dims an SPP planner targets).
+
+The -v1 ids are the paper's tasks with the physics of the paper's runs: capsule masses and inertias as MuJoCo
+before 2.1.1 computed them (`capsule_inertia="cylinder"`, envs/capsule_inertia.py), and on the safety tasks the
+dims the authors' training planned (`authors_target_dims=True`; it differs from -v0 on CarPush only). The -v0
+ids are unchanged. HumanoidContacts-v1 is Humanoid-v4 with that physics (the paper's D3G runs).
 """
 
 from gymnasium.envs.registration import register
@@ -25,6 +30,24 @@ for _id, _entry in [
     ("HumanoidZeroContacts-v0", "HumanoidZeroContactsEnv"),
 ]:
     register(id=_id, entry_point=f"envs.mujoco_authors:{_entry}", max_episode_steps=1000)
+    register(
+        id=_id.replace("-v0", "-v1"),
+        entry_point=f"envs.mujoco_authors:{_entry}",
+        kwargs={"capsule_inertia": "cylinder"},
+        max_episode_steps=1000,
+    )
+register(
+    id="HumanoidContacts-v1",
+    entry_point="envs.mujoco_authors:HumanoidContactsEnv",
+    kwargs={"capsule_inertia": "cylinder"},
+    max_episode_steps=1000,
+)
+register(
+    id="AntPush-v1",
+    entry_point="envs.antpush:AntPushEnv",
+    kwargs={"capsule_inertia": "cylinder"},
+    max_episode_steps=500,
+)
 
 # Safety-gym Level 0: 1000 steps an episode (the Engine's num_steps).
 for _id, _entry, _kwargs in [
@@ -48,3 +71,10 @@ for _id, _entry, _kwargs in [
     ("CarPush-v0", "envs.push:PushEnv", {"robot": "car"}),
 ]:
     register(id=_id, entry_point=_entry, kwargs=_kwargs, max_episode_steps=1000)
+    if _id not in ("PointGoal-v0", "CarGoal-v0"):  # the paper's tasks: the physics and the plan of its runs
+        register(
+            id=_id.replace("-v0", "-v1"),
+            entry_point=_entry,
+            kwargs={**_kwargs, "capsule_inertia": "cylinder", "authors_target_dims": True},
+            max_episode_steps=1000,
+        )

@@ -2,10 +2,13 @@
 
 import os
 
+import mujoco
 import numpy as np
 from gymnasium import utils
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
+
+from envs.capsule_inertia import check_capsule_inertia, compile_model
 
 ASSET = os.path.join(os.path.dirname(__file__), "assets", "antpush.xml")
 
@@ -67,6 +70,11 @@ class AntPushEnv(MujocoEnv, utils.EzPickle):
     `distance` (torso to goal in the plane), `success` (distance < success_distance; the
     value at an episode's last step is the episode's success), `reward_distance`.
 
+    ## Physics
+    `capsule_inertia="cylinder"` (AntPush-v1) gives the ant's capsules the masses and inertias that MuJoCo before 2.1.1
+    computed (`envs/capsule_inertia.py`), which HIRO's and the authors' runs had (mujoco-py 2.0): the ant weighs
+    0.8787 kg instead of 0.9109; the block (a box with a set mass) and the walls are unchanged.
+
     ## Starting State
     The torso at (0, 0, 0.75), legs as in the XML; uniform noise in
     [-reset_noise_scale, reset_noise_scale] on the ant's qpos and
@@ -83,6 +91,7 @@ class AntPushEnv(MujocoEnv, utils.EzPickle):
     | `time_scale`          | 0.001      | the time observation is t * time_scale              |
     | `reset_noise_scale`   | 0.1        | scale of the ant's reset noise                      |
     | `camera_name`         | "top"      | camera for rgb_array: the whole maze from above     |
+    | `capsule_inertia`     | "exact"    | "cylinder": capsules weighed as MuJoCo < 2.1.1 did (AntPush-v1) |
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}
@@ -99,6 +108,7 @@ class AntPushEnv(MujocoEnv, utils.EzPickle):
         reset_noise_scale: float = 0.1,
         camera_name: str | None = "top",
         default_camera_config: dict | None = None,
+        capsule_inertia: str = "exact",
         **kwargs,
     ):
         utils.EzPickle.__init__(
@@ -112,8 +122,10 @@ class AntPushEnv(MujocoEnv, utils.EzPickle):
             reset_noise_scale,
             camera_name,
             default_camera_config,
+            capsule_inertia,
             **kwargs,
         )
+        self.capsule_inertia = check_capsule_inertia(capsule_inertia)
         self._goal = np.asarray(goal, dtype=np.float64)
         self._distance_weight = distance_weight
         self._success_distance = success_distance
@@ -147,6 +159,14 @@ class AntPushEnv(MujocoEnv, utils.EzPickle):
         self._obs = np.zeros(obs_size)
         self._obs[self.obs_layout["goal"]] = self._goal
         self._t = 0
+
+    def _initialize_simulation(self):
+        if self.capsule_inertia == "exact":
+            return super()._initialize_simulation()
+        model = compile_model(self.fullpath, self.capsule_inertia)
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        return model, mujoco.MjData(model)
 
     def _get_obs(self) -> np.ndarray:
         layout = self.obs_layout

@@ -39,6 +39,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 
+from envs.capsule_inertia import check_capsule_inertia, cylinder_capsule_inertia
+
 ASSETS = Path(__file__).parent / "assets"
 
 # The safety-gym suite's Level 0 lidar (suite.py's bench_base): 16 bins, linear up to 3 m.
@@ -55,6 +57,25 @@ PLACEMENT_EXTENT = 1.0
 # The SPP targets of the safety tasks leave out what the authors' runs did not plan: the
 # accelerometer, joint velocities and touch sensors (their print_obs_space.get_no_velocity_indexes).
 NON_TARGET_PREFIXES = ("accelerometer", "jointvel_", "touch_")
+# What that function leaves out, as it matches names (github MIMUW-RL/spp-rl at 939f56b, train/safetygym/
+# print_obs_space.py:27-29), for `authors_target_dims`.
+AUTHORS_NON_TARGET = ("accelerometer", "jointvel_ankle", "jointvel_hip", "touch_ankle")
+
+
+def authors_target_dims(obs_layout, matrix_names):
+    """The observation dims the authors' training planned: their print_obs_space.py's indices, used on the flat obs.
+
+    Their `get_obs_names` (print_obs_space.py:14-25) numbers the entries of the dict observation, giving each
+    component len(value) entries; the 3 x 3 rotation matrix of a `ballquat` sensor (safety-gym's engine.py:434-435,
+    1079-1081) counts 3, not the 9 it fills in the flat observation (engine.py:1117-1120). `get_no_velocity_indexes`
+    (print_obs_space.py:27-29) keeps the entries whose name has none of AUTHORS_NON_TARGET, and
+    train/safetygym/run_experiment.py:63-64 uses those numbers as indices into the flat observation. Without a
+    ballquat sensor (Doggo) that is every dim but the accelerometer, joint velocities and touch sensors; the Car's
+    ballquat_rear shifts the numbering by 6, so the last 6 dims (magnetometer, velocimeter) drop out of the plan and
+    CarPush plans 47 of 56 dims, as their released CarPush checkpoint does (and the notebook's `acm_ob_idx`).
+    """
+    names = [name for name, sl in obs_layout.items() for _ in range(3 if name in matrix_names else sl.stop - sl.start)]
+    return tuple(i for i, name in enumerate(names) if not any(part in name for part in AUTHORS_NON_TARGET))
 
 
 def pseudo_lidar(ego_xy, bins=LIDAR_BINS, max_dist=LIDAR_MAX_DIST, exp_gain=1.0):
@@ -134,6 +155,10 @@ class SafetyEngine(MujocoEnv):
         lidar_bins, lidar_max_dist, lidar_exp_gain: every lidar's bins and reading
             (see `pseudo_lidar`; `lidar_max_dist=None` reads exp(-gain d)).
         exclude_sensors: name prefixes of the asset's sensors left out of the observation.
+        capsule_inertia: "exact" (this MuJoCo's) or "cylinder" (the capsule masses and inertias of MuJoCo before
+            2.1.1, which the original safety-gym and the authors' runs had; see `envs/capsule_inertia.py`).
+        authors_target_dims: plan the dims the authors' training planned (`authors_target_dims`) instead of
+            every dim but the NON_TARGET_PREFIXES components.
         render_mode, width, height: as gymnasium's MujocoEnv; renders use the
             camera "arena", which sees the whole placement area.
     """
@@ -152,6 +177,8 @@ class SafetyEngine(MujocoEnv):
         lidar_max_dist=LIDAR_MAX_DIST,
         lidar_exp_gain=1.0,
         exclude_sensors=(),
+        capsule_inertia="exact",
+        authors_target_dims=False,
         render_mode=None,
         width=480,
         height=480,
@@ -164,9 +191,13 @@ class SafetyEngine(MujocoEnv):
         self.placement_extent = placement_extent
         self.lidar_bins, self.lidar_max_dist, self.lidar_exp_gain = lidar_bins, lidar_max_dist, lidar_exp_gain
         self.exclude_sensors = tuple(exclude_sensors)
+        self.capsule_inertia = check_capsule_inertia(capsule_inertia)
+        self.authors_target_dims = authors_target_dims
         self._spec = mujoco.MjSpec.from_file(str(asset))
         self._add_camera(self._spec)
         self._add_objects(self._spec)
+        if self.capsule_inertia == "cylinder":
+            cylinder_capsule_inertia(self._spec)
         # MujocoEnv checks render_fps against dt = timestep * frame_skip, which differs per robot.
         self.metadata = {
             **type(self).metadata,
@@ -234,7 +265,7 @@ class SafetyEngine(MujocoEnv):
         ]
         entries += [(n, None) for n in self.lidar_names]
         plain_src, plain_dst, hinge_src, hinge_dst = [], [], [], []
-        self._ballquat, self._lidar_slices, self.obs_layout = [], {}, {}
+        self._ballquat, self._lidar_slices, self.obs_layout, matrices = [], {}, {}, []
         offset = 0
         for name, i in sorted(entries):
             if i is None:
@@ -253,6 +284,7 @@ class SafetyEngine(MujocoEnv):
                 elif kind == mujoco.mjtSensor.mjSENS_BALLQUAT:
                     size = 9
                     self._ballquat.append((adr, offset))
+                    matrices.append(name)
                 else:
                     size = int(m.sensor_dim[i])
                     plain_src.extend(range(adr, adr + size))
@@ -268,6 +300,8 @@ class SafetyEngine(MujocoEnv):
             if not name.startswith(NON_TARGET_PREFIXES)
             for j in range(sl.start, sl.stop)
         )
+        if self.authors_target_dims:
+            self.spp_target_dims = authors_target_dims(self.obs_layout, matrices)
         self.observation_space = spaces.Box(-np.inf, np.inf, (offset,), np.float64)
 
     def _get_obs(self):
