@@ -53,12 +53,45 @@ import zipfile
 from dataclasses import dataclass
 from typing import Annotated, Iterable, Iterator, Literal, NamedTuple, NoReturn, Optional
 
-import gymnasium as gym
-import numpy as np
-import torch
-import torch.nn as nn
-import torch.nn.functional as F
-import tyro
+# ----------------------------------------------------------------------------- portable mode (before numpy and torch)
+# A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
+# and an AVX2 EPYC part ways from the first network update. The portable mode (the default; --no-portable leaves
+# each library to choose) pins those choices to code that x86-64 CPUs with AVX2 run alike (README, "Portable
+# results"). The libraries read these variables as they load, so they are set here, before the imports below.
+PORTABLE_SETTINGS = {
+    "ATEN_CPU_CAPABILITY": "avx2",  # ATen's vectorised kernels
+    "MKL_CBWR": "COMPATIBLE",  # MKL's reproducible branch that Intel and AMD CPUs compute alike (its AVX2 one is not)
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's dispatch: nothing beyond AVX2
+}
+
+
+def kernel_settings(argv: list[str]) -> dict[str, Optional[str]]:
+    """The four variables as this run is to have them (None: unset). A resume takes what its run recorded in
+    config.json, so it keeps its mode; a run from before the record was not pinned, and gets nothing."""
+    resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
+    resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
+    if resume is not None:
+        with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
+            with open(os.path.join(resume, "config.json")) as f:
+                recorded = json.load(f)["machine"]["kernel_settings"]
+            return {name: recorded.get(name) for name in PORTABLE_SETTINGS}
+        return {}  # parse_args says what is wrong with the run directory, if anything
+    portable = [flag == "--portable" for flag in argv if flag in ("--portable", "--no-portable")]
+    return dict(PORTABLE_SETTINGS) if (portable or [True])[-1] else {}
+
+
+if __name__ == "__main__":  # an importer (a test, a benchmark) has loaded numpy and torch already: its choice
+    for name, value in kernel_settings(sys.argv[1:]).items():
+        os.environ.pop(name, None) if value is None else os.environ.__setitem__(name, value)
+KERNEL_SETTINGS = {name: os.environ.get(name) for name in PORTABLE_SETTINGS}  # as the libraries read them
+
+import gymnasium as gym  # noqa: E402  (after the settings above: numpy, torch, MKL and oneDNN read them on load)
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+import torch.nn as nn  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+import tyro  # noqa: E402
 
 try:
     import envs  # noqa: F401  registers AntPush-v0 and the safety-gym level-0 tasks
@@ -126,6 +159,9 @@ class Args:
     """print the resolved config (the presets and the protocol's switches filled in) as JSON and exit"""
     torch_threads: int = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
+    portable: bool = True
+    """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
+    alike; --no-portable lets each library choose for this CPU (README, "Portable results")"""
     device: Literal["cpu", "cuda"] = "cpu"
     """where the networks and the replay buffer live"""
 
@@ -1480,8 +1516,8 @@ def load_run_args(run_dir: str) -> Args:
     if not os.path.isfile(path):
         fail(f"--resume {run_dir}: no run there (it has no config.json)")
     try:
-        with open(path) as f:
-            return Args(**json.load(f)["args"])
+        with open(path) as f:  # a run from before --portable had nothing pinned
+            return Args(**{"portable": False, **json.load(f)["args"]})
     except (OSError, ValueError, KeyError, TypeError) as error:
         fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
 
@@ -1676,6 +1712,62 @@ def versions() -> dict:
     }
 
 
+def machine() -> dict:
+    """The CPU and the kernels this run computes with: what its low bits depend on (README, "Portable results")."""
+    cpu = {}
+    with contextlib.suppress(OSError):
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                cpu.setdefault(key.strip(), value.strip())
+    build = torch.__config__.show()
+    blas = re.search(r"BLAS_INFO=(\w+)", build)
+    libraries = [line.strip(" -") for line in build.splitlines() if re.search(r"Math Kernel|OpenBLAS|MKL-DNN", line)]
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+        numpy_dispatch = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
+    except ImportError:
+        numpy_dispatch = None
+    return {
+        "cpu": cpu.get("model name") or platform.processor() or platform.machine(),
+        "cpu_flags": cpu.get("flags") or cpu.get("Features"),  # x86 / arm
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "blas": blas.group(1) if blas else None,
+        "blas_libraries": libraries,  # torch's BLAS and oneDNN with their versions, as torch was built
+        "numpy_dispatch": numpy_dispatch,
+        "portable": KERNEL_SETTINGS == PORTABLE_SETTINGS,
+        "kernel_settings": KERNEL_SETTINGS,  # the variables the mode pins, as this run had them (None: unset)
+    }
+
+
+def note_machine_change(run_dir: str) -> None:
+    """A resume on another machine (a requeue to another node) says in one line whether its bytes can still be the
+    uninterrupted run's: they can where the run is portable and the packages are the same."""
+    with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
+        with open(os.path.join(run_dir, "config.json")) as f:
+            config = json.load(f)
+        then, now = config["machine"], machine()
+        before, after = config["versions"], versions()
+        same_cpu = all(then[k] == now[k] for k in ("cpu", "cpu_flags", "torch_cpu_capability", "blas_libraries"))
+        packages = [f"{k} {before.get(k)} -> {v}" for k, v in after.items() if k != "git_commit" and before.get(k) != v]
+        if same_cpu and not packages:
+            return
+        where = (
+            f"this resume runs on {now['cpu']} ({now['torch_cpu_capability']}), "
+            f"the run began on {then['cpu']} ({then['torch_cpu_capability']})"
+        )
+        if packages:
+            verdict = f"with other packages ({', '.join(packages)}) its bytes may differ from an uninterrupted run's"
+        elif then["portable"] and "avx2" in (now["cpu_flags"] or "").split():
+            verdict = "the run is portable, so its bytes can still equal an uninterrupted run's"
+        elif then["portable"]:
+            verdict = "this CPU lacks AVX2, which the portable mode's kernels need: its bytes may differ from here on"
+        else:
+            verdict = "the run is not portable (--no-portable), so its bytes may differ from an uninterrupted run's"
+        print(f"note: {where}: {verdict}", file=sys.stderr)
+
+
 class RunLog:
     """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
 
@@ -1703,6 +1795,7 @@ class RunLog:
         self.track, self.wandb = (args.wandb_project_name, args.wandb_entity) if args.track else None, None
         if self.resumed:
             self.lock = DirLock(self.dir)
+            note_machine_change(self.dir)
         else:
             self.claim(args, extra)
 
@@ -1727,7 +1820,7 @@ class RunLog:
         try:
             for path in earlier:
                 shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
-            config = {"args": dataclasses.asdict(args), **extra, "versions": versions()}
+            config = {"args": dataclasses.asdict(args), **extra, "versions": versions(), "machine": machine()}
             # atomically: a run killed while writing it must leave no half a config for --resume to trip on
             text = json.dumps(config, indent=2).encode()
             write_atomically(os.path.join(self.dir, "config.json"), lambda f: f.write(text))

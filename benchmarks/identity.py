@@ -7,7 +7,7 @@ The set: each script (spp_ddpg, spp_td3, spp_sac) in SPP and vanilla mode under 
 spp_td3 --shadow run (SPP-TD3, TD3 and the shadow: three eval files and three models), 1500 steps of InvertedPendulum-v5
 with a 300-step random phase and an evaluation every 500, one torch thread: 13 runs per tree, about 10 s each here;
 every eval*.csv and model*.pt a run writes is compared. The earlier commit is checked out in a temporary git worktree;
-both trees run with this Python. Exits 1 if any file differs.
+both trees run with this Python and the portable mode's kernel settings. Exits 1 if any file differs.
 """
 
 from __future__ import annotations
@@ -23,6 +23,10 @@ from typing import Optional
 import tyro
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from spp_td3 import PORTABLE_SETTINGS  # noqa: E402  (the kernels both trees run with)
+
 FLAGS = [
     "--env",
     "InvertedPendulum-v5",
@@ -78,9 +82,10 @@ def make_runs(tree: str, out: str) -> list[str]:
             "--run-dir",
             os.path.join(out, name),
         ]
-        result = subprocess.run(
-            cmd, cwd=tree, capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS="1")
-        )
+        # Both trees under the same kernels, whether or not the earlier one has the portable mode: the environment
+        # pins what the mode pins (and a later tree with the mode on, its default, sets the same).
+        env = dict(os.environ, OMP_NUM_THREADS="1", **PORTABLE_SETTINGS)
+        result = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
         if result.returncode != 0:
             sys.exit(f"error: {name} failed in {tree}: {result.stderr.strip().splitlines()[-1:]}")
         names.append(name)

@@ -53,7 +53,9 @@ TINY = [
 
 
 def run(tree, script, run_dir, *flags, kill_at=None, expect=0):
-    env = dict(os.environ, OMP_NUM_THREADS="1")
+    # Both trees under the same kernels: the pinned commit predates the portable mode, so the environment pins them
+    # (what the mode, our default, sets) for both, and they compare like with like.
+    env = dict(os.environ, OMP_NUM_THREADS="1", **spp_td3.PORTABLE_SETTINGS)
     env.pop("SPP_KILL_AT_STEP", None)
     if kill_at is not None:
         env["SPP_KILL_AT_STEP"] = str(kill_at)  # conftest.SelfKilling: SIGKILL inside that env step
