@@ -14,6 +14,10 @@ lengths); the random-action path is chaotic over 1000 steps of contacts, so it g
 Doggo, a rewrite of the original's XML with the same numbers, differs from it by 1.2 % there).
 Before the Car was rebuilt, it missed these by far: 0.997 m/s forward (0.767), a 25.9 m path
 under (+1, -1) (2.52), 20.5 m under random actions (5.66).
+
+The original safety-gym ran on MuJoCo 2.0, which weighed a capsule as a cylinder 2h + r long
+(envs/capsule_inertia.py). ORIGINAL_CYLINDER holds the figures of the original's files compiled that way
+(`cylinder_capsule_inertia` on their MjSpec), against which the -v1 ids are checked: like with like.
 """
 
 import gymnasium as gym
@@ -49,6 +53,20 @@ ORIGINAL = {
         "random_path": 24.112107744448913,
     },
 }
+# The same, with the original's XMLs compiled as the MuJoCo of the original safety-gym and of the paper's runs did
+# (envs/capsule_inertia.py's cylinder_capsule_inertia on the original's MjSpec), against the -v1 ids. Point and Car
+# have no capsule: their figures are those of ORIGINAL to every digit (measured). The Doggo's, and
+# random_path_median() of its seeds 0-7 (with exact capsules the original's is 24.2496, DoggoGoal-v0's 24.0497):
+ORIGINAL_CYLINDER = {
+    "doggo": {
+        "mass": 0.03762070459042743,
+        "rest_height": 0.1625082562311799,
+        "forward_speed": 1.4058514795885389e-05,
+        "alternating_path": 0.2120515683392915,
+        "alternating_upright": 0.7710344307603313,
+        "random_path_median": 24.956978606155868,
+    },
+}
 # push_returns() of the original Safexp-CarPush0-v0 over 100 seeded episodes: mean, std (ddof 1).
 ORIGINAL_PUSH_RETURN = (-2.2185992604413385, 0.8705243534902893)
 ROBOT_ENVS = {
@@ -58,47 +76,54 @@ ROBOT_ENVS = {
 }
 
 
+def drive(model, data, actions, frame_skip=10, settle=100, angvel_sensor=None):
+    """From mj_resetData: `settle` env steps of zero controls, then one env step of `frame_skip` physics steps per
+    action; the body `robot`'s net and path length in the plane, final uprightness and height, and the 99th
+    percentile of |ball angular velocity| (`angvel_sensor`)."""
+    robot = model.body("robot").id
+    lo, hi = model.actuator_ctrlrange.T
+    mujoco.mj_resetData(model, data)
+    mujoco.mj_forward(model, data)
+    for _ in range(settle):
+        data.ctrl[:] = 0.0
+        mujoco.mj_step(model, data, nstep=frame_skip)
+    xy, angvel = [data.xpos[robot, :2].copy()], []
+    for a in actions:
+        data.ctrl[:] = np.clip(a, lo, hi)
+        mujoco.mj_step(model, data, nstep=frame_skip)
+        xy.append(data.xpos[robot, :2].copy())
+        if angvel_sensor is not None:
+            s = model.sensor(angvel_sensor)
+            angvel.append(data.sensordata[s.adr[0] : s.adr[0] + s.dim[0]].copy())
+    xy = np.array(xy)
+    return {
+        "net": float(np.linalg.norm(xy[-1] - xy[0])),
+        "path": float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()),
+        "upright": float(data.xmat[robot, 8]),
+        "z": float(data.xpos[robot, 2]),
+        "angvel_p99": float(np.percentile(np.abs(angvel), 99)) if angvel else None,
+    }
+
+
 def robot_figures(model, data, frame_skip=10, steps=1000, settle=100, seed=0, angvel_sensor=None):
     """Drive the body named `robot` from the model's initial state (at the origin, heading +x).
 
-    Each drive: mj_resetData, `settle` env steps of zero controls, then `steps` env steps of
+    Each drive (`drive`): mj_resetData, `settle` env steps of zero controls, then `steps` env steps of
     `frame_skip` physics steps under: zeros (rest height), all +1 (net speed), +1 / -1 on
     alternate actuators (path length, final uprightness), and uniform random actions from
     `np.random.default_rng(seed)` (path length; the 99th percentile of |ball angular velocity|).
     """
-    robot = model.body("robot").id
-    lo, hi = model.actuator_ctrlrange.T
-
-    def drive(actions):
-        mujoco.mj_resetData(model, data)
-        mujoco.mj_forward(model, data)
-        for _ in range(settle):
-            data.ctrl[:] = 0.0
-            mujoco.mj_step(model, data, nstep=frame_skip)
-        xy, angvel = [data.xpos[robot, :2].copy()], []
-        for a in actions:
-            data.ctrl[:] = np.clip(a, lo, hi)
-            mujoco.mj_step(model, data, nstep=frame_skip)
-            xy.append(data.xpos[robot, :2].copy())
-            if angvel_sensor is not None:
-                s = model.sensor(angvel_sensor)
-                angvel.append(data.sensordata[s.adr[0] : s.adr[0] + s.dim[0]].copy())
-        xy = np.array(xy)
-        return {
-            "net": float(np.linalg.norm(xy[-1] - xy[0])),
-            "path": float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()),
-            "upright": float(data.xmat[robot, 8]),
-            "z": float(data.xpos[robot, 2]),
-            "angvel_p99": float(np.percentile(np.abs(angvel), 99)) if angvel else None,
-        }
-
     nu = model.nu
-    rest = drive(np.zeros((steps, nu)))
-    forward = drive(np.ones((steps, nu)))
-    alternating = drive(np.tile(np.where(np.arange(nu) % 2 == 0, 1.0, -1.0), (steps, 1)))
-    random = drive(np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, nu)))
+    rest = drive(model, data, np.zeros((steps, nu)), frame_skip, settle)
+    forward = drive(model, data, np.ones((steps, nu)), frame_skip, settle)
+    alternating = drive(
+        model, data, np.tile(np.where(np.arange(nu) % 2 == 0, 1.0, -1.0), (steps, 1)), frame_skip, settle
+    )
+    random = drive(
+        model, data, np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, nu)), frame_skip, settle, angvel_sensor
+    )
     return {
-        "mass": float(model.body_subtreemass[robot]),
+        "mass": float(model.body_subtreemass[model.body("robot").id]),
         "rest_height": rest["z"],
         "forward_speed": forward["net"] / (steps * frame_skip * model.opt.timestep),
         "alternating_path": alternating["path"],
@@ -106,6 +131,13 @@ def robot_figures(model, data, frame_skip=10, steps=1000, settle=100, seed=0, an
         "random_path": random["path"],
         "random_angvel_p99": random["angvel_p99"],
     }
+
+
+def random_path_median(model, data, seeds=range(8), frame_skip=10, steps=1000, settle=100):
+    """The median over `seeds` of robot_figures' random-action path length: a Doggo that tips over on its back in
+    one seed's drive walks a much shorter path, and which seeds do that is chaotic."""
+    rng = [np.random.default_rng(s).uniform(-1.0, 1.0, (steps, model.nu)) for s in seeds]
+    return float(np.median([drive(model, data, a, frame_skip, settle)["path"] for a in rng]))
 
 
 def push_returns(episodes, steps=1000):
@@ -219,3 +251,20 @@ def test_push_random_action_returns_match_the_originals():
     se = np.sqrt(std**2 / 100 + ours.std(ddof=1) ** 2 / len(ours))
     assert abs(ours.mean() - mean) < 3 * se, (ours.mean(), mean, se)
     assert 0.5 < ours.std(ddof=1) / std < 2.0
+
+
+def test_doggo_v1_is_the_original_doggo_with_cylinder_capsules():
+    # Like with like: both the original's doggo.xml and DoggoGoal-v1 weigh their capsules as MuJoCo before 2.1.1.
+    u = gym.make("DoggoGoal-v1").unwrapped
+    ours, ref = robot_figures(u.model, u.data, frame_skip=u.frame_skip), ORIGINAL_CYLINDER["doggo"]
+    assert ours["mass"] == pytest.approx(ref["mass"], rel=1e-6)
+    assert ours["mass"] < ORIGINAL["doggo"]["mass"] * 0.96  # 0.03762 kg, not the exact capsules' 0.03968
+    assert ours["rest_height"] == pytest.approx(ref["rest_height"], abs=1e-4)
+    assert ours["forward_speed"] == pytest.approx(ref["forward_speed"], rel=0.02, abs=1e-4)
+    assert ours["alternating_path"] == pytest.approx(ref["alternating_path"], rel=0.02)
+    assert ours["alternating_upright"] == pytest.approx(ref["alternating_upright"], abs=0.02)
+    # A single seed's random path is chaotic once the Doggo can tip over (seed 0: 17.6 m here, 24.9 m there);
+    # the median over 8 seeds is not.
+    assert random_path_median(u.model, u.data, frame_skip=u.frame_skip) == pytest.approx(
+        ref["random_path_median"], rel=0.05
+    )
