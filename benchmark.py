@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from typing import Literal, Optional
 
 import analysis
+import plot
 from analysis import fail
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
@@ -80,17 +81,25 @@ VARIANT_SUITES = {
 
 
 # --protocol authors: the observations of the authors' MuJoCo runs (envs/mujoco_authors.py), by script; their
-# SPP-DDPG Ant run saw live contact forces, every other run zeros.
+# SPP-DDPG Ant run saw live contact forces, every other run zeros. Every authors' run gets the -v1 ids: the physics
+# of the MuJoCo before 2.1.1 their runs used (capsule masses and inertias, envs/capsule_inertia.py), and on the
+# safety tasks the dims their training planned (CarPush: 47).
 AUTHORS_ENVS = {
-    ("Ant-v4", "spp_ddpg"): "AntContacts-v0",
-    ("Ant-v4", "spp_td3"): "AntZeroContacts-v0",
-    ("Ant-v4", "spp_sac"): "AntZeroContacts-v0",
-    ("Humanoid-v4", "spp_ddpg"): "HumanoidZeroContacts-v0",
-    ("Humanoid-v4", "spp_td3"): "HumanoidZeroContacts-v0",
-    ("Humanoid-v4", "spp_sac"): "HumanoidZeroContacts-v0",
+    ("Ant-v4", "spp_ddpg"): "AntContacts-v1",
+    ("Ant-v4", "spp_td3"): "AntZeroContacts-v1",
+    ("Ant-v4", "spp_sac"): "AntZeroContacts-v1",
+    ("Humanoid-v4", "spp_ddpg"): "HumanoidZeroContacts-v1",
+    ("Humanoid-v4", "spp_td3"): "HumanoidZeroContacts-v1",
+    ("Humanoid-v4", "spp_sac"): "HumanoidZeroContacts-v1",
     # the paper ran D3G on MuJoCo 1.5 (Sec. 5.1), whose Ant-v2 observed live contact forces clipped to [-1, 1]
-    # and whose Humanoid-v2 filled cfrc_ext too: Ant as AntContacts-v0, Humanoid-v4 as it is
-    ("Ant-v4", "d3g"): "AntContacts-v0",
+    # and whose Humanoid-v2 filled cfrc_ext too: Ant as AntContacts-v1, Humanoid-v4's observation (HumanoidContacts-v1)
+    ("Ant-v4", "d3g"): "AntContacts-v1",
+    ("Humanoid-v4", "d3g"): "HumanoidContacts-v1",
+}
+# ... and for every script, the suites' safety tasks and AntPush.
+AUTHORS_PHYSICS = {
+    env: env.replace("-v0", "-v1")
+    for env in ("DoggoGoal-v0", "DoggoButton-v0", "CarPush-v0", "DoggoColumns-v0", "AntPush-v0")
 }
 
 
@@ -126,9 +135,9 @@ class Args:
     """env steps per run, for a reduced version of a suite; default: each script's own (1M), or with --protocol authors
     their configs' frames"""
     protocol: Literal["paper", "authors"] = "paper"
-    """each script's --protocol; authors also gives fig3 the observations of their runs (AntZeroContacts-v0,
-    AntContacts-v0 for DDPG, HumanoidZeroContacts-v0) and every run their configs' length, under runs/<suite>-authors by
-    default"""
+    """each script's --protocol; authors also gives every run the physics of their MuJoCo (the -v1 ids), fig3 the
+    observations of their runs (AntZeroContacts-v1, AntContacts-v1 for DDPG, HumanoidZeroContacts-v1) and every run
+    their configs' length, under runs/<suite>-authors by default"""
     out: Optional[str] = None
     """root of the run directories; default runs/<suite>"""
     dry_run: bool = False
@@ -293,11 +302,11 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
             if not (script in NO_VANILLA and mode == "vanilla")
         ]
         return runs, out
-    check_env_ids(tuple(AUTHORS_ENVS.values()))
+    check_env_ids((*AUTHORS_ENVS.values(), *AUTHORS_PHYSICS.values()))
     runs = [
         Run(
             f"{script}.py",
-            AUTHORS_ENVS.get((env, script), env),
+            AUTHORS_ENVS.get((env, script), AUTHORS_PHYSICS.get(env, env)),
             mode == "vanilla",
             seed,
             out,
@@ -828,6 +837,11 @@ def main(argv: list[str]) -> int:
             dataclasses.replace(run, track=("--track", "--wandb-project-name", args.wandb_project_name, *entity))
             for run in runs
         ]
+    for run in runs:  # a finished run whose files differ from its FINISHED marker is neither skipped nor rerun
+        try:
+            plot.verify_marker(run.run_dir)
+        except plot.RunFileError as error:
+            fail(f"{error}: the grid stops here (restore the run's files, or move the run away to run it again)")
     if args.dry_run:
         for run in runs:
             action, cmd = plan(run)

@@ -801,17 +801,28 @@ def test_authors_protocol_gives_fig3_their_observations_and_run_lengths(tmp_path
     lines = [line for line in every if "/d3g.py" not in line]
     d3g = [line for line in every if "/d3g.py" in line]
     assert len(lines) == 12 and all(line.endswith("--protocol authors") for line in lines)
-    # D3G: MuJoCo 1.5's observations (Sec. 5.1): Ant's live contact forces, Humanoid-v4 as it is; TD3's length
-    assert [line.split("--env ")[1].split()[0] for line in d3g] == ["AntContacts-v0", "Humanoid-v4"]
+    # D3G: MuJoCo 1.5's observations (Sec. 5.1): Ant's live contact forces, Humanoid-v4's; TD3's length
+    assert [line.split("--env ")[1].split()[0] for line in d3g] == ["AntContacts-v1", "HumanoidContacts-v1"]
     assert all("--protocol" not in line and "--total-timesteps 2000000" in line for line in d3g)
     algo = [line.split("/spp_")[1].split(".py")[0] for line in lines]
     env_of = {
         (a, "--vanilla" in line): line.split("--env ")[1].split()[0] for a, line in zip(algo, lines) if "Ant" in line
     }
-    assert env_of["ddpg", False] == env_of["ddpg", True] == "AntContacts-v0"
-    assert env_of["td3", False] == env_of["sac", True] == "AntZeroContacts-v0"
+    assert env_of["ddpg", False] == env_of["ddpg", True] == "AntContacts-v1"
+    assert env_of["td3", False] == env_of["sac", True] == "AntZeroContacts-v1"
     assert all("Humanoid-v4" not in line and "Ant-v4" not in line for line in lines)
     steps = {a: line.split("--total-timesteps ")[1].split()[0] for a, line in zip(algo, lines)}
     assert steps == {"ddpg": "2000000", "td3": "2000000", "sac": "1000000"}
     refused = bench("--suite", "fig6", "--protocol", "authors", "--seeds", "1", "--out", str(tmp_path), "--dry-run")
     assert refused.returncode != 0 and refused.stderr.count("\n") == 1 and "paper protocol only" in refused.stderr
+
+
+def test_authors_protocol_runs_fig4_and_fig5_on_the_v1_ids(tmp_path):
+    # The physics of their MuJoCo (capsule inertia) and, on CarPush, the dims their training planned.
+    for suite, expected in [
+        ("fig4", {"DoggoGoal-v1", "DoggoButton-v1", "CarPush-v1", "DoggoColumns-v1"}),
+        ("fig5", {"AntPush-v1"}),
+    ]:
+        result = bench("--suite", suite, "--protocol", "authors", "--seeds", "1", "--out", str(tmp_path), "--dry-run")
+        assert result.returncode == 0, result.stderr
+        assert {line.split("--env ")[1].split()[0] for line in result.stdout.splitlines()} == expected
