@@ -43,8 +43,8 @@ import plot
 from analysis import fail
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
-SCRIPTS = ("spp_ddpg", "spp_td3", "spp_sac", "d3g")
-NO_VANILLA = ("d3g",)  # D3G is its own baseline: no --vanilla, no --protocol
+SCRIPTS = ("spp_ddpg", "spp_td3", "spp_sac", "d3g", "hiro")
+NO_VANILLA = ("d3g", "hiro")  # D3G and HIRO are baselines of their own: no --vanilla, no --protocol
 MODES = ("spp", "vanilla")
 
 # The paper's grids: (envs, scripts, modes). Fig. 3: MuJoCo; Fig. 4: safety-gym level 0; Fig. 5: AntPush.
@@ -55,7 +55,7 @@ SUITES = {
         ("spp_td3", "spp_sac", "d3g"),
         ("spp", "vanilla"),
     ),
-    "fig5": (("AntPush-v0",), ("spp_td3",), ("spp",)),
+    "fig5": (("AntPush-v0",), ("spp_td3", "hiro"), ("spp",)),
 }
 # The analyses of SPP-TD3: (envs, {variant: its flags}); each variant is one more algorithm of the grid, with
 # its own exp_name (so its run directories and plot.py's curves are its own). Fig. 6: one --shadow run holds
@@ -103,10 +103,17 @@ AUTHORS_PHYSICS = {
 }
 
 
+# --protocol authors for the scripts that have no --protocol: D3G as it is; HIRO's budget and x axis count the frames
+# after its random phase, as SPP-TD3's do under --protocol authors (its --frame-budget), so that Fig. 5a's axis
+# counts the same thing for both
+AUTHORS_FLAGS = {"d3g": (), "hiro": ("--frame-budget", "after-pretraining")}
+
+
 def authors_run_length(script: str, env: str) -> int:
     """Frames of the authors' yaml configs (max_frames, train/*/configs/ at 939f56b), for SPP and vanilla alike:
     TD3 and DDPG 2M on MuJoCo, SAC 1M; TD3 3M on the safety tasks, SAC 2M (their sac_base.yaml); AntPush 2M. D3G
-    runs as long as TD3, beside which the paper draws it."""
+    runs as long as TD3, beside which the paper draws it; HIRO as long as SPP-TD3 on AntPush, both counting the frames
+    after their random phase."""
     name = env.split(":")[-1]
     if name.startswith(("Doggo", "Car", "Point")):
         return 2_000_000 if script == "spp_sac" else 3_000_000
@@ -122,7 +129,7 @@ class Args:
     # --- the grid
     suite: str = "fig3"
     """fig3 (Ant-v4, Humanoid-v4; DDPG, TD3, SAC, SPP and vanilla), fig4 (DoggoGoal, DoggoButton, CarPush, DoggoColumns;
-    SPP-TD3, TD3, SPP-SAC, SAC), fig5 (AntPush; SPP-TD3) or custom"""
+    SPP-TD3, TD3, SPP-SAC, SAC), fig5 (AntPush; SPP-TD3, HIRO) or custom"""
     envs: tuple[str, ...] = ()
     """env ids; replace the suite's (custom: required)"""
     scripts: tuple[str, ...] = ()
@@ -311,7 +318,7 @@ def build_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], str]:
             seed,
             out,
             args.total_timesteps or authors_run_length(script, env),
-            extra if script in NO_VANILLA else ("--protocol", "authors", *extra),
+            (*AUTHORS_FLAGS.get(script, ("--protocol", "authors")), *extra),
         )
         for seed in seeds
         for env in env_ids
