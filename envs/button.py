@@ -50,7 +50,7 @@ class ButtonEnv(SafetyEngine):
         buttons_num, button_size, buttons_keepout: the buttons, as above.
         buttons_resampling_delay: length of the pause after a press, in env steps.
         reward_distance, reward_goal: coefficients of the two reward terms.
-        **kwargs: `SafetyEngine`'s (reward_clip, frame_skip, render_mode, width, height).
+        **kwargs: `SafetyEngine`'s (reward_clip, frame_skip, capsule_inertia, authors_target_dims, render_mode, ...).
     """
 
     lidar_names = ("buttons_lidar", "goal_lidar")

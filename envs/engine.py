@@ -27,6 +27,8 @@ What the engine does for every task, as the original's `safety_gym/envs/engine.p
   whole layout be drawn again (up to 10000 times). A new goal after one was met
   gets 10000 draws. Robot yaw uniform.
 - The episode never terminates; the registration's TimeLimit truncates it.
+- `capsule_inertia="cylinder"` compiles the world with the capsule masses and inertias of MuJoCo before 2.1.1,
+  which the original ran on (`envs/capsule_inertia.py`; the -v1 ids).
 
 Subclasses add objects in `_add_objects`, place them in `_place_objects`, say
 which points each lidar sees in `_lidar_targets` and score a step in `_reward`.

@@ -63,7 +63,8 @@ class GoalEnv(SafetyEngine):
         pillars, randomize_pillars, pillars_seed, pillar_size, pillar_half_height,
             pillar_keepout: the pillars, as above.
         **kwargs: `SafetyEngine`'s (reward_clip, frame_skip, placement_extent, lidar_bins,
-            lidar_max_dist, lidar_exp_gain, exclude_sensors, render_mode, width, height).
+            lidar_max_dist, lidar_exp_gain, exclude_sensors, capsule_inertia, authors_target_dims, render_mode,
+            width, height).
     """
 
     def __init__(

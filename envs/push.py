@@ -31,7 +31,10 @@ class PushEnv(SafetyEngine):
     - car (56): 0 accelerometer (3), 3 ballangvel_rear (3), 6 ballquat_rear (9, rotation matrix), 15 box_lidar (16),
       31 goal_lidar (16), 47 gyro (3), 50 magnetometer (3), 53 velocimeter (3)
 
-    `spp_target_dims` leaves out accelerometer (and jointvel_*, touch_* on Doggo).
+    `spp_target_dims` leaves out accelerometer (and jointvel_*, touch_* on Doggo). CarPush-v1
+    (`authors_target_dims=True`) plans dims 3-49, as the authors' training did: the magnetometer and the
+    velocimeter fell out of their plan (`engine.authors_target_dims`). Its physics is CarPush-v0's: neither
+    the car nor the box has a capsule, so `capsule_inertia` changes nothing here.
 
     ## Reward (shaping clipped to +-`reward_clip`, then the bonus; `info` carries each term)
 
@@ -50,7 +53,8 @@ class PushEnv(SafetyEngine):
         box_null_dist: the robot-box shaping gate, in units of `box_size`.
         goal_size, goal_keepout: goal radius and placement keep-out.
         reward_box_dist, reward_box_goal, reward_goal: coefficients of the reward terms.
-        **kwargs: `SafetyEngine`'s (reward_clip, frame_skip, placement_extent, lidar_*, ...).
+        **kwargs: `SafetyEngine`'s (reward_clip, frame_skip, placement_extent, lidar_*, capsule_inertia,
+            authors_target_dims, ...).
     """
 
     lidar_names = ("box_lidar", "goal_lidar")
