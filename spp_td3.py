@@ -1228,8 +1228,7 @@ def train(args: Args) -> str:
     episodes = args.schedule == "episodes"
     if args.resume:
         state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
-        if state is not None and state["finished"]:
-            print(f"the run in {run.dir} finished at env step {state['step']}; nothing to resume")
+        if not run.goes_on(state, args, offset):
             return run.dir
         if state is not None:
             with checkpoints.refusing():
@@ -1240,7 +1239,8 @@ def train(args: Args) -> str:
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     finished, step = False, first.loop.step
     try:
-        run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{learner.files}" for learner in learners))
+        evals = tuple(f"eval{learner.files}" for learner in learners)
+        run.open(max(step - offset, 0), elapsed, evals=evals, env_step=step)
         if not args.quiet:
             from tqdm import tqdm
 
@@ -1338,6 +1338,7 @@ def train(args: Args) -> str:
                 )
             for learner in learners:
                 learner.loop.step = step
+            run.timing(step, frame, last=finished)
             if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
                 save_checkpoint(checkpoints, learners, run)
         if finished:
@@ -1501,11 +1502,33 @@ def parse_args(argv: list[str]) -> Args:
     differing = [
         f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
         for f in dataclasses.fields(Args)
-        if f.name not in RESUME_MAY_CHANGE and getattr(args, f.name) != getattr(saved, f.name)
+        if f.name not in RESUME_MAY_CHANGE | {"total_timesteps"} and getattr(args, f.name) != getattr(saved, f.name)
     ]
     if differing:
         fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
+    if args.total_timesteps != saved.total_timesteps:
+        check_extension(resume, saved, args.total_timesteps)
     return dataclasses.replace(args, resume=resume, run_dir=resume)
+
+
+def check_extension(run_dir: str, saved: Args, frames: int) -> None:
+    """--resume RUN --total-timesteps N carries the run on to N frames, finished or not, and it then writes what a
+    run started with N writes (eval.csv, model.pt), so that each budget is a prefix of the next. Of what the planned
+    length decides, the buffer is checked here: the presets size it to --total-timesteps, so a run started with N
+    would hold N transitions where this one holds its own length (a --buffer-size given at the start stays, as in
+    a run started with N and that --buffer-size). A finished run's last evaluation is checked at its checkpoint
+    (RunLog.goes_on)."""
+    if frames < saved.total_timesteps:
+        fail(
+            f"--resume {run_dir}: --total-timesteps {frames} is below the run's {saved.total_timesteps}: a run is "
+            f"extended, never shortened"
+        )
+    if saved.buffer_size == saved.total_timesteps:
+        fail(
+            f"--resume {run_dir}: its buffer is its length ({saved.buffer_size}, the preset's size where "
+            f"--buffer-size is not given), and a run started with --total-timesteps {frames} would hold {frames}: "
+            f"only a run started with a --buffer-size of its full length extends to the same bytes"
+        )
 
 
 def load_run_args(run_dir: str) -> Args:
@@ -1776,9 +1799,16 @@ class RunLog:
     """
 
     EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
+    # timing.csv: what the frames cost, a row every TIMING_EVERY frames and at the run's last. wall_s counts from the
+    # start, across resumes (a resumed run's clock goes on from its checkpoint's); cpu_s is this process's CPU time
+    # since the row before (empty where that row came from another process), load1 the 1-minute load average: a
+    # window whose cpu_s is below its wall time ran beside other work.
+    TIMING_HEADER = ["env_step", "frame", "wall_s", "cpu_s", "load1"]
+    TIMING_EVERY = 25_000
     RUN_FILES = [
         "config.json",
         "eval*.csv",
+        "timing.csv",
         "model*.pt",
         "checkpoint",
         "trajectories",
@@ -1792,6 +1822,7 @@ class RunLog:
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
         self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
+        self.timing_file = None
         self.track, self.wandb = (args.wandb_project_name, args.wandb_entity) if args.track else None, None
         if self.resumed:
             self.lock = DirLock(self.dir)
@@ -1827,11 +1858,57 @@ class RunLog:
         except OSError as error:
             fail(f"cannot write the run directory {self.dir}: {error.strerror}")
 
-    def open(self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",)) -> None:
-        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step`,
-        and TensorBoard drops the events a killed run logged after it."""
+    def goes_on(self, state: Optional[dict], args: Args, offset: int) -> bool:
+        """At a resume, before anything is restored: whether the run trains on. A finished run does where
+        --total-timesteps asks for more frames (check_extension checked the buffer); its last evaluation, at the
+        frame it ended on, must be one a run started with the new length makes on its own schedule too. The new
+        length goes into config.json, and model*.pt and benchmark.py's FINISHED marker go: the run is unfinished."""
+        if state is not None and state["finished"]:
+            frame = state["step"] - offset
+            if frame >= args.total_timesteps:
+                print(f"the run in {self.dir} finished at env step {state['step']}; nothing to resume")
+                return False
+            if getattr(args, "schedule", "steps") == "episodes":  # evaluated at the epoch that ended the run
+                epochs = max(learner["loop"]["epochs"] for learner in state["learners"].values())
+                on_schedule = (epochs - 1) % (args.eval_every // args.normalize_every) == 0
+            else:
+                on_schedule = frame % args.eval_every == 0
+            if not on_schedule:
+                fail(
+                    f"--resume {self.dir}: the run ended with an evaluation at frame {frame}, off the --eval-every "
+                    f"{args.eval_every} schedule, which a run started with --total-timesteps {args.total_timesteps} "
+                    f"does not make (it draws on the evaluation env's random stream): it cannot be extended to the "
+                    f"same bytes"
+                )
+            for name in ["FINISHED", *(os.path.basename(p) for p in glob.glob(os.path.join(self.dir, "model*.pt")))]:
+                with contextlib.suppress(FileNotFoundError):
+                    os.remove(os.path.join(self.dir, name))
+        path = os.path.join(self.dir, "config.json")
+        with open(path) as f:
+            config = json.load(f)
+        if config["args"]["total_timesteps"] != args.total_timesteps:
+            extended = {"from": config["args"]["total_timesteps"], "to": args.total_timesteps}
+            config["args"]["total_timesteps"] = args.total_timesteps
+            config["extended"] = [*config.get("extended", []), extended]
+            text = json.dumps(config, indent=2).encode()
+            write_atomically(path, lambda f: f.write(text))
+        return True
+
+    def open(
+        self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",), env_step: Optional[int] = None
+    ) -> None:
+        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step` (and
+        timing.csv up to `env_step`, the same where no pre-training comes before the frames), and TensorBoard drops
+        the events a killed run logged after it."""
         from torch.utils.tensorboard import SummaryWriter
 
+        env_step = step if env_step is None else env_step
+        path, rows = os.path.join(self.dir, "timing.csv"), []
+        if self.resumed and os.path.exists(path):
+            with open(path, newline="") as f:
+                rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= env_step]
+        write_atomically(path, lambda f: f.write(csv_text([self.TIMING_HEADER, *rows]).encode()))
+        self.timing_file, self.timed, self.cpu_at = open(path, "a", newline=""), env_step, None
         for name in evals:
             path, rows = os.path.join(self.dir, f"{name}.csv"), []
             if self.resumed and os.path.exists(path):
@@ -1849,6 +1926,22 @@ class RunLog:
             table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
             self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
         self.start = time.time() - elapsed
+        if not rows:
+            self.timing_row(env_step, step)
+
+    def timing(self, env_step: int, frame: int, last: bool = False) -> None:
+        """Called at every env step: timing.csv's rows at frame 0 (after any pre-training), at each multiple of
+        TIMING_EVERY frames and at the run's last step. It reads clocks only, so eval.csv and model.pt are as
+        without it."""
+        if env_step > self.timed and (last or frame >= 0 and frame % self.TIMING_EVERY == 0):
+            self.timing_row(env_step, max(frame, 0))
+
+    def timing_row(self, env_step: int, frame: int) -> None:
+        cpu, load = time.process_time(), f"{os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else ""
+        window = "" if self.cpu_at is None else f"{cpu - self.cpu_at:.1f}"
+        self.timing_file.write(csv_text([[env_step, frame, f"{time.time() - self.start:.1f}", window, load]]))
+        self.timing_file.flush()
+        self.timed, self.cpu_at = env_step, cpu
 
     def scalars(self, values: dict[str, float], step: int) -> None:
         for name, value in values.items():
@@ -1888,7 +1981,7 @@ class RunLog:
         with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
             if self.writer is not None:
                 self.writer.close()
-            for f in self.eval_files.values():
+            for f in [*self.eval_files.values(), *([self.timing_file] if self.timing_file else [])]:
                 f.close()
         if self.wandb is not None:
             with contextlib.suppress(Exception):  # nor may wandb's upload: the run's own files are written

@@ -1,0 +1,177 @@
+"""Extending a run: `--resume RUN --total-timesteps N` carries a finished run on to N frames and writes the eval.csv
+and model.pt of a run started with N, under both protocols and in every script; what the planned length decided
+(a preset buffer of the old length, an evaluation off the schedule at the old end) is refused in one line. And
+timing.csv, each run's clock, beside them."""
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import pytest
+
+import spp_td3
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SPP = [
+    "--env",
+    "conftest:KillablePendulum-v0",  # Pendulum-v1: episodes of exactly 200 steps
+    "--random-samples",
+    "300",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--cm-batch-size",
+    "32",
+    "--gradient-steps",
+    "10",
+    "--cm-update-every",
+    "100",
+    "--cm-update-batches",
+    "5",
+    "--quiet",
+]
+# The buffer as the 300k grid sized it: given, and larger than the longest run, so the extension stores what a run
+# started with N stores. Under the authors' protocol a stop buffer smaller than the run ends collecting (at 1000).
+PROTOCOLS = {
+    "paper": ["--buffer-mode", "fifo", "--buffer-size", "2000"],
+    "authors": ["--protocol", "authors", "--buffer-mode", "stop", "--buffer-size", "1000", "--normalize-every", "200"],
+}
+D3G = ["--env", "conftest:KillableHopper-v4", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2"]
+D3G += ["--batch-size", "32", "--log-every", "100", "--buffer-size", "2000", "--quiet"]
+CASES = [(script, protocol) for script in ("spp_td3.py", "spp_ddpg.py", "spp_sac.py") for protocol in PROTOCOLS]
+CASES += [("d3g.py", "its own")]
+
+
+def run(script, *flags, kill_at=None):
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env.pop("SPP_KILL_AT_STEP", None)
+    if kill_at is not None:
+        env["SPP_KILL_AT_STEP"] = str(kill_at)
+    return subprocess.run(
+        [sys.executable, os.path.join(ROOT, script), *flags], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+
+
+def flags_of(script, protocol):
+    return D3G if script == "d3g.py" else [*SPP, *PROTOCOLS[protocol]]
+
+
+def timing_rows(d):
+    with open(d / "timing.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("script, protocol", CASES)
+def test_a_finished_run_extended_is_the_run_started_with_the_longer_budget(tmp_path, script, protocol):
+    flags, extended, started = flags_of(script, protocol), tmp_path / "extended", tmp_path / "started"
+    done = run(script, *flags, "--total-timesteps", "600", "--run-dir", str(extended))
+    assert done.returncode == 0, done.stderr
+    (extended / "FINISHED").write_text("{}")  # benchmark.py's marker of the 600-frame run
+    timed = timing_rows(extended)
+    done = run(script, "--resume", str(extended), "--total-timesteps", "1200")
+    assert done.returncode == 0, done.stderr
+    done = run(script, *flags, "--total-timesteps", "1200", "--run-dir", str(started))
+    assert done.returncode == 0, done.stderr
+    for name in ("eval.csv", "model.pt"):
+        assert (extended / name).read_bytes() == (started / name).read_bytes(), name
+    assert not (extended / "FINISHED").exists()  # the marker described the shorter run
+    config = json.loads((extended / "config.json").read_text())
+    assert config["args"]["total_timesteps"] == 1200 and config["extended"] == [{"from": 600, "to": 1200}]
+    # timing.csv keeps the 600-frame run's rows (its end among them) and adds the extension's end, whose CPU window
+    # is empty: the row before it came from another process
+    rows = timing_rows(extended)
+    assert rows[:-1] == timed and int(rows[-1]["env_step"]) > int(timed[-1]["env_step"]) and rows[-1]["cpu_s"] == ""
+    assert run(script, "--resume", str(extended)).returncode == 0  # the extended run is finished: nothing to do
+    assert (extended / "model.pt").read_bytes() == (started / "model.pt").read_bytes()
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """Finished 600-step spp_td3 runs, by what they were started with."""
+    made = {}
+
+    def finished_run(name, *flags):
+        if name not in made:
+            d = tmp_path_factory.mktemp("finished") / name
+            done = run("spp_td3.py", *SPP, *flags, "--run-dir", str(d))
+            assert done.returncode == 0, done.stderr
+            made[name] = d
+        return made[name]
+
+    return finished_run
+
+
+def snapshot(d):
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "name, flags, asked, message",
+    [
+        (
+            "buffer 2000",
+            ["--total-timesteps", "600", "--buffer-mode", "fifo", "--buffer-size", "2000"],
+            "400",
+            "--total-timesteps 400 is below the run's 600: a run is extended, never shortened",
+        ),
+        (
+            "preset buffer",  # Table 3's "same as number of env. interacts": 600 here, 1200 in a run started with it
+            ["--total-timesteps", "600"],
+            "1200",
+            "its buffer is its length (600, the preset's size where --buffer-size is not given)",
+        ),
+        (
+            "ends off the schedule",  # the last evaluation, at 700, is one a 1200-step run does not make
+            ["--total-timesteps", "700", "--buffer-mode", "fifo", "--buffer-size", "2000"],
+            "1200",
+            "the run ended with an evaluation at frame 700, off the --eval-every 200 schedule",
+        ),
+    ],
+)
+def test_an_extension_that_could_not_match_is_one_line_and_changes_nothing(finished, name, flags, asked, message):
+    d = finished(name, *flags)
+    before = snapshot(d)
+    done = run("spp_td3.py", "--resume", str(d), "--total-timesteps", asked)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and message in done.stderr, done.stderr
+    assert snapshot(d) == before
+
+
+def test_an_unfinished_run_resumed_with_more_frames_goes_on_to_them(tmp_path):
+    flags = [*SPP, *PROTOCOLS["paper"]]
+    started, killed = tmp_path / "started", tmp_path / "killed"
+    done = run("spp_td3.py", *flags, "--total-timesteps", "1200", "--run-dir", str(started))
+    assert done.returncode == 0, done.stderr
+    done = run("spp_td3.py", *flags, "--total-timesteps", "600", "--checkpoint-every", "250", "--run-dir", str(killed),
+               kill_at=550)  # fmt: skip
+    assert done.returncode == -signal.SIGKILL
+    done = run("spp_td3.py", "--resume", str(killed), "--total-timesteps", "1200")
+    assert done.returncode == 0, done.stderr
+    for name in ("eval.csv", "model.pt"):
+        assert (killed / name).read_bytes() == (started / name).read_bytes(), name
+    # the rows the killed process wrote after its checkpoint at 500 are gone, as eval.csv's are
+    assert [int(r["env_step"]) for r in timing_rows(killed)] == [0, 1200]
+
+
+@pytest.mark.parametrize("protocol", list(PROTOCOLS))
+def test_timing_csv_has_a_row_at_every_window_and_the_end(tmp_path, monkeypatch, protocol):
+    monkeypatch.setattr(spp_td3.RunLog, "TIMING_EVERY", 400)
+    d = tmp_path / "run"
+    flags = [*SPP, *PROTOCOLS[protocol], "--total-timesteps", "1200", "--run-dir", str(d)]
+    spp_td3.train(spp_td3.parse_args(flags))
+    rows = timing_rows(d)
+    steps, frames = [int(r["env_step"]) for r in rows], [int(r["frame"]) for r in rows]
+    if protocol == "paper":  # every env step a frame
+        assert steps == frames == [0, 400, 800, 1200]
+    else:  # 300 pre-training steps before frame 0; the run ends at the epoch end at frame 1300
+        assert steps == [0, 300, 700, 1100, 1500, 1600] and frames == [0, 0, 400, 800, 1200, 1300]
+    walls = [float(r["wall_s"]) for r in rows]
+    assert walls == sorted(walls) and all(float(r["cpu_s"]) >= 0 for r in rows[1:]) and rows[0]["cpu_s"] == ""
+    assert all(float(r["load1"]) >= 0 for r in rows)
+    shutil.rmtree(d / "checkpoint")
