@@ -9,13 +9,14 @@ import builtins
 import collections
 import contextlib
 import io
+import json
 import os
 import pickle
 
 import pytest
 import torch
 
-from analysis import authors_pkl
+from analysis import authors_agents, authors_pkl
 
 
 class Payload:
@@ -147,3 +148,103 @@ def test_a_valid_legacy_file_loads_to_what_torch_gives_with_pickles_code_executi
         monkeypatch.undo()
     assert_same(ours, reference)
     assert isinstance(ours["actor"], collections.OrderedDict)
+
+
+# ----------------------------------------------------------------------------- analysis/authors_agents.py
+def fake_agent(path, obs_dim=111, plan_dim=111, action_dim=8, algo="td3", seed=0):
+    """A file shaped like their models/*.pkl (rl.py RL.save: pickle.dump of collect_params_dict), random weights."""
+    torch.manual_seed(seed)
+    actor = (authors_agents.SACActor if algo == "sac" else authors_agents.Actor)(obs_dim, plan_dim)
+    cm = authors_agents.BasicAcM(obs_dim + plan_dim, action_dim)
+    with torch.no_grad():
+        cm.t.fill_(0.7)
+        cm.t1.uniform_(0.5, 1.5)
+    lo = -torch.rand(obs_dim)
+    lo[-5:] = 0.0  # constant dims, min == max, as their zero contact forces
+    hi = lo + torch.rand(obs_dim) * (torch.arange(obs_dim) < obs_dim - 5)
+    params = {"actor": actor.state_dict(), "critic_1": {}, "obs_mean": torch.zeros(obs_dim)}
+    params.update(obs_std=torch.ones(obs_dim), min_obs=lo, max_obs=hi, acm=cm.state_dict())
+    path.write_bytes(pickle.dumps(params, protocol=4))
+    return params
+
+
+def test_their_cm_is_our_cm_arch_authors():
+    import numpy as np
+
+    import spp_td3
+
+    torch.manual_seed(1)
+    theirs = authors_agents.BasicAcM(9 + 4, 3)
+    with torch.no_grad():
+        theirs.t.fill_(0.3)
+        theirs.t1.copy_(torch.tensor([0.5, 2.0, 1.5]))
+    ours = spp_td3.ControlModel(9, 4, -np.ones(3), np.ones(3), arch="authors")
+    names = {"fc1": "fc1", "fc2": "fc2", "fc21": "skip", "fc3": "out", "t": "skip_gain", "t1": "out_scale"}
+    ours.load_state_dict(
+        {k.replace(k.split(".")[0], names[k.split(".")[0]], 1): v for k, v in theirs.state_dict().items()}
+    )
+    s, z = torch.randn(6, 9), torch.randn(6, 4)
+    assert torch.allclose(theirs(torch.cat([s, z], 1)), ours(s, z), atol=1e-6)
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_the_agent_acts_as_their_test_path_computes_by_hand(tmp_path, algo):
+    path = tmp_path / f"Ant_spp-{algo}_model.pkl"
+    p = fake_agent(path, algo=algo)
+    params, sizes = authors_agents.read_agent(str(path), algo)
+    agent = authors_agents.build(params, algo, sizes, list(range(111)))
+    obs = torch.randn(111, dtype=torch.float64).numpy()
+    z, action = agent.plan_and_act(obs)
+    a, c = p["actor"], p["acm"]
+    s = torch.tensor(obs, dtype=torch.float32)
+    head = "fc_prob" if algo == "sac" else "fc3"
+    h = torch.relu(a["fc2.weight"] @ torch.relu(a["fc1.weight"] @ s + a["fc1.bias"]) + a["fc2.bias"])
+    u = torch.tanh(a[f"{head}.weight"] @ h + a[f"{head}.bias"])
+    expected_z = (p["max_obs"] + p["min_obs"]) / 2 + u * (p["max_obs"] - p["min_obs"]) / 2  # memory.py denormalize
+    x = torch.cat([s, expected_z])
+    h1 = torch.tanh(c["fc1.weight"] @ x + c["fc1.bias"])
+    h2 = torch.tanh(c["fc2.weight"] @ h1 + c["fc2.bias"] + c["t"] * (c["fc21.weight"] @ x + c["fc21.bias"]))
+    expected_a = c["t1"] * torch.tanh(c["fc3.weight"] @ h2 + c["fc3.bias"])
+    assert torch.allclose(torch.from_numpy(z), expected_z, atol=1e-5)
+    assert torch.allclose(torch.from_numpy(action), expected_a, atol=1e-5)
+    assert (z[-5:] == p["min_obs"][-5:].numpy()).all()  # a constant dim is planned at its constant
+
+
+def test_command_runs_episodes_and_writes_what_paths_reads(tmp_path, capsys):
+    from analysis import paths
+
+    path = tmp_path / "Ant_spp-td3_model.pkl"
+    fake_agent(path)
+    out, summary_path = tmp_path / "out", tmp_path / "summary.json"
+    argv = [str(path), "--episodes", "1", "--seed", "3", "--save-trajectories", "--out", str(out)]
+    summary = authors_agents.main(argv + ["--json", str(summary_path)])
+    printed = capsys.readouterr().out
+    assert "env AntZeroContacts-v0: observation 111, action 8" in printed and "early ends" in printed
+    assert summary == json.loads(summary_path.read_text())
+    assert len(summary["returns"]) == 1 and summary["env"] == "AntZeroContacts-v0"
+    assert summary["early_ends"] == [n < 1000 for n in summary["lengths"]]
+    t = paths.read_trajectory(str(out / "trajectories" / "step_000000000.npz"))
+    assert len(t["obs"]) == sum(summary["lengths"]) and list(t["target_dims"]) == list(range(111))
+    assert paths.read_env_id(str(out)) == "AntZeroContacts-v0"
+    again = authors_agents.main(argv)  # seeded: the same episodes again
+    assert again["returns"] == summary["returns"]
+
+
+@pytest.mark.parametrize("case", ["missing", "not a pkl", "refused global", "size mismatch", "wrong name"])
+def test_command_bad_input_is_one_line(tmp_path, capsys, case):
+    path = tmp_path / "Ant_spp-td3_model.pkl"
+    if case == "not a pkl":
+        path.write_text("not a pickle at all")
+    elif case == "refused global":
+        path.write_bytes(payload_pickle("system", tmp_path / "created")[0])
+    elif case == "size mismatch":
+        fake_agent(path, obs_dim=27, plan_dim=27)  # gymnasium Ant-v4's 27 dims, not the authors' 111
+    elif case == "wrong name":
+        path = tmp_path / "Walker_spp-td3_model.pkl"
+        fake_agent(path)
+    with pytest.raises(SystemExit) as exit_info:
+        authors_agents.main([str(path), "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code not in (0, None)
+    assert len(err.strip().splitlines()) == 1 and err.startswith("error: ") and "Traceback" not in err, err
+    assert not (tmp_path / "created").exists()
