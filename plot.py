@@ -56,8 +56,9 @@ LABELS = {
     "spp_sac": "SPP-SAC",
     "sac": "SAC",
     "d3g": "D3G",
+    "hiro": "HIRO",
 }
-BASE_OF = {"d3g": "td3"}  # Fig. 3 draws D3G in the TD3 panels
+BASE_OF = {"d3g": "td3", "hiro": "td3"}  # Fig. 3 draws D3G in the TD3 panels, Fig. 5a HIRO beside SPP-TD3
 BASE_ORDER = ["ddpg", "td3", "sac"]
 
 
@@ -395,6 +396,8 @@ def panels_of(curves: list[Curve], layout: str, env_order: list[str]) -> list[li
 
 def colour(curve: Curve, layout: str, others: dict[str, str]) -> str:
     if layout == "pairs":
+        if curve.label == "HIRO":  # Fig. 5a names no colours: the baseline's orange beside SPP-TD3's blue, our choice
+            return PAIR_COLOURS[False]
         return D3G_PAIR_COLOUR if curve.label == "D3G" else PAIR_COLOURS[curve.spp]
     if curve.label in ALGO_COLOURS:
         return ALGO_COLOURS[curve.label]
@@ -568,6 +571,8 @@ def plot_root(root: str, args: Args) -> list[str]:
     os.makedirs(out, exist_ok=True)
     env_order = grid.get("envs", [])
     xlabel = "frames (SPP: after the CM pre-training)" if grid.get("protocol") == "authors" else "env steps"
+    if grid.get("protocol") == "authors" and any(c.label == "HIRO" for c in curves):  # Fig. 5a
+        xlabel = "frames (after the random phase: SPP's CM pre-training, HIRO's random steps)"
     fig = draw(curves, layout, name, env_order, xlabel)
     paths = [os.path.join(out, f"{name}.{ext}") for ext in ("png", "pdf", "md")]
     fig.savefig(paths[0], dpi=150)

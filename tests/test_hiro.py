@@ -298,3 +298,41 @@ def test_bad_input_is_one_line(tmp_path, flags, message):
     lines = done.stderr.strip().splitlines()
     assert len([line for line in lines if line.startswith("error:")]) == 1 and message in lines[-1]
     assert "Traceback" not in done.stderr
+
+
+# ----------------------------------------------------------------------------- Fig. 5a
+def fake_run(root, exp_name, seed, success):
+    """A run directory as the scripts leave it on AntPush, evaluated every 5000 frames (hiro.py has no --vanilla)."""
+    run_dir = Path(root) / f"AntPush-v1__{exp_name}__{seed}"
+    run_dir.mkdir(parents=True)
+    args = {"env": "AntPush-v1", "exp_name": exp_name, "seed": seed, "eval_episodes": 10, "eval_every": 5000}
+    (run_dir / "config.json").write_text(json.dumps({"args": args, "versions": {"git_commit": "0123456789abcdef"}}))
+    rows = ["env_step,return_mean,return_std,success_rate"]
+    rows += [f"{5000 * (i + 1)},{-900.0 + 100 * s},0.0,{s}" for i, s in enumerate(success)]
+    (run_dir / "eval.csv").write_text("\n".join(rows) + "\n")
+    (run_dir / "model.pt").write_bytes(b"")
+
+
+def test_plot_draws_fig5a_hiro_beside_spp_td3_with_the_success_rate_every_5k_frames(tmp_path, monkeypatch):
+    import plot
+
+    for seed, (spp, hiro_success) in enumerate(
+        [([0.0, 0.2, 1.0], [0.0, 0.0, 0.0]), ([0.0, 0.6, 0.6], [0.0, 0.1, 0.3])]
+    ):
+        fake_run(tmp_path, "spp_td3", seed + 1, spp)
+        fake_run(tmp_path, "hiro", seed + 1, hiro_success)
+    (tmp_path / "benchmark.json").write_text(json.dumps({"suite": "fig5", "protocol": "authors", "envs": []}))
+    drawn = []
+    monkeypatch.setattr(plot, "draw", lambda *a, draw=plot.draw, **k: drawn.append(draw(*a, **k)) or drawn[-1])
+    assert plot.main([str(tmp_path)]) == 0
+    returns, success = drawn[0].axes
+    assert success.get_ylabel() == "eval success rate" and "SPP-TD3" in returns.get_title()
+    assert "HIRO" in returns.get_title() and "HIRO's random steps" in success.get_xlabel()
+    lines = {line.get_label().split(" (")[0]: line for line in success.get_lines()}
+    assert {k: v.get_color() for k, v in lines.items()} == {"SPP-TD3": "tab:blue", "HIRO": "tab:orange"}
+    assert list(lines["HIRO"].get_xdata()) == [5000, 10000, 15000]
+    np.testing.assert_allclose(lines["HIRO"].get_ydata(), [0.0, 0.05, 0.15])  # the mean over the two seeds
+    (row,) = [
+        line for line in (tmp_path / "fig5.md").read_text().splitlines() if line.startswith("| AntPush-v1 | HIRO |")
+    ]
+    assert "| 15000 |" in row and row.endswith("| 0.15 ± 0.15 |")  # the final success rate, mean ± std
