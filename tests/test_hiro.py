@@ -336,3 +336,59 @@ def test_plot_draws_fig5a_hiro_beside_spp_td3_with_the_success_rate_every_5k_fra
         line for line in (tmp_path / "fig5.md").read_text().splitlines() if line.startswith("| AntPush-v1 | HIRO |")
     ]
     assert "| 15000 |" in row and row.endswith("| 0.15 ± 0.15 |")  # the final success rate, mean ± std
+
+
+# ----------------------------------------------------------------------------- learning check
+# Does HIRO's low level learn to reach the goals its high level sets? Reacher-v4 is cheap (a 2-joint arm, 50-step
+# episodes, no termination) and observes the fingertip's position relative to a target fixed for the episode (dims
+# 8, 9), so a goal there is a move of the fingertip: constant torques move it 0.2-0.4 in c = 10 steps, random
+# ones 0.002, so goals of +-0.1 a dim are reachable and are not reached by chance. Every HIRO default is theirs
+# (noise in action units included); the env's goal dims and bounds, and a random phase and budget that fit about
+# 3 CPU minutes (theirs: 100000 random steps of 3M), are ours. The measure, from the final evaluation's
+# trajectories (the deterministic hierarchy, 10 episodes, 50 segments): the distance left to each segment's
+# target s_t + g_t at its end, summed, over the distance at its start, summed (||g_t||). 1 is standing still.
+# Expectation, fixed before the first run: below 0.5, the low level gets more than halfway on average.
+LEARNING_FLAGS = [
+    "--env",
+    "Reacher-v4",
+    "--goal-dims",
+    "8",
+    "9",
+    "--max-goal",
+    "0.1",
+    "0.1",
+    "--random-samples",
+    "2000",
+    "--total-timesteps",
+    "12000",
+    "--eval-every",
+    "2000",
+    "--seed",
+    "1",
+    "--save-eval-trajectories",
+    "--quiet",
+]
+
+
+def distance_left(path, c=10):
+    """Sum over the segments of an evaluation of ||s_{t+c} - target|| / the sum of ||s_t - target|| (goal dims)."""
+    with np.load(path) as f:
+        episode, obs, targets, next_obs, dims = (f[k] for k in ["episode", "obs", "targets", "next_obs", "target_dims"])
+    start = end = 0.0
+    for e in np.unique(episode):
+        rows = np.flatnonzero(episode == e)
+        for first in range(0, len(rows), c):
+            seg = rows[first : first + c]
+            np.testing.assert_allclose(targets[seg], targets[seg[:1]].repeat(len(seg), 0), atol=1e-5)  # h moves g
+            start += np.linalg.norm(obs[seg[0], dims] - targets[seg[0]])
+            end += np.linalg.norm(next_obs[seg[-1], dims] - targets[seg[0]])
+    return end / start
+
+
+@pytest.mark.learning
+def test_the_low_level_learns_to_reach_the_goals_of_the_high_level(tmp_path):
+    d = tmp_path / "reacher"
+    run(*LEARNING_FLAGS, "--run-dir", str(d))
+    left = [distance_left(p) for p in sorted((d / "trajectories").glob("step_*.npz"))]
+    print("hiro: distance left at the segments' ends, per evaluation (2000 ... 12000 steps):", left)
+    assert left[-1] < 0.5, left
