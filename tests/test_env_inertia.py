@@ -148,3 +148,15 @@ def test_gymnasiums_own_envs_are_untouched(env_id):
     # A 3 % lighter robot moves these far more than another CPU's rounding can.
     assert float(np.abs(observations).sum()) == pytest.approx(before["obs_abs_sum"], rel=1e-7)
     assert reward == pytest.approx(before["reward_sum"], rel=1e-7)
+
+
+@pytest.mark.parametrize("env_id", ["AntZeroContacts-v1", "AntContacts-v1", "HumanoidZeroContacts-v1"])
+def test_v1_observes_what_its_v0_does(env_id):
+    new, old = gym.make(env_id), gym.make(V1[env_id])
+    assert new.observation_space == old.observation_space and new.action_space == old.action_space
+    obs, _ = new.reset(seed=0)
+    contacts = [obs[-84:]]
+    for a in np.random.default_rng(0).uniform(-0.4, 0.4, (20, new.action_space.shape[0])):
+        contacts.append(new.step(a)[0][-84:])
+    live = np.abs(contacts).max() > 0
+    assert live == (env_id == "AntContacts-v1")
