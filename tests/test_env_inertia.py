@@ -63,6 +63,22 @@ def test_a_capsule_weighs_as_a_cylinder_of_length_2h_plus_r():
     assert exact == pytest.approx(rho * np.pi * r**2 * (2 * h + 4 * r / 3), rel=1e-12)  # MuJoCo >= 2.1.1
 
 
+def test_a_capsule_given_by_size_and_one_with_a_mass_are_cylinders_too():
+    # size="r h" (no fromto): half-length h + r/2; a geom with a mass keeps it, spread as the cylinder's inertia.
+    spec = mujoco.MjSpec.from_string(
+        """<mujoco><worldbody>
+        <body name="a"><freejoint/><geom type="capsule" size="0.1 0.3" density="2"/></body>
+        <body name="b" pos="1 0 0"><freejoint/><geom type="capsule" size="0.1 0.3" mass="0.5"/></body>
+        </worldbody></mujoco>"""
+    )
+    assert cylinder_capsule_inertia(spec) == ["a", "b"]
+    model = spec.compile()
+    r, length = 0.1, 2 * 0.3 + 0.1
+    assert model.body("a").mass[0] == pytest.approx(2 * np.pi * r**2 * length, rel=1e-12)
+    assert model.body("b").mass[0] == pytest.approx(0.5, rel=1e-12)
+    np.testing.assert_allclose(model.body("b").inertia, 0.5 * np.array([(3 * r**2 + length**2) / 12] * 2 + [r**2 / 2]))
+
+
 def test_humanoid_v1_has_the_body_masses_of_the_authors_humanoid():
     with open(os.path.join(DATA, "authors_humanoid_body_mass.json")) as f:
         authors = json.load(f)
