@@ -3,9 +3,11 @@
 Two TD3 agents, one above the other. Every c env steps the high level looks at the state s and sets a goal g: a
 desired change of the goal dims of the state (the ant's x, y, z). The low level acts on (s, g) for c steps, rewarded
 by how close it brings the state to s + g, while the goal moves with it (g' = s + g - s', so it keeps pointing at the
-same place). The high level is rewarded by the env's reward summed over the c steps. Its stored transitions are
-relabelled: the goal kept for (s_t, R, s_{t+c}) is the candidate under which the current low level would most
-likely have taken the actions it took, which keeps the high level's experience valid while the low level changes.
+same place). The high level is rewarded by the env's reward summed over the c steps. Its transitions are relabelled:
+the goal kept for (s_t, R, s_{t+c}) is the candidate under which the low level would most likely have taken the
+actions it took, which keeps the high level's experience valid while the low level changes. As in their code, the
+relabelling is done once, as a transition is stored, by the low level's target actor (hiro.py:453-454; the HIRO
+paper relabels at every sampling).
 
 The SPP-RL paper ran "the implementation by Qin (2021)" (Sec. 5.3): github ziangqin-stu/rl_hiro at commit 40ab566.
 Every default here is that code's, at its AntPush row (row 1 of `train_param_hiro.csv`), cited below by file:line
@@ -15,8 +17,8 @@ file is a new implementation of it on gymnasium 1.x, with the harness of spp_td3
     python hiro.py --env AntPush-v0
     python hiro.py --env AntPush-v0 --total-timesteps 300000 --frame-budget after-pretraining
 
-Their AntPush and ours (`envs/antpush.py`, the paper's task, Table 5) differ; this file keeps our task and their
-agent:
+Their AntPush and ours (`envs/antpush.py`, the paper's task, Table 5; `AntPush-v1` under `benchmark.py --protocol
+authors`, the same task in the physics of MuJoCo before 2.1.1) differ; this file keeps our task and their agent:
 - observation: theirs 30 dims (the ant's 29 and the time), ours 32 (the same 30 and the goal (0, 19), constant).
   Both levels see the whole observation; the goal dims are ours 0-2, the torso's x, y, z, as theirs (the first 3,
   hiro.py:215, run.py:169), with their bounds (10, 10, 0.5) (run.py:69).
@@ -79,12 +81,45 @@ import zipfile
 from dataclasses import dataclass
 from typing import Iterator, Literal, NamedTuple, NoReturn, Optional
 
-import gymnasium as gym
-import numpy as np
-import torch
-import torch.nn as nn
-import torch.nn.functional as F
-import tyro
+# ----------------------------------------------------------------------------- portable mode (before numpy and torch)
+# A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
+# and an AVX2 EPYC part ways from the first network update. The portable mode (the default; --no-portable leaves
+# each library to choose) pins those choices to code that x86-64 CPUs with AVX2 run alike (README, "Portable
+# results"). The libraries read these variables as they load, so they are set here, before the imports below.
+PORTABLE_SETTINGS = {
+    "ATEN_CPU_CAPABILITY": "avx2",  # ATen's vectorised kernels
+    "MKL_CBWR": "COMPATIBLE",  # MKL's reproducible branch that Intel and AMD CPUs compute alike (its AVX2 one is not)
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's dispatch: nothing beyond AVX2
+}
+
+
+def kernel_settings(argv: list[str]) -> dict[str, Optional[str]]:
+    """The four variables as this run is to have them (None: unset). A resume takes what its run recorded in
+    config.json, so it keeps its mode; a run from before the record was not pinned, and gets nothing."""
+    resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
+    resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
+    if resume is not None:
+        with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
+            with open(os.path.join(resume, "config.json")) as f:
+                recorded = json.load(f)["machine"]["kernel_settings"]
+            return {name: recorded.get(name) for name in PORTABLE_SETTINGS}
+        return {}  # parse_args says what is wrong with the run directory, if anything
+    portable = [flag == "--portable" for flag in argv if flag in ("--portable", "--no-portable")]
+    return dict(PORTABLE_SETTINGS) if (portable or [True])[-1] else {}
+
+
+if __name__ == "__main__":  # an importer (a test, a benchmark) has loaded numpy and torch already: its choice
+    for name, value in kernel_settings(sys.argv[1:]).items():
+        os.environ.pop(name, None) if value is None else os.environ.__setitem__(name, value)
+KERNEL_SETTINGS = {name: os.environ.get(name) for name in PORTABLE_SETTINGS}  # as the libraries read them
+
+import gymnasium as gym  # noqa: E402  (after the settings above: numpy, torch, MKL and oneDNN read them on load)
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+import torch.nn as nn  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+import tyro  # noqa: E402
 
 try:
     import envs  # noqa: F401  registers AntPush-v0 and the safety-gym level-0 tasks
@@ -144,6 +179,9 @@ class Args:
     """print the resolved config as JSON and exit"""
     torch_threads: int = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
+    portable: bool = True
+    """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
+    alike; --no-portable lets each library choose for this CPU (README, "Portable results")"""
     device: Literal["cpu", "cuda"] = "cpu"
     """where the networks and the replay buffer live"""
 
@@ -192,8 +230,9 @@ class Args:
     random_samples: int = 100_000
     """env steps of uniform random actions and random goals that start the run; updates begin after them
     (start_timestep 1e5; hiro.py:417-418, 445-447, 468)"""
-    buffer_size: int = 3_000_000
-    """replay capacity in env steps, a ring once full (theirs max_timestep, hiro.py:198, 206)"""
+    buffer_size: Optional[int] = None
+    """replay capacity in env steps, a ring once full; default: every env step of the run, as theirs (max_timestep,
+    hiro.py:198, 206)"""
     eval_every: int = 5000
     """frames between evaluations: the harness's, as SPP-TD3's on AntPush (Table 5; theirs evaluation_interval 1e4)"""
     eval_episodes: int = 10
@@ -203,7 +242,10 @@ class Args:
 
 
 def resolve_args(args: Args) -> Args:
-    """Nothing is left to fill: every HIRO default is one number (kept so the harness is spp_td3.py's)."""
+    """The replay capacity, where --buffer-size is not given: the run's env steps, its random phase included."""
+    if args.buffer_size is None:
+        offset = args.random_samples if args.frame_budget == "after-pretraining" else 0
+        args = dataclasses.replace(args, buffer_size=args.total_timesteps + max(offset, 0))
     return args
 
 
@@ -806,8 +848,7 @@ def train(args: Args) -> str:
     offset = args.random_samples if args.frame_budget == "after-pretraining" else 0
     if args.resume:
         state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
-        if state is not None and state["finished"]:
-            print(f"the run in {run.dir} finished at env step {state['step']}; nothing to resume")
+        if not run.goes_on(state, args, offset):
             return run.dir
         if state is not None:
             with checkpoints.refusing():
@@ -818,7 +859,7 @@ def train(args: Args) -> str:
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     finished, step, loop, agent = False, learner.loop.step, learner.loop, learner.agent
     try:
-        run.open(max(step - offset, 0), elapsed)
+        run.open(max(step - offset, 0), elapsed, env_step=step)
         if not args.quiet:
             from tqdm import tqdm
 
@@ -861,6 +902,7 @@ def train(args: Args) -> str:
                     SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False
                 )
             loop.step = step
+            run.timing(step, frame, last=finished)
             if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
                 save_checkpoint(checkpoints, learners, run)
         if finished:
@@ -953,11 +995,33 @@ def parse_args(argv: list[str]) -> Args:
     differing = [
         f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
         for f in dataclasses.fields(Args)
-        if f.name not in RESUME_MAY_CHANGE and getattr(args, f.name) != getattr(saved, f.name)
+        if f.name not in RESUME_MAY_CHANGE | {"total_timesteps"} and getattr(args, f.name) != getattr(saved, f.name)
     ]
     if differing:
         fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
+    if args.total_timesteps != saved.total_timesteps:
+        check_extension(resume, saved, args.total_timesteps)
     return dataclasses.replace(args, resume=resume, run_dir=resume)
+
+
+def check_extension(run_dir: str, saved: Args, frames: int) -> None:
+    """--resume RUN --total-timesteps N carries the run on to N frames, finished or not, and it then writes what a
+    run started with N writes (eval.csv, model.pt), so that each budget is a prefix of the next. Of what the planned
+    length decides, the buffer is checked here: the presets size it to --total-timesteps, so a run started with N
+    would hold N transitions where this one holds its own length (a --buffer-size given at the start stays, as in
+    a run started with N and that --buffer-size). A finished run's last evaluation is checked at its checkpoint
+    (RunLog.goes_on)."""
+    if frames < saved.total_timesteps:
+        fail(
+            f"--resume {run_dir}: --total-timesteps {frames} is below the run's {saved.total_timesteps}: a run is "
+            f"extended, never shortened"
+        )
+    if saved.buffer_size == saved.total_timesteps:
+        fail(
+            f"--resume {run_dir}: its buffer is its length ({saved.buffer_size}, the preset's size where "
+            f"--buffer-size is not given), and a run started with --total-timesteps {frames} would hold {frames}: "
+            f"only a run started with a --buffer-size of its full length extends to the same bytes"
+        )
 
 
 def load_run_args(run_dir: str) -> Args:
@@ -968,8 +1032,8 @@ def load_run_args(run_dir: str) -> Args:
     if not os.path.isfile(path):
         fail(f"--resume {run_dir}: no run there (it has no config.json)")
     try:
-        with open(path) as f:
-            return Args(**json.load(f)["args"])
+        with open(path) as f:  # a run from before --portable had nothing pinned
+            return Args(**{"portable": False, **json.load(f)["args"]})
     except (OSError, ValueError, KeyError, TypeError) as error:
         fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
 
@@ -1164,6 +1228,62 @@ def versions() -> dict:
     }
 
 
+def machine() -> dict:
+    """The CPU and the kernels this run computes with: what its low bits depend on (README, "Portable results")."""
+    cpu = {}
+    with contextlib.suppress(OSError):
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                cpu.setdefault(key.strip(), value.strip())
+    build = torch.__config__.show()
+    blas = re.search(r"BLAS_INFO=(\w+)", build)
+    libraries = [line.strip(" -") for line in build.splitlines() if re.search(r"Math Kernel|OpenBLAS|MKL-DNN", line)]
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+        numpy_dispatch = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
+    except ImportError:
+        numpy_dispatch = None
+    return {
+        "cpu": cpu.get("model name") or platform.processor() or platform.machine(),
+        "cpu_flags": cpu.get("flags") or cpu.get("Features"),  # x86 / arm
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "blas": blas.group(1) if blas else None,
+        "blas_libraries": libraries,  # torch's BLAS and oneDNN with their versions, as torch was built
+        "numpy_dispatch": numpy_dispatch,
+        "portable": KERNEL_SETTINGS == PORTABLE_SETTINGS,
+        "kernel_settings": KERNEL_SETTINGS,  # the variables the mode pins, as this run had them (None: unset)
+    }
+
+
+def note_machine_change(run_dir: str) -> None:
+    """A resume on another machine (a requeue to another node) says in one line whether its bytes can still be the
+    uninterrupted run's: they can where the run is portable and the packages are the same."""
+    with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
+        with open(os.path.join(run_dir, "config.json")) as f:
+            config = json.load(f)
+        then, now = config["machine"], machine()
+        before, after = config["versions"], versions()
+        same_cpu = all(then[k] == now[k] for k in ("cpu", "cpu_flags", "torch_cpu_capability", "blas_libraries"))
+        packages = [f"{k} {before.get(k)} -> {v}" for k, v in after.items() if k != "git_commit" and before.get(k) != v]
+        if same_cpu and not packages:
+            return
+        where = (
+            f"this resume runs on {now['cpu']} ({now['torch_cpu_capability']}), "
+            f"the run began on {then['cpu']} ({then['torch_cpu_capability']})"
+        )
+        if packages:
+            verdict = f"with other packages ({', '.join(packages)}) its bytes may differ from an uninterrupted run's"
+        elif then["portable"] and "avx2" in (now["cpu_flags"] or "").split():
+            verdict = "the run is portable, so its bytes can still equal an uninterrupted run's"
+        elif then["portable"]:
+            verdict = "this CPU lacks AVX2, which the portable mode's kernels need: its bytes may differ from here on"
+        else:
+            verdict = "the run is not portable (--no-portable), so its bytes may differ from an uninterrupted run's"
+        print(f"note: {where}: {verdict}", file=sys.stderr)
+
+
 class RunLog:
     """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
 
@@ -1172,9 +1292,16 @@ class RunLog:
     """
 
     EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
+    # timing.csv: what the frames cost, a row every TIMING_EVERY frames and at the run's last. wall_s counts from the
+    # start, across resumes (a resumed run's clock goes on from its checkpoint's); cpu_s is this process's CPU time
+    # since the row before (empty where that row came from another process), load1 the 1-minute load average: a
+    # window whose cpu_s is below its wall time ran beside other work.
+    TIMING_HEADER = ["env_step", "frame", "wall_s", "cpu_s", "load1"]
+    TIMING_EVERY = 25_000
     RUN_FILES = [
         "config.json",
         "eval*.csv",
+        "timing.csv",
         "model*.pt",
         "checkpoint",
         "trajectories",
@@ -1188,9 +1315,11 @@ class RunLog:
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
         self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
+        self.timing_file = None
         self.track, self.wandb = (args.wandb_project_name, args.wandb_entity) if args.track else None, None
         if self.resumed:
             self.lock = DirLock(self.dir)
+            note_machine_change(self.dir)
         else:
             self.claim(args, extra)
 
@@ -1215,18 +1344,64 @@ class RunLog:
         try:
             for path in earlier:
                 shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
-            config = {"args": dataclasses.asdict(args), **extra, "versions": versions()}
+            config = {"args": dataclasses.asdict(args), **extra, "versions": versions(), "machine": machine()}
             # atomically: a run killed while writing it must leave no half a config for --resume to trip on
             text = json.dumps(config, indent=2).encode()
             write_atomically(os.path.join(self.dir, "config.json"), lambda f: f.write(text))
         except OSError as error:
             fail(f"cannot write the run directory {self.dir}: {error.strerror}")
 
-    def open(self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",)) -> None:
-        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step`,
-        and TensorBoard drops the events a killed run logged after it."""
+    def goes_on(self, state: Optional[dict], args: Args, offset: int) -> bool:
+        """At a resume, before anything is restored: whether the run trains on. A finished run does where
+        --total-timesteps asks for more frames (check_extension checked the buffer); its last evaluation, at the
+        frame it ended on, must be one a run started with the new length makes on its own schedule too. The new
+        length goes into config.json, and model*.pt and benchmark.py's FINISHED marker go: the run is unfinished."""
+        if state is not None and state["finished"]:
+            frame = state["step"] - offset
+            if frame >= args.total_timesteps:
+                print(f"the run in {self.dir} finished at env step {state['step']}; nothing to resume")
+                return False
+            if getattr(args, "schedule", "steps") == "episodes":  # evaluated at the epoch that ended the run
+                epochs = max(learner["loop"]["epochs"] for learner in state["learners"].values())
+                on_schedule = (epochs - 1) % (args.eval_every // args.normalize_every) == 0
+            else:
+                on_schedule = frame % args.eval_every == 0
+            if not on_schedule:
+                fail(
+                    f"--resume {self.dir}: the run ended with an evaluation at frame {frame}, off the --eval-every "
+                    f"{args.eval_every} schedule, which a run started with --total-timesteps {args.total_timesteps} "
+                    f"does not make (it draws on the evaluation env's random stream): it cannot be extended to the "
+                    f"same bytes"
+                )
+            for name in ["FINISHED", *(os.path.basename(p) for p in glob.glob(os.path.join(self.dir, "model*.pt")))]:
+                with contextlib.suppress(FileNotFoundError):
+                    os.remove(os.path.join(self.dir, name))
+        path = os.path.join(self.dir, "config.json")
+        with open(path) as f:
+            config = json.load(f)
+        if config["args"]["total_timesteps"] != args.total_timesteps:
+            extended = {"from": config["args"]["total_timesteps"], "to": args.total_timesteps}
+            config["args"]["total_timesteps"] = args.total_timesteps
+            config["extended"] = [*config.get("extended", []), extended]
+            text = json.dumps(config, indent=2).encode()
+            write_atomically(path, lambda f: f.write(text))
+        return True
+
+    def open(
+        self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",), env_step: Optional[int] = None
+    ) -> None:
+        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step` (and
+        timing.csv up to `env_step`, the same where no pre-training comes before the frames), and TensorBoard drops
+        the events a killed run logged after it."""
         from torch.utils.tensorboard import SummaryWriter
 
+        env_step = step if env_step is None else env_step
+        path, rows = os.path.join(self.dir, "timing.csv"), []
+        if self.resumed and os.path.exists(path):
+            with open(path, newline="") as f:
+                rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= env_step]
+        write_atomically(path, lambda f: f.write(csv_text([self.TIMING_HEADER, *rows]).encode()))
+        self.timing_file, self.timed, self.cpu_at = open(path, "a", newline=""), env_step, None
         for name in evals:
             path, rows = os.path.join(self.dir, f"{name}.csv"), []
             if self.resumed and os.path.exists(path):
@@ -1244,6 +1419,22 @@ class RunLog:
             table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
             self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
         self.start = time.time() - elapsed
+        if not rows:
+            self.timing_row(env_step, step)
+
+    def timing(self, env_step: int, frame: int, last: bool = False) -> None:
+        """Called at every env step: timing.csv's rows at frame 0 (after any pre-training), at each multiple of
+        TIMING_EVERY frames and at the run's last step. It reads clocks only, so eval.csv and model.pt are as
+        without it."""
+        if env_step > self.timed and (last or frame >= 0 and frame % self.TIMING_EVERY == 0):
+            self.timing_row(env_step, max(frame, 0))
+
+    def timing_row(self, env_step: int, frame: int) -> None:
+        cpu, load = time.process_time(), f"{os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else ""
+        window = "" if self.cpu_at is None else f"{cpu - self.cpu_at:.1f}"
+        self.timing_file.write(csv_text([[env_step, frame, f"{time.time() - self.start:.1f}", window, load]]))
+        self.timing_file.flush()
+        self.timed, self.cpu_at = env_step, cpu
 
     def scalars(self, values: dict[str, float], step: int) -> None:
         for name, value in values.items():
@@ -1283,7 +1474,7 @@ class RunLog:
         with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
             if self.writer is not None:
                 self.writer.close()
-            for f in self.eval_files.values():
+            for f in [*self.eval_files.values(), *([self.timing_file] if self.timing_file else [])]:
                 f.close()
         if self.wandb is not None:
             with contextlib.suppress(Exception):  # nor may wandb's upload: the run's own files are written
