@@ -19,7 +19,8 @@ file is a new implementation of it on gymnasium 1.x, with the harness of spp_td3
 
 Their AntPush and ours (`envs/antpush.py`, the paper's task, Table 5; `AntPush-v1` under `benchmark.py --protocol
 authors`, the same task in the physics of MuJoCo before 2.1.1) differ; this file keeps our task and their agent:
-- observation: theirs 30 dims (the ant's 29 and the time), ours 32 (the same 30 and the goal (0, 19), constant).
+- observation: theirs 30 dims (the ant's qpos and qvel, 29, environments/ant.py:66-72, and the time t * 0.001,
+  environments/maze_env.py:410-412), ours 32 (the same 30 and the goal (0, 19), constant).
   Both levels see the whole observation; the goal dims are ours 0-2, the torso's x, y, z, as theirs (the first 3,
   hiro.py:215, run.py:169), with their bounds (10, 10, 0.5) (run.py:69).
 - episode: theirs 1000 steps (episode_len), ours the env's 500 (Table 5). Both divide by c = 10.
@@ -220,7 +221,7 @@ class Args:
     """clip of that noise (policy_noise_clip 0.5; hiro.py:280, 318)"""
     exploration_noise_low: float = 1.0
     """std of the Gaussian noise on the low level's action, in action units (expl_noise_std_l 1; hiro.py:420; the
-    ant's actions are +-30 in theirs and ours)"""
+    ant's actions are +-30 in theirs, environments/assets/ant.xml:72-79, and ours)"""
     exploration_noise_high: float = 1.0
     """std of the Gaussian noise on the high level's goal, in goal units (expl_noise_std_h 1; hiro.py:449)"""
     reward_scale_low: float = 1.0
