@@ -24,14 +24,20 @@ every other body are the capsule model's.
 
 import mujoco
 import numpy as np
+from gymnasium.error import Error
 
 CAPSULE_INERTIA = ("exact", "cylinder")
+
+
+class CapsuleInertiaError(Error, ValueError):
+    """A bad `capsule_inertia`; a gymnasium error, so that the scripts' make_env reports it in one line."""
 
 
 def check_capsule_inertia(value):
     """The `capsule_inertia` argument of the envs: "exact" (MuJoCo >= 2.1.1, the default) or "cylinder"."""
     if value not in CAPSULE_INERTIA:
-        raise ValueError(f"capsule_inertia must be one of {', '.join(map(repr, CAPSULE_INERTIA))}, got {value!r}")
+        choices = ", ".join(map(repr, CAPSULE_INERTIA))
+        raise CapsuleInertiaError(f"capsule_inertia must be one of {choices}, got {value!r}")
     return value
 
 
