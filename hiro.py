@@ -813,9 +813,10 @@ def env_step(learner: Learner, action: np.ndarray, step: int, random_phase: bool
     goal = loop.goal
     # the low level's next goal, h(s, g, s') (hiro.py:429, 465), computed as the stored row's will be: in float32
     moved = obs.astype(np.float32)[agent.dims] + goal - next_obs.astype(np.float32)[agent.dims]
-    high = None
+    high, after = None, next_obs  # after: the state the low level acts on next
     if loop.segment_length == c or ended:
-        after = learner.env.reset()[0] if ended else next_obs
+        if ended:
+            after = learner.env.reset()[0]
         moved = next_goal(agent, after, random_phase)
         segment = slice(0, loop.segment_length)
         corrected, _ = agent.correct_goal(
@@ -826,11 +827,8 @@ def env_step(learner: Learner, action: np.ndarray, step: int, random_phase: bool
         )
         high = (loop.segment_states[0], corrected.cpu().numpy(), loop.segment_reward)
         loop.segment_goal, loop.segment_length, loop.segment_reward = moved.copy(), 0, 0.0
-        next_obs_kept, next_obs = next_obs, after
-    else:
-        next_obs_kept = next_obs
-    learner.buffer.add(obs, goal, action, next_obs_kept, terminated, high)
-    learner.obs, loop.goal = next_obs, moved
+    learner.buffer.add(obs, goal, action, next_obs, terminated, high)
+    learner.obs, loop.goal = after, moved
     return float(reward), ended, high is not None
 
 

@@ -385,7 +385,7 @@ def distance_left(path, c=10):
     return end / start
 
 
-# Measured here, the one run (06:24-06:30 UTC, 2m12s of CPU beside other work; `python -m pytest -m learning
+# Measured here, the one run (06:23-06:30 UTC, 2m12s of CPU beside other work; `python -m pytest -m learning
 # tests/test_hiro.py -k learns`): distance left 8.99 (the untrained high level's goals are near 0, so any motion
 # exceeds them), 0.85, 1.09, 0.91, 1.01, 1.01 at 2000 ... 12000 steps: the low level does not learn to reach the
 # goals at their defaults in this budget. Not tuned until it passes: a known failure, reported as XFAIL, and XPASS
