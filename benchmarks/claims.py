@@ -13,6 +13,12 @@ the 300k grid's last seeds were in:
 - "on par" (Fig. 3b: SPP-TD3 vs TD3 on Ant): holds when the interval lies within +-20% of the vanilla mean;
   does not hold when it excludes 0; cannot tell otherwise (too few seeds to tell a small difference from none).
 
+Fixed before any of their runs (issue 31): "SPP better" also against D3G and HIRO where they ran beside SPP-TD3
+(Figs. 3b, 3e, 4: "outperforms by far", "did not converge"; Fig. 5a's distance to the goal, the return), and "on
+par" for SAC on Ant and Humanoid (Figs. 3c, 3f); SPP better for TD3 on Humanoid (3e). The other new kinds of claim
+(AntPush's success rate, the shadow's paired intervals, the ablations, the buffer study's cross-entropy) have their
+rules in results/README.md, "The rules for the claims not yet run".
+
 With 3 seeds a group the interval has 2 to 4 degrees of freedom: only large differences can be told apart.
 Prints a markdown table.
 """
@@ -34,9 +40,16 @@ import plot  # noqa: E402  (the runs and curves, read as the figures read them)
 PAR_MARGIN = 0.2  # "on par": the difference within 20% of the vanilla mean
 
 
+RIVALS = ("D3G", "HIRO")  # baselines of their own beside SPP-TD3 (Figs. 3b, 3e, 4, 5a): "SPP better" than each
+
+
 def claim_of(env: str, base: str) -> str:
-    """The paper's claim for an env and algorithm: on par for TD3 on MuJoCo Ant, SPP better elsewhere."""
-    return "on par" if base == "td3" and env.startswith("Ant") else "SPP better"
+    """The paper's claim for an env and algorithm (its Sec. 5.1): on par for TD3 on Ant and for SAC on Ant and
+    Humanoid (Figs. 3b, 3c, 3f), SPP better elsewhere (DDPG on both, TD3 on Humanoid, the safety-gym tasks; on
+    AntPush the rival is HIRO)."""
+    mujoco = env.startswith(("Ant", "Humanoid")) and not env.startswith("AntPush")
+    on_par = mujoco and (base == "sac" or (base == "td3" and env.startswith("Ant")))
+    return "on par" if on_par else "SPP better"
 
 
 def welch(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
@@ -66,17 +79,24 @@ def main() -> int:
     parser.add_argument("--at", type=int, nargs="+", default=[300_000], help="frame counts")
     options = parser.parse_args()
     curves = plot.curves_of([run for root in options.roots for run in plot.read_root(root)])
+    # each SPP curve against its vanilla algorithm and against D3G or HIRO where they ran beside it; the TD3 shadow
+    # (Fig. 6) has a paired rule of its own (results/README.md), not judged here
     pairs = {}
     for curve in curves:
-        pairs.setdefault((curve.env, curve.base), {})[curve.spp] = curve
+        if curve.label != "TD3 shadow":
+            key = (curve.env, curve.base, curve.label if curve.label in RIVALS else "")
+            pairs.setdefault(key, {})[curve.spp and curve.label not in RIVALS] = curve  # a rival in vanilla's place
+    for (env, base, rival), modes in list(pairs.items()):
+        if rival and (env, base, "") in pairs and True in pairs[env, base, ""]:
+            modes[True] = pairs[env, base, ""][True]
     print("| env | SPP vs vanilla | claim | frames | seeds | SPP | vanilla | SPP - vanilla [95% Welch CI] | verdict |")
     print("|---|---|---|---|---|---|---|---|---|")
     rows = 0
-    for (env, base), modes in pairs.items():
+    for (env, base, rival), modes in pairs.items():
         if set(modes) != {True, False}:
             continue
         spp, vanilla = modes[True], modes[False]
-        claim = claim_of(env, base)
+        claim = "SPP better" if rival else claim_of(env, base)
         for step in options.at:
             a, b = plot.seeds_at(spp, step), plot.seeds_at(vanilla, step)
             if a is None or b is None or len(a) < 2 or len(b) < 2:
