@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import json
 import os
 import sys
@@ -85,6 +86,9 @@ class Args:
     at: tuple[int, ...] = ()
     """env steps (frames under --protocol authors) at which the table gives each curve's mean ± std too, e.g. 100000
     200000 300000"""
+    allow_mismatch: bool = False
+    """read a run whose files differ from its FINISHED marker's digests (edited since it finished), marked
+    unverified in the table, rather than refuse it"""
 
 
 def parse_cli(argv: list[str]) -> Args:
@@ -93,6 +97,114 @@ def parse_cli(argv: list[str]) -> Args:
 
 
 # ----------------------------------------------------------------------------- reading runs
+# The one reading of a run directory: plot.py, benchmarks/claims.py, benchmarks/cost.py and benchmark.py's skip rule
+# all come here, so each checks a run's FINISHED marker and refuses a malformed file the same way.
+class RunFileError(ValueError):
+    """A run's file that cannot be read as written: one line naming the file (and the line, where there is one)."""
+
+
+class DigestMismatch(RunFileError):
+    """A file whose sha256 is not the one its run's FINISHED marker records: edited since the run finished."""
+
+
+FINISHED = "FINISHED"  # benchmark.py's marker: {"sha256": {file name: digest of what the finished run wrote}, ...}
+EVAL_COLUMNS = ("env_step", "return_mean")  # what every reader needs; success_rate and the rest are optional
+
+
+def read_json(path: str) -> dict:
+    """A JSON object from `path`, or RunFileError naming the file and the line where it stops being JSON."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except UnicodeDecodeError as error:
+        raise RunFileError(f"{path}: not UTF-8 text (byte {error.start})") from None
+    try:
+        value = json.loads(text)
+    except ValueError as error:
+        line = getattr(error, "lineno", 1)
+        raise RunFileError(f"{path}: line {line}: not JSON ({getattr(error, 'msg', error)}); truncated?") from None
+    if not isinstance(value, dict):
+        raise RunFileError(f"{path}: line 1: a JSON {type(value).__name__}, not an object")
+    return value
+
+
+def read_config(path: str) -> dict:
+    """A run's config.json, its args' fields that the readers use checked."""
+    config = read_json(path)
+    args = config.get("args")
+    if not isinstance(args, dict):
+        raise RunFileError(f'{path}: has no "args" object')
+    for name, kind in (("env", str), ("seed", int)):
+        if not isinstance(args.get(name), kind) or isinstance(args.get(name), bool):
+            raise RunFileError(f"{path}: args.{name} is {args.get(name)!r}, not a {kind.__name__}")
+    return config
+
+
+def verify_marker(run_dir: str) -> Optional[bool]:
+    """True where the run has a FINISHED marker and every file it holds a digest of has that digest (a file other
+    than eval*.csv may be absent: results/ keeps no model.pt); None: no marker, the run is unverified.
+    A mismatch raises DigestMismatch, a malformed marker RunFileError."""
+    path = os.path.join(run_dir, FINISHED)
+    if not os.path.isfile(path):
+        return None
+    digests = read_json(path).get("sha256")
+    if not isinstance(digests, dict) or not digests:
+        raise RunFileError(f'{path}: has no "sha256" object of file digests')
+    for name, digest in digests.items():
+        if os.path.basename(name) != name or name in ("", ".", ".."):
+            raise RunFileError(f"{path}: names {name!r}, not a file of the run's directory")
+        if not (isinstance(digest, str) and len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)):
+            raise RunFileError(f"{path}: the digest of {name} is {digest!r}, not a sha256")
+        file = os.path.join(run_dir, name)
+        if not os.path.exists(file):
+            if not name.startswith("eval"):  # what a reader reads must be there; results/ keeps no model.pt
+                continue
+            raise DigestMismatch(f"{file}: missing, but {FINISHED} holds its digest")
+        with open(file, "rb") as f:
+            if hashlib.sha256(f.read()).hexdigest() != digest:
+                raise DigestMismatch(f"{file}: its sha256 is not the one {FINISHED} records (edited since the run?)")
+    return True
+
+
+def read_eval(path: str) -> list[tuple[int, float, float]]:
+    """(env_step, return_mean, success_rate or nan) per row of an eval*.csv, columns read by name. RunFileError,
+    naming the file and the line, for a missing or duplicated column, a row of another length (a truncated line),
+    a value that is not a number, NaN or infinite, or steps that do not increase."""
+    with open(path, newline="", encoding="utf-8", errors="replace") as f:
+        reader = csv.reader(f)
+        try:
+            lines = list(reader)
+        except csv.Error as error:
+            raise RunFileError(f"{path}: line {reader.line_num}: {error}") from None
+    if not lines:
+        raise RunFileError(f"{path}: line 1: empty, no header")
+    header = lines[0]
+    repeated = sorted({name for name in header if header.count(name) > 1})
+    if repeated:
+        raise RunFileError(f"{path}: line 1: column {repeated[0]!r} is named twice")
+    missing = [name for name in EVAL_COLUMNS if name not in header]
+    if missing:
+        raise RunFileError(f"{path}: line 1: no column {missing[0]!r} (the header: {','.join(header)})")
+    column = {name: header.index(name) for name in header}
+    rows = []
+    for number, line in enumerate(lines[1:], start=2):
+        if len(line) != len(header):
+            raise RunFileError(f"{path}: line {number}: {len(line)} fields, the header has {len(header)}; truncated?")
+        try:
+            step = int(line[column["env_step"]])
+            value = float(line[column["return_mean"]])
+            text = line[column["success_rate"]] if "success_rate" in column else ""
+            success = float(text) if text else np.nan  # empty: the env reports no success
+        except ValueError as error:
+            raise RunFileError(f"{path}: line {number}: not a number ({error})") from None
+        if not np.isfinite(value) or (text and not np.isfinite(success)):
+            raise RunFileError(f"{path}: line {number}: return_mean {value}, success_rate {text!r}: not finite")
+        if rows and step <= rows[-1][0]:
+            raise RunFileError(f"{path}: line {number}: env_step {step} does not follow {rows[-1][0]}")
+        rows.append((step, value, success))
+    return rows
+
+
 @dataclass
 class RunData:
     env: str
@@ -108,6 +220,7 @@ class RunData:
     eval_episodes: Optional[int]
     path: str
     eval_every: Optional[int] = None
+    verified: Optional[bool] = None  # True: its FINISHED marker's digests hold; None: no marker; False: they do not
 
 
 # A --shadow run (Fig. 6) holds three agents: SPP-TD3 in eval.csv, TD3 and the shadow in these ("the darkest
@@ -119,21 +232,23 @@ SHADOW_FILES = {
 }
 
 
-def read_run(path: str, file: str = "eval.csv") -> Optional[RunData]:
-    """A run directory's config.json and eval.csv (columns by name, unknown ones ignored); None: no evaluation yet."""
-    with open(os.path.join(path, "config.json")) as f:
-        config = json.load(f)
+def read_run(path: str, file: str = "eval.csv", allow_mismatch: bool = False) -> Optional[RunData]:
+    """A run directory's config.json and eval.csv (columns by name, unknown ones ignored), its FINISHED marker
+    verified; None: no evaluation yet. RunFileError for a malformed file or, unless allow_mismatch, a file that
+    differs from the marker's digest (then the run is read, marked unverified)."""
+    config = read_config(os.path.join(path, "config.json"))
     args = config["args"]
-    rows = []
     try:
-        with open(os.path.join(path, file), newline="") as f:
-            for row in csv.DictReader(f):
-                if row.get("env_step") and row.get("return_mean"):
-                    success = row.get("success_rate") or ""
-                    success = float(success) if success else np.nan
-                    rows.append((int(row["env_step"]), float(row["return_mean"]), success))
+        verified = verify_marker(path)
+    except DigestMismatch as error:
+        if not allow_mismatch:
+            raise RunFileError(f"{error}; refused (--allow-mismatch reads it, marked unverified)") from None
+        print(f"note: {error}; read anyway, marked unverified (--allow-mismatch)", file=sys.stderr)
+        verified = False
+    try:
+        rows = read_eval(os.path.join(path, file))
     except FileNotFoundError:
-        pass
+        rows = []
     if not rows:
         return None
     steps, returns, success = (np.array(column) for column in zip(*rows))
@@ -151,29 +266,34 @@ def read_run(path: str, file: str = "eval.csv") -> Optional[RunData]:
         steps=steps,
         returns=returns,
         success=success,
-        finished=any(os.path.exists(os.path.join(path, name)) for name in ("model.pt", "FINISHED")),
+        finished=any(os.path.exists(os.path.join(path, name)) for name in ("model.pt", FINISHED)),
         commit=(config.get("versions") or {}).get("git_commit"),
         eval_episodes=args.get("eval_episodes"),
         path=path,
         eval_every=args.get("eval_every"),
+        verified=verified,
     )
 
 
-def read_root(root: str) -> list[RunData]:
-    """Every run under root (a directory with config.json), in directory order; checkpoints are not descended into."""
+def read_root(root: str, allow_mismatch: bool = False) -> list[RunData]:
+    """Every run under root (a directory with config.json), in directory order; checkpoints are not descended into.
+    RunFileError for the first file that cannot be read (read_run)."""
     runs = []
     for directory, subdirs, files in os.walk(root):
         subdirs.sort()
         if "config.json" in files:
             subdirs.clear()
-            with open(os.path.join(directory, "config.json")) as f:
-                shadow = json.load(f).get("args", {}).get("shadow", False)
+            shadow = read_config(os.path.join(directory, "config.json"))["args"].get("shadow", False)
             for file in SHADOW_FILES if shadow else ["eval.csv"]:
-                run = read_run(directory, file)
+                run = read_run(directory, file, allow_mismatch)
                 if run is None:
                     print(f"note: {directory} has no evaluation in {file} yet; left out", file=sys.stderr)
                 else:
                     runs.append(run)
+    unverified = [run.path for run in runs if run.verified is None]
+    if unverified:
+        shown = ", ".join(dict.fromkeys(unverified))
+        print(f"note: unverified (no {FINISHED} marker to check them against): {shown}", file=sys.stderr)
     return runs
 
 
@@ -487,10 +607,12 @@ def table(
         final = curve.values[:, -1]
         low, high = iqm_ci(final, reps=reps, seed=seed)
         unfinished = sum(not r.finished for r in curve.runs)
+        unverified = sum(r.finished and r.verified is not True for r in curve.runs)  # an unfinished one is too
+        marks = [f"{n} {what}" for n, what in ((unfinished, "unfinished"), (unverified, "unverified")) if n]
         cells = [
             curve.env,
             curve.label,
-            f"{curve.seeds}" + (f" ({unfinished} unfinished)" if unfinished else ""),
+            f"{curve.seeds}" + (f" ({', '.join(marks)})" if marks else ""),
             *(value_at(curve, a) for a in at),
             f"{curve.steps[-1]}",
             f"{final.mean():.1f} ± {final.std():.1f}",
@@ -513,6 +635,11 @@ def table(
         "floor(n/4) cut at each end; 95% CI: percentile interval of "
         f"{reps} stratified-bootstrap resamples of the seeds.",
     ]
+    if any(r.finished and r.verified is not True for c in curves for r in c.runs):
+        lines.append(
+            f"- unverified: a finished run with no {FINISHED} marker (not run by benchmark.py) whose digests its "
+            "files could be checked against, or one whose files differ from them, read with --allow-mismatch."
+        )
     if at:
         lines.append(
             "- at N: mean ± std over seeds at the first evaluation at or after N (within two evaluation "
@@ -564,7 +691,10 @@ def plot_root(root: str, args: Args) -> list[str]:
     suite = grid.get("suite")
     name = args.name or (suite if suite and suite != "custom" else os.path.basename(os.path.abspath(root)))
     layout = args.layout if args.layout != "auto" else ("envs" if suite in ("fig4", "fig6", "fig7") else "pairs")
-    curves = curves_of(read_root(root))
+    try:
+        curves = curves_of(read_root(root, args.allow_mismatch))
+    except RunFileError as error:
+        fail(str(error))
     if not curves:
         fail(f"no run with an evaluation under {root} (a run is a directory with config.json and eval.csv)")
     out = args.out or root

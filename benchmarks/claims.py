@@ -77,8 +77,18 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("roots", nargs="+")
     parser.add_argument("--at", type=int, nargs="+", default=[300_000], help="frame counts")
+    parser.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="read a run whose files differ from its FINISHED marker's digests, marked unverified, not refuse it",
+    )
     options = parser.parse_args()
-    curves = plot.curves_of([run for root in options.roots for run in plot.read_root(root)])
+    try:
+        runs = [run for root in options.roots for run in plot.read_root(root, options.allow_mismatch)]
+    except plot.RunFileError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    curves = plot.curves_of(runs)
     # each SPP curve against its vanilla algorithm and against D3G or HIRO where they ran beside it; the TD3 shadow
     # (Fig. 6) has a paired rule of its own (results/README.md), not judged here
     pairs = {}
@@ -112,6 +122,9 @@ def main() -> int:
     if not rows:
         print("error: no env with both an SPP and a vanilla curve of 2 seeds or more at those frames", file=sys.stderr)
         return 2
+    unverified = [run.path for run in runs if run.verified is not True]
+    if unverified:
+        print(f"\nUnverified runs (no {plot.FINISHED} marker, or read with --allow-mismatch): {', '.join(unverified)}")
     return 0
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import glob
-import json
 import os
 import statistics
 import sys
@@ -44,8 +43,7 @@ def learning_rates(run_dir: str) -> tuple[float, int]:
     """(seconds per frame, frames measured) over the run's evaluation intervals past its random phase."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    with open(os.path.join(run_dir, "config.json")) as f:
-        args = json.load(f)["args"]
+    args = plot.read_config(os.path.join(run_dir, "config.json"))["args"]
     # the evaluations' x axis: frames after the CM pre-training samples (authors' protocol, SPP), else every frame
     shifted = args.get("frame_budget") == "after-pretraining" and not args.get("vanilla", False)
     start = 0 if shifted else args.get("random_samples") or 0
@@ -70,8 +68,18 @@ def main() -> int:
     parser.add_argument("--suite", nargs="*", default=[], help="price benchmark.py's grid of these suites, too")
     parser.add_argument("--protocol", default="authors", choices=["paper", "authors"], help="the suites' protocol")
     parser.add_argument("--probes", nargs="*", default=[], help="roots of short timing runs, for pairs the roots lack")
+    parser.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="read a run whose files differ from its FINISHED marker's digests, marked unverified, not refuse it",
+    )
     options = parser.parse_args()
-    groups = measured_rates(options.roots)
+    try:
+        groups = measured_rates(options.roots, options.allow_mismatch)
+        probed = measured_rates(options.probes, options.allow_mismatch) if options.probes else {}
+    except plot.RunFileError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     if not groups:
         print("error: no finished run with event files under the roots", file=sys.stderr)
         return 2
@@ -88,7 +96,7 @@ def main() -> int:
     median = {key: statistics.median(rate for rate, _ in rates) for key, rates in groups.items()}
     source = dict.fromkeys(median, "runs")
     if options.probes:
-        probed = {key: statistics.median(r for r, _ in rates) for key, rates in measured_rates(options.probes).items()}
+        probed = {key: statistics.median(r for r, _ in rates) for key, rates in probed.items()}
         print()
         print("| env | algorithm | probe ms per frame | long runs' ms per frame | probe / long runs |")
         print("|---|---|---|---|---|")
@@ -104,11 +112,12 @@ def main() -> int:
     return 0
 
 
-def measured_rates(roots: list[str]) -> dict[tuple[str, str], list[tuple[float, int]]]:
-    """(env, algorithm) -> [(seconds per frame, frames measured)] of the finished runs under the roots."""
+def measured_rates(roots: list[str], allow_mismatch: bool = False) -> dict[tuple[str, str], list[tuple[float, int]]]:
+    """(env, algorithm) -> [(seconds per frame, frames measured)] of the finished runs under the roots; a run's
+    files are checked against its FINISHED marker (plot.read_root), a run without one is noted as unverified."""
     groups: dict[tuple[str, str], list[tuple[float, int]]] = {}
     for root in roots:
-        for run in plot.read_root(root):
+        for run in plot.read_root(root, allow_mismatch):
             if run.finished and glob.glob(os.path.join(run.path, "events.out.tfevents.*")):
                 rate, frames = learning_rates(run.path)
                 if frames:
@@ -125,10 +134,11 @@ def price_suites(
     algorithm (`source`: measured by the long runs or by a probe)."""
     cost: dict[tuple[str, str, str], list[int]] = {}
     for suite in suites:
-        args = benchmark.parse_cli(["--suite", suite, "--protocol", protocol, "--seeds", f"1-{seeds}"])
+        # fig6 and fig7 (the shadow, the ablations) run the paper protocol only; a variant is its own algorithm
+        chosen = "paper" if suite in benchmark.VARIANT_SUITES else protocol
+        args = benchmark.parse_cli(["--suite", suite, "--protocol", chosen, "--seeds", f"1-{seeds}"])
         for run in benchmark.build_grid(args, ())[0]:
-            script = run.script.removesuffix(".py")
-            label = plot.LABELS[script.removeprefix("spp_") if run.vanilla else script]
+            label = plot.LABELS.get(run.algo, run.algo)
             cost.setdefault((suite, run.env, label), []).append(run.total_timesteps)
     print(
         f"| suite | env | algorithm | runs | frames each | rate from | CPU-hours ({protocol} protocol, {seeds} seeds) |"

@@ -13,6 +13,7 @@ and copies each run's config.json and eval.csv to <out>/runs/<run>/ so that the 
 
 import argparse
 import csv
+import hashlib
 import importlib
 import json
 import os
@@ -82,7 +83,10 @@ def main() -> None:
             for name in ["config.json", "eval.csv"]:
                 shutil.copyfile(os.path.join(path, name), os.path.join(target, name))
             if os.path.exists(os.path.join(path, "model.pt")):  # finished: the marker a later session reads
-                open(os.path.join(target, "FINISHED"), "w").close()
+                with open(os.path.join(target, "eval.csv"), "rb") as f:  # and checks (plot.verify_marker)
+                    marker = {"sha256": {"eval.csv": hashlib.sha256(f.read()).hexdigest()}}
+                with open(os.path.join(target, "FINISHED"), "w") as f:
+                    json.dump(marker, f, indent=2)
     head = "| runs | seeds | " + " | ".join(f"at {a // 1000}k" for a in args.at) + " | last 3 evaluations |"
     lines = [head, "|" + "---|" * (3 + len(args.at))]
     for name in sorted(groups):

@@ -629,6 +629,7 @@ def fake_run(root, env, exp_name, seed, returns, success=None, finished=True):
     (run_dir / "eval.csv").write_text("\n".join(rows) + "\n")
     if finished:
         (run_dir / "model.pt").write_bytes(b"")
+        benchmark.mark_finished(str(run_dir))  # as benchmark.py leaves a finished run: its files' digests checked
     return run_dir
 
 

@@ -103,6 +103,7 @@ def test_protocol_check_groups_runs_by_protocol_and_switch(tmp_path):
 
 
 def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(tmp_path):
+    import hashlib
     import json
 
     from torch.utils.tensorboard import SummaryWriter
@@ -113,7 +114,8 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
         (d / "config.json").write_text(json.dumps({"args": {"env": env, "seed": 1, **args}}))
         rows = "".join(f"{step},0.0,0.0,\n" for step, _ in evals)
         (d / "eval.csv").write_text("env_step,return_mean,return_std,success_rate\n" + rows)
-        (d / "FINISHED").write_text("{}")
+        digest = hashlib.sha256((d / "eval.csv").read_bytes()).hexdigest()
+        (d / "FINISHED").write_text(json.dumps({"sha256": {"eval.csv": digest}}))  # as benchmark.py marks a run
         with SummaryWriter(str(d)) as writer:
             for step, wall in evals:
                 writer.add_scalar("charts/eval_return", 0.0, step, walltime=1e9 + wall)
