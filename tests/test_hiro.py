@@ -301,6 +301,21 @@ def test_bad_input_is_one_line(tmp_path, flags, message):
 
 
 # ----------------------------------------------------------------------------- Fig. 5a
+@pytest.mark.parametrize("protocol", ["paper", "authors"])
+def test_the_fig5_suite_runs_spp_td3_and_hiro_counting_the_same_frames(tmp_path, protocol):
+    flags = ["--suite", "fig5", "--seeds", "1", "--protocol", protocol, "--out", str(tmp_path), "--dry-run"]
+    done = subprocess.run([sys.executable, str(ROOT / "benchmark.py"), *flags], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    lines = {line.split(".py")[0].rsplit("/", 1)[1]: line for line in done.stdout.splitlines()}
+    assert sorted(lines) == ["hiro", "spp_td3"]
+    authors = protocol == "authors"
+    # under --protocol authors both skip their random phase on the x axis and run 2M frames, on AntPush-v1
+    assert ("--frame-budget after-pretraining" in lines["hiro"]) == authors and "--protocol" not in lines["hiro"]
+    assert ("--protocol authors" in lines["spp_td3"]) == authors
+    assert all(("--env AntPush-v1" in line) == authors for line in lines.values())
+    assert all(("--total-timesteps 2000000" in line) == authors for line in lines.values())
+
+
 def fake_run(root, exp_name, seed, success):
     """A run directory as the scripts leave it on AntPush, evaluated every 5000 frames (hiro.py has no --vanilla)."""
     run_dir = Path(root) / f"AntPush-v1__{exp_name}__{seed}"
