@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
+import io
 import json
 import os
 import sys
@@ -168,16 +169,19 @@ def verify_marker(run_dir: str) -> Optional[bool]:
 
 def read_eval(path: str) -> list[tuple[int, float, float]]:
     """(env_step, return_mean, success_rate or nan) per row of an eval*.csv, columns read by name. RunFileError,
-    naming the file and the line, for a missing or duplicated column, a row of another length (a truncated line),
-    a value that is not a number, NaN or infinite, or steps that do not increase."""
+    naming the file and the line, for a missing or duplicated column, a row of another length or without its line
+    end (a truncated file), a value that is not a number, NaN or infinite, or steps that do not increase."""
     with open(path, newline="", encoding="utf-8", errors="replace") as f:
-        reader = csv.reader(f)
-        try:
-            lines = list(reader)
-        except csv.Error as error:
-            raise RunFileError(f"{path}: line {reader.line_num}: {error}") from None
+        text = f.read()
+    reader = csv.reader(io.StringIO(text))
+    try:
+        lines = list(reader)
+    except csv.Error as error:
+        raise RunFileError(f"{path}: line {reader.line_num}: {error}") from None
     if not lines:
         raise RunFileError(f"{path}: line 1: empty, no header")
+    if not text.endswith("\n"):  # every row is written whole with its line end: one without was cut short
+        raise RunFileError(f"{path}: line {len(lines)}: no line end; truncated?")
     header = lines[0]
     repeated = sorted({name for name in header if header.count(name) > 1})
     if repeated:
