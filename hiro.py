@@ -410,7 +410,9 @@ class ReplayBuffer:
     and done follow (they are functions of these, as theirs are when stored: hiro.py:428-432, so they are computed
     at sampling), and, in the row of a segment's last step, the high level's transition (s_t, corrected goal, summed
     reward, terminated; its s_{t+c} is the row's s_{t+1}) and a flag. The high level samples among the flagged rows
-    (their two buffers, experience_buffer.py:55-144, are one here, so that one checkpoint chunk holds both).
+    (their two buffers, experience_buffer.py:55-144, are one here, so that one checkpoint chunk holds both). Both
+    levels sample uniformly from what is stored (theirs draw from offset + 1 rows, one of them not yet written,
+    experience_buffer.py:93, 137).
     """
 
     def __init__(self, capacity: int, obs_dim: int, goal_dim: int, action_dim: int, device: torch.device):
