@@ -84,9 +84,9 @@ from typing import Iterator, Literal, NamedTuple, NoReturn, Optional
 
 # ----------------------------------------------------------------------------- portable mode (before numpy and torch)
 # A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
-# and an AVX2 EPYC part ways from the first network update. The portable mode (the default; --no-portable leaves
-# each library to choose) pins those choices to code that x86-64 CPUs with AVX2 run alike (README, "Portable
-# results"). The libraries read these variables as they load, so they are set here, before the imports below.
+# and an AVX2 EPYC part ways from the first network update. --portable pins those choices to code that x86-64 CPUs
+# with AVX2 run alike, at a cost in speed (README, "Portable results"); by default each library chooses. The
+# libraries read these variables as they load, so they are set here, before the imports below.
 PORTABLE_SETTINGS = {
     "ATEN_CPU_CAPABILITY": "avx2",  # ATen's vectorised kernels
     "MKL_CBWR": "COMPATIBLE",  # MKL's reproducible branch that Intel and AMD CPUs compute alike (its AVX2 one is not)
@@ -107,7 +107,7 @@ def kernel_settings(argv: list[str]) -> dict[str, Optional[str]]:
             return {name: recorded.get(name) for name in PORTABLE_SETTINGS}
         return {}  # parse_args says what is wrong with the run directory, if anything
     portable = [flag == "--portable" for flag in argv if flag in ("--portable", "--no-portable")]
-    return dict(PORTABLE_SETTINGS) if (portable or [True])[-1] else {}
+    return dict(PORTABLE_SETTINGS) if (portable or [False])[-1] else {}
 
 
 if __name__ == "__main__":  # an importer (a test, a benchmark) has loaded numpy and torch already: its choice
@@ -180,9 +180,9 @@ class Args:
     """print the resolved config as JSON and exit"""
     torch_threads: int = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
-    portable: bool = True
+    portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
-    alike; --no-portable lets each library choose for this CPU (README, "Portable results")"""
+    alike (1.7-3x slower here; README, "Portable results"); by default each library chooses for this CPU"""
     device: Literal["cpu", "cuda"] = "cpu"
     """where the networks and the replay buffer live"""
 
@@ -1281,7 +1281,7 @@ def note_machine_change(run_dir: str) -> None:
         elif then["portable"]:
             verdict = "this CPU lacks AVX2, which the portable mode's kernels need: its bytes may differ from here on"
         else:
-            verdict = "the run is not portable (--no-portable), so its bytes may differ from an uninterrupted run's"
+            verdict = "the run is not portable (no --portable), so its bytes may differ from an uninterrupted run's"
         print(f"note: {where}: {verdict}", file=sys.stderr)
 
 

@@ -83,7 +83,7 @@ def make_runs(tree: str, out: str) -> list[str]:
             os.path.join(out, name),
         ]
         # Both trees under the same kernels, whether or not the earlier one has the portable mode: the environment
-        # pins what the mode pins (and a later tree with the mode on, its default, sets the same).
+        # pins what --portable pins, for both (a tree with the mode leaves variables set outside it alone).
         env = dict(os.environ, OMP_NUM_THREADS="1", **PORTABLE_SETTINGS)
         result = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
         if result.returncode != 0:

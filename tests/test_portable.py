@@ -29,7 +29,7 @@ import spp_td3
 
 ROOT = Path(__file__).resolve().parent.parent
 REFERENCE = ROOT / "tests" / "data" / "reference-runs"
-SCRIPTS = ["spp_td3.py", "spp_ddpg.py", "spp_sac.py", "d3g.py"]
+SCRIPTS = [s for s in ("spp_td3.py", "spp_ddpg.py", "spp_sac.py", "d3g.py", "hiro.py") if (ROOT / s).exists()]
 RUNS = {
     "spp_td3": ["spp_td3.py"],
     "td3": ["spp_td3.py", "--vanilla"],
@@ -80,8 +80,8 @@ def test_the_portable_mode_reproduces_the_epyc_reference_byte_for_byte(tmp_path,
             pytest.fail(reason)
         pytest.skip(reason)
     script, *flags = RUNS[name]
-    # the scripts' default, nothing set in the environment: the mode sets the variables itself
-    script_run(script, *flags, *COMMAND.split(), "--seed", "11", "--run-dir", str(tmp_path / name))
+    # nothing set in the environment: --portable sets the variables itself
+    script_run(script, *flags, *COMMAND.split(), "--seed", "11", "--portable", "--run-dir", str(tmp_path / name))
     expected = REFERENCE / "amd-epyc-avx2" / "mkl-compatible" / name
     assert (tmp_path / name / "eval.csv").read_bytes() == (expected / "eval.csv").read_bytes(), f"{name}: eval.csv"
     assert sha256(tmp_path / name / "model.pt") == (expected / "model.pt.sha256").read_text().strip(), name
@@ -119,12 +119,10 @@ def test_the_portable_lines_are_the_same_in_every_script():
 
 def test_the_switch_and_a_resume_choose_the_settings(tmp_path):
     pins = spp_td3.PORTABLE_SETTINGS
-    assert spp_td3.kernel_settings([]) == pins and spp_td3.kernel_settings(["--env", "Ant-v4", "--portable"]) == pins
-    assert (
-        spp_td3.kernel_settings(["--no-portable"]) == {}
-        and spp_td3.kernel_settings(["--portable", "--no-portable"]) == {}
-    )
-    recorded = {**dict.fromkeys(pins), "MKL_CBWR": "AVX2"}  # a --no-portable run started with MKL_CBWR=AVX2 set
+    assert spp_td3.kernel_settings([]) == {} and spp_td3.kernel_settings(["--no-portable"]) == {}
+    assert spp_td3.kernel_settings(["--env", "Ant-v4", "--portable"]) == pins
+    assert spp_td3.kernel_settings(["--portable", "--no-portable"]) == {}  # the last one wins, as in tyro
+    recorded = {**dict.fromkeys(pins), "MKL_CBWR": "AVX2"}  # an unpinned run started with MKL_CBWR=AVX2 set by hand
     (tmp_path / "config.json").write_text(json.dumps({"args": {}, "machine": {"kernel_settings": recorded}}))
     assert spp_td3.kernel_settings(["--resume", str(tmp_path)]) == recorded
     assert spp_td3.kernel_settings([f"--resume={tmp_path}", "--portable"]) == recorded  # parse_args refuses the flag
@@ -138,22 +136,20 @@ TINY += ["--checkpoint-every", "200", "--cm-update-batches", "5", "--cm-batch-si
 
 
 def test_a_resume_keeps_the_mode_its_run_started_with(tmp_path):
-    """An unpinned run killed and resumed with no flag stays unpinned: its bytes are the uninterrupted unpinned
-    run's (on an AVX-512 machine the portable mode's would differ from the first update on)."""
+    """A --portable run killed and resumed with no flag stays portable: its bytes are the uninterrupted portable
+    run's (an unpinned resume would part from them at its first update, here and on the EPYC alike)."""
     alone, killed = tmp_path / "alone", tmp_path / "killed"
-    script_run("spp_td3.py", *TINY, "--no-portable", "--run-dir", str(alone))
-    kill = clean_env(
-        SPP_KILL_AT_STEP="430"
-    )  # conftest.SelfKilling: SIGKILL inside env step 430, after the 400 checkpoint
-    script_run("spp_td3.py", *TINY, "--no-portable", "--run-dir", str(killed), env=kill, expect=-signal.SIGKILL)
+    script_run("spp_td3.py", *TINY, "--portable", "--run-dir", str(alone))
+    kill = clean_env(SPP_KILL_AT_STEP="430")  # conftest.SelfKilling: SIGKILL in env step 430, after the checkpoint
+    script_run("spp_td3.py", *TINY, "--portable", "--run-dir", str(killed), env=kill, expect=-signal.SIGKILL)
     script_run("spp_td3.py", "--resume", str(killed))
     for name in ("eval.csv", "model.pt"):
         assert (killed / name).read_bytes() == (alone / name).read_bytes(), name
     machine = json.loads((killed / "config.json").read_text())["machine"]
-    assert not machine["portable"] and set(machine["kernel_settings"].values()) == {None}
-    assert machine["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()  # this process: unpinned
-    refused = script_run("spp_td3.py", "--resume", str(killed), "--portable", expect=2)
-    assert refused.stderr.count("\n") == 1 and "--portable (run: False, given: True)" in refused.stderr
+    assert machine["portable"] and machine["kernel_settings"] == spp_td3.PORTABLE_SETTINGS
+    assert machine["torch_cpu_capability"] == "AVX2"
+    refused = script_run("spp_td3.py", "--resume", str(killed), "--no-portable", expect=2)
+    assert refused.stderr.count("\n") == 1 and "--portable (run: True, given: False)" in refused.stderr
 
 
 def machine_of(**changes) -> dict:
@@ -165,7 +161,7 @@ def machine_of(**changes) -> dict:
     [
         ({}, {}, None),
         ({"cpu": "AMD EPYC 7763", "portable": True}, {}, "the run is portable, so its bytes can still equal"),
-        ({"cpu": "AMD EPYC 7763", "portable": False}, {}, "the run is not portable (--no-portable), so its bytes may"),
+        ({"cpu": "AMD EPYC 7763", "portable": False}, {}, "the run is not portable (no --portable), so its bytes may"),
         ({"portable": True}, {"torch": "2.12.0+cpu"}, "with other packages (torch 2.12.0+cpu -> "),
     ],
     ids=["same machine", "portable elsewhere", "unpinned elsewhere", "other torch"],

@@ -54,7 +54,7 @@ TINY = [
 
 def run(tree, script, run_dir, *flags, kill_at=None, expect=0):
     # Both trees under the same kernels: the pinned commit predates the portable mode, so the environment pins them
-    # (what the mode, our default, sets) for both, and they compare like with like.
+    # (what --portable sets) for both, and they compare like with like whatever CPU runs the test.
     env = dict(os.environ, OMP_NUM_THREADS="1", **spp_td3.PORTABLE_SETTINGS)
     env.pop("SPP_KILL_AT_STEP", None)
     if kill_at is not None:
