@@ -2,13 +2,15 @@
 runs them.
 
     git -C SPP_RL_REPO show 939f56b:models/Ant_spp-td3_model.pkl > Ant_spp-td3_model.pkl
-    python analysis/authors_agents.py Ant_spp-td3_model.pkl                      # 20 episodes on AntZeroContacts-v0
-    python analysis/authors_agents.py Ant_spp-td3_model.pkl --env AntZeroContacts-v1 --capture-video
+    python analysis/authors_agents.py Ant_spp-td3_model.pkl                      # 20 episodes on AntZeroContacts-v1
+    python analysis/authors_agents.py Ant_spp-td3_model.pkl --env AntZeroContacts-v0 --capture-video
     python analysis/authors_agents.py DoggoGoal_spp-td3_model.pkl --policy random  # the random-action floor
 
 The file is read by analysis/authors_pkl.py, which runs no pickle code. The file name picks the env (`--env`
-overrides it): Ant -> AntZeroContacts-v0 (AntContacts-v0 for SPP-DDPG, whose contact forces were live),
-Humanoid -> HumanoidZeroContacts-v0, DoggoGoal, DoggoButton, DoggoColumns, CarPush, AntPush -> ours of that name.
+overrides it): Ant -> AntZeroContacts-v1 (AntContacts-v1 for SPP-DDPG, whose contact forces were live),
+Humanoid -> HumanoidZeroContacts-v1, DoggoGoal, DoggoButton, DoggoColumns, CarPush, AntPush -> ours of that name,
+-v1: the ids with the physics of the paper's runs (capsule masses and inertias as MuJoCo before 2.1.1 computed
+them; README "The -v1 ids"). `--env X-v0` runs the same agent on today's physics.
 The observation, action and plan sizes of the file are checked against the env and the planned dims, and what was
 found is printed. It prints the mean +- std of the returns, the episode lengths and early ends (terminations
 before the time limit), the goals reached (safety tasks, our `info["goals_reached"]`) or the success rate (AntPush,
@@ -49,8 +51,8 @@ Where their test-time path differs from what our scripts compute at evaluation u
   (replay_buffer.py:83-96); ours (spp_td3.py TargetNormalizer) are over the planned dims, percentiles of the
   reached states s_{t+1}; at test both map a constant dim (min == max) onto its constant, so the two agree given
   the same bounds. This script uses the checkpoint's bounds, never recomputes them;
-- the planned dims: CarPush's checkpoint plans 47 (the notebook's list); our CarPush-v0 declares 53 (see the
-  planned-dims line this script prints). Everything else is the same computation.
+- the planned dims: CarPush's checkpoint plans 47 (the notebook's list), as CarPush-v1 does; CarPush-v0 declares
+  53 (see the planned-dims line this script prints). Everything else is the same computation.
 """
 
 from __future__ import annotations
@@ -77,20 +79,20 @@ from analysis.authors_pkl import PklError, load  # noqa: E402
 
 VIDEO_LIMIT = 1_000_000  # bytes per video
 
-# File name (models/{Task}_spp-{algo}_model.pkl) -> our env id. Ant SPP-DDPG observed live, clipped contact forces
-# (MuJoCo 1.5), the others zeros (MuJoCo 2.0): envs/mujoco_authors.py.
+# File name (models/{Task}_spp-{algo}_model.pkl) -> our env id (the -v1 ids: the paper's physics). Ant SPP-DDPG
+# observed live, clipped contact forces (MuJoCo 1.5), the others zeros (MuJoCo 2.0): envs/mujoco_authors.py.
 ENV_IDS = {
-    ("Ant", "ddpg"): "AntContacts-v0",
-    ("Ant", "td3"): "AntZeroContacts-v0",
-    ("Ant", "sac"): "AntZeroContacts-v0",
-    ("Humanoid", "ddpg"): "HumanoidZeroContacts-v0",
-    ("Humanoid", "td3"): "HumanoidZeroContacts-v0",
-    ("Humanoid", "sac"): "HumanoidZeroContacts-v0",
-    ("DoggoGoal", "td3"): "DoggoGoal-v0",
-    ("DoggoButton", "td3"): "DoggoButton-v0",
-    ("DoggoColumns", "td3"): "DoggoColumns-v0",
-    ("CarPush", "td3"): "CarPush-v0",
-    ("AntPush", "td3"): "AntPush-v0",
+    ("Ant", "ddpg"): "AntContacts-v1",
+    ("Ant", "td3"): "AntZeroContacts-v1",
+    ("Ant", "sac"): "AntZeroContacts-v1",
+    ("Humanoid", "ddpg"): "HumanoidZeroContacts-v1",
+    ("Humanoid", "td3"): "HumanoidZeroContacts-v1",
+    ("Humanoid", "sac"): "HumanoidZeroContacts-v1",
+    ("DoggoGoal", "td3"): "DoggoGoal-v1",
+    ("DoggoButton", "td3"): "DoggoButton-v1",
+    ("DoggoColumns", "td3"): "DoggoColumns-v1",
+    ("CarPush", "td3"): "CarPush-v1",
+    ("AntPush", "td3"): "AntPush-v1",
 }
 # acm_ob_idx of each task (module docstring); None: every observation dim.
 _RANGE = list(range(3, 46))
@@ -130,7 +132,7 @@ class Args:
     seed: int = 0
     """the first reset's seed (later resets go on from its stream); --policy random also seeds the action space"""
     env: Optional[str] = None
-    """the env id; default: picked from the file name (the -v0 ids; give e.g. AntZeroContacts-v1 for another)"""
+    """the env id; default: picked from the file name (the -v1 ids; e.g. AntZeroContacts-v0 for today's physics)"""
     policy: Literal["agent", "random", "zero"] = "agent"
     """agent: the file's actor and CM; random: uniform random actions; zero: the zero action (the two floors)"""
     capture_video: bool = False

@@ -219,13 +219,13 @@ def test_command_runs_episodes_and_writes_what_paths_reads(tmp_path, capsys):
     argv = [str(path), "--episodes", "1", "--seed", "3", "--save-trajectories", "--out", str(out)]
     summary = authors_agents.main(argv + ["--json", str(summary_path)])
     printed = capsys.readouterr().out
-    assert "env AntZeroContacts-v0: observation 111, action 8" in printed and "early ends" in printed
+    assert "env AntZeroContacts-v1: observation 111, action 8" in printed and "early ends" in printed
     assert summary == json.loads(summary_path.read_text())
-    assert len(summary["returns"]) == 1 and summary["env"] == "AntZeroContacts-v0"
+    assert len(summary["returns"]) == 1 and summary["env"] == "AntZeroContacts-v1"
     assert summary["early_ends"] == [n < 1000 for n in summary["lengths"]]
     t = paths.read_trajectory(str(out / "trajectories" / "step_000000000.npz"))
     assert len(t["obs"]) == sum(summary["lengths"]) and list(t["target_dims"]) == list(range(111))
-    assert paths.read_env_id(str(out)) == "AntZeroContacts-v0"
+    assert paths.read_env_id(str(out)) == "AntZeroContacts-v1"
     again = authors_agents.main(argv)  # seeded: the same episodes again
     assert again["returns"] == summary["returns"]
 
