@@ -492,6 +492,45 @@ class ReplayBuffer:
 
 
 # ----------------------------------------------------------------------------- the agent and its updates
+class FusedAdam(torch.optim.Adam):
+    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself.
+
+    spp_td3.py's: the same kernel with the same arguments and state (checkpoints are torch.optim.Adam's), without
+    Optimizer.step's per-call bookkeeping. Their code's Adam (hiro.py:194-205) is torch's default: the same update,
+    computed by a Python loop over the tensors, which took a fifth of a HIRO step's time here (cProfile).
+    """
+
+    def __init__(self, params, lr: float):
+        super().__init__(params, lr=lr, fused=True)
+
+    @torch.no_grad()
+    def step(self) -> None:
+        groups = [[p for p in group["params"] if p.grad is not None] for group in self.param_groups]
+        if any(not self.state[p] for params in groups for p in params):
+            return super().step()  # the first step creates the moments
+        for group, params in zip(self.param_groups, groups):
+            if not params:
+                continue
+            states = [self.state[p] for p in params]
+            steps = [state["step"] for state in states]
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(
+                params,
+                [p.grad for p in params],
+                [state["exp_avg"] for state in states],
+                [state["exp_avg_sq"] for state in states],
+                [],
+                steps,
+                amsgrad=False,
+                lr=group["lr"],
+                beta1=group["betas"][0],
+                beta2=group["betas"][1],
+                weight_decay=group["weight_decay"],
+                eps=group["eps"],
+                maximize=False,
+            )
+
+
 class HIRO:
     """Both levels' TD3: the low actor (s, g) -> a and its twin critic Q(s, g, a), the high actor s -> g and its twin
     critic Q(s, g), a target copy and an Adam optimiser each (create_rl_components, hiro.py:185-210)."""
@@ -517,10 +556,10 @@ class HIRO:
         for name in ["actor_low", "critic_low", "actor_high", "critic_high"]:
             getattr(self, f"{name}_target").load_state_dict(getattr(self, name).state_dict())
         lr_actor, lr_critic = args.actor_learning_rate, args.critic_learning_rate
-        self.actor_low_optimizer = torch.optim.Adam(self.actor_low.parameters(), lr=lr_actor)
-        self.critic_low_optimizer = torch.optim.Adam(self.critic_low.parameters(), lr=lr_critic)
-        self.actor_high_optimizer = torch.optim.Adam(self.actor_high.parameters(), lr=lr_actor)
-        self.critic_high_optimizer = torch.optim.Adam(self.critic_high.parameters(), lr=lr_critic)
+        self.actor_low_optimizer = FusedAdam(self.actor_low.parameters(), lr_actor)
+        self.critic_low_optimizer = FusedAdam(self.critic_low.parameters(), lr_critic)
+        self.actor_high_optimizer = FusedAdam(self.actor_high.parameters(), lr_actor)
+        self.critic_high_optimizer = FusedAdam(self.critic_high.parameters(), lr_critic)
         self.low_params = [*self.actor_low.parameters(), *self.critic_low.parameters()]
         self.low_target_params = [*self.actor_low_target.parameters(), *self.critic_low_target.parameters()]
         self.high_params = [*self.actor_high.parameters(), *self.critic_high.parameters()]
