@@ -38,13 +38,14 @@ What is rebuilt, from their code (rltoolkit/rltoolkit/..., file:line at 939f56b)
   the observation as a float32 row (ddpg.py:386-397); `replay_buffer.normalize`, a no-op with the notebook's
   obs_norm=False (replay_buffer.py:77-81); the deterministic actor with zero noise, clipped to +-1.1 ac_lim, then
   denormalised (acm/off_policy/ddpg_acm.py:79-89); CM([raw obs, z]) (acm/off_policy/off_policy.py:111-128); its
-  action straight to env.step, unclipped (the env clips it: MuJoCo's ctrlrange, safety-gym's Engine.step); the
+  action straight to env.step, unclipped (the env clips it: MuJoCo's ctrlrange; safety-gym at f31042f
+  `safety_gym/envs/engine.py:1245-1247`, as our envs/engine.py step); the
   episode ends at done or after max_episode_steps (1000; AntPush 500), and AntPush counts a success where the last
   reward is above -5 (train/antpush/environments/env_with_goal.py:30-31, 56-57), i.e. our info["success"].
 
 Where their test-time path differs from what our scripts compute at evaluation under `--protocol authors`:
-- observation into the CM (and the actor): raw in both; their obs_norm=False (the notebook, every yaml) leaves the
-  observation unnormalised, and our scripts never normalise it;
+- observation into the CM (and the actor): raw in both; their obs_norm=False (the notebook; every
+  train/*/configs/spp_*_optimal_*.yaml) leaves the observation unnormalised, and our scripts never normalise it;
 - the 1.1 clip: theirs clips the deterministic plan to +-1.1 (ddpg_acm.py:83-85) at test as in training, a no-op on a
   tanh output; ours applies `--exploration-clip 1.1` to the noisy plan only, which at evaluation is the same;
 - the bounds: theirs are a checkpoint's, over the whole observation, percentiles of the observations s_t
