@@ -161,7 +161,7 @@ class Args:
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
-    alike (1.7-3x slower here; README, "Portable results"); by default each library chooses for this CPU"""
+    alike, at a cost in speed (README, "Portable results"); by default each library chooses for this CPU"""
     device: Literal["cpu", "cuda"] = "cpu"
     """where the networks and the replay buffer live"""
 
