@@ -295,6 +295,18 @@ def validate(args: Args) -> None:
         )
     if args.device == "cuda" and not torch.cuda.is_available():
         fail("--device cuda: no CUDA device here")
+    if args.resume is not None and args.frame_budget == "after-pretraining":
+        # the harness refuses to extend a run whose buffer is its length; here that length has the random phase too
+        saved = load_run_args(args.resume)
+        if args.total_timesteps > saved.total_timesteps and saved.buffer_size == saved.total_timesteps + max(
+            saved.random_samples, 0
+        ):
+            fail(
+                f"--resume {args.resume}: its buffer is its length ({saved.buffer_size} env steps, the default where "
+                f"--buffer-size is not given), and a run started with --total-timesteps {args.total_timesteps} would "
+                f"hold {args.total_timesteps + args.random_samples}: only a run started with a --buffer-size of its "
+                f"full length extends to the same bytes"
+            )
 
 
 # ----------------------------------------------------------------------------- the hierarchy's formulas (hiro.py)

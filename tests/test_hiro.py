@@ -282,6 +282,15 @@ def test_same_seed_same_run_and_a_sigkilled_run_resumes_bit_for_bit(tmp_path):
     assert (killed / "model.pt").read_bytes() == (a / "model.pt").read_bytes()
 
 
+def test_a_run_whose_buffer_is_its_length_is_not_extended(tmp_path):
+    d = tmp_path / "run"
+    flags = ["--total-timesteps", "100", "--random-samples", "100", "--frame-budget", "after-pretraining"]
+    run("--env", "Pendulum-v1", *TINY, *flags, "--eval-every", "100", "--run-dir", str(d))
+    assert json.loads((d / "config.json").read_text())["args"]["buffer_size"] == 200  # frames and random phase
+    done = run("--resume", str(d), "--total-timesteps", "200", expect=2)
+    assert "its buffer is its length (200 env steps" in done.stderr and "Traceback" not in done.stderr
+
+
 @pytest.mark.parametrize(
     "flags, message",
     [
