@@ -12,6 +12,7 @@ import io
 import json
 import os
 import pickle
+import warnings
 
 import pytest
 import torch
@@ -148,6 +149,146 @@ def test_a_valid_legacy_file_loads_to_what_torch_gives_with_pickles_code_executi
         monkeypatch.undo()
     assert_same(ours, reference)
     assert isinstance(ours["actor"], collections.OrderedDict)
+
+
+# ----------------------------------------------------------------------------- what a crafted file must not do
+class Reduce:
+    """Pickles as `func(*args)`, followed by BUILD with `state` when one is given."""
+
+    def __init__(self, func, args, state=None):
+        self.func, self.args, self.state = func, args, state
+
+    def __reduce__(self):
+        return (self.func, self.args) if self.state is None else (self.func, self.args, self.state)
+
+
+def float_storage_blob(numel=4) -> bytes:
+    """What their files hold for each storage: a legacy torch.save of a torch.FloatStorage."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # TypedStorage is deprecated
+        return legacy_blob(torch.zeros(numel).storage())
+
+
+def a_storage(state=None, numel=4):
+    return Reduce(torch.storage._load_from_bytes, (float_storage_blob(numel),), state)
+
+
+def a_tensor(storage, size, stride, state=None):
+    return Reduce(torch._utils._rebuild_tensor_v2, (storage, 0, size, stride, False, collections.OrderedDict()), state)
+
+
+def legacy_head() -> bytes:
+    return b"".join(
+        pickle.dumps(x, protocol=2)
+        for x in (authors_pkl.MAGIC_NUMBER, authors_pkl.PROTOCOL_VERSION, {"little_endian": True})
+    )
+
+
+def count_storage_bytes(monkeypatch) -> list:
+    """The bytes of every Storage the reader allocates, appended to the list returned."""
+    allocated, init = [], authors_pkl.Storage.__init__
+
+    def counting(self, dtype, numel):
+        allocated.append(numel * dtype.itemsize)
+        init(self, dtype, numel)
+
+    monkeypatch.setattr(authors_pkl.Storage, "__init__", counting)
+    return allocated
+
+
+def test_storages_declared_past_the_files_length_are_refused_before_they_are_allocated(monkeypatch):
+    allocated = count_storage_bytes(monkeypatch)
+    # A legacy file of 64 KiB naming 50 storages of almost 64 KiB each, with none of their bytes.
+    size = 1 << 16
+
+    class Id:
+        def __init__(self, key):
+            self.key = key
+
+    buffer = io.BytesIO()
+    buffer.write(legacy_head())
+    pickler = pickle.Pickler(buffer, protocol=2)
+    pickler.persistent_id = lambda o: (
+        ("storage", torch.FloatStorage, str(o.key), "cpu", size // 4 - 64, None) if isinstance(o, Id) else None
+    )
+    pickler.dump([Id(k) for k in range(50)])
+    legacy = buffer.getvalue().ljust(size, b"\0")
+    # A pickle like theirs whose one 16 KiB storage blob is named 40 times (pickle's memo: the blob is in it once).
+    blob = float_storage_blob(4096)
+    repeated = pickle.dumps([Reduce(torch.storage._load_from_bytes, (blob,)) for _ in range(40)], protocol=4)
+    assert len(repeated) < 2 * len(blob)
+    for data in (legacy, repeated):
+        allocated.clear()
+        with pytest.raises(authors_pkl.PklError, match="bytes left in the file|left to declare"):
+            authors_pkl.loads(data)
+        assert sum(allocated) <= len(data)
+
+
+@pytest.mark.parametrize("target", ["storage numel", "tensor setstate", "storage type", "rebuild defaults"])
+def test_build_is_refused_except_a_state_dicts_metadata(target):
+    defaults = authors_pkl.rebuild_tensor.__defaults__
+    if target == "storage numel":  # raise a storage's numel after its bounds check, then a tensor over it
+        data = pickle.dumps({"w": a_tensor(a_storage({"numel": 1 << 16}), (1 << 16,), (1,))}, protocol=4)
+    elif target == "tensor setstate":  # Tensor.__setstate__((storage, offset, size, stride)) is an unchecked set_
+        source = a_tensor(a_storage(), (4,), (1,))
+        data = pickle.dumps({"w": a_tensor(a_storage(), (4,), (1,), (source, 0, (1 << 16,), (1,)))}, protocol=4)
+    elif target == "storage type":  # the module's shared torch.FloatStorage, its __dict__ updated
+        data = b"\x80\x02ctorch\nFloatStorage\n}X\x05\x00\x00\x00dtypeX\x06\x00\x00\x00poisonsb."
+    else:  # the allowed rebuild function, its __defaults__ set through BUILD's slot state
+        data = b"\x80\x02ctorch._utils\n_rebuild_tensor_v2\nN}X\x0c\x00\x00\x00__defaults__K\x01\x85s\x86b."
+    with pytest.raises(authors_pkl.PklError, match="^refused BUILD of "):
+        authors_pkl.loads(data)
+    assert authors_pkl.rebuild_tensor.__defaults__ == defaults
+    assert all(t.dtype == authors_pkl.STORAGE_DTYPES[t.name] for t in authors_pkl.STORAGE_TYPES.values())
+    assert torch.equal(authors_pkl.loads(pickle.dumps({"w": torch.ones(3)}, protocol=4))["w"], torch.ones(3))
+    # The opcodes are overridden in the reader's own copy of the pure-Python unpickler's table, not in pickle's.
+    for opcode, name in [(pickle.BUILD, "load_build"), (pickle.EXT1, "load_ext1"), (pickle.EXT4, "load_ext4")]:
+        assert pickle._Unpickler.dispatch[opcode[0]] is getattr(pickle._Unpickler, name)
+        assert authors_pkl.RestrictedUnpickler.dispatch[opcode[0]] is not getattr(pickle._Unpickler, name)
+
+
+def test_an_extension_code_is_refused_even_when_copyregs_cache_has_it(tmp_path):
+    import copyreg
+
+    code = next(c for c in range(240, 256) if c not in copyreg._inverted_registry)
+    copyreg.add_extension("posix", "system", code)
+    try:
+        assert pickle.loads(b"\x80\x02\x82" + bytes([code]) + b".") is os.system  # now in copyreg's cache
+        target = tmp_path / "created"
+        data = b"\x80\x02\x82" + bytes([code]) + pickle.dumps((f"touch {target}",), protocol=2)[2:-1] + b"R."
+        with pytest.raises(authors_pkl.PklError, match="^refused an extension code"):
+            authors_pkl.loads(data)
+        assert not target.exists()
+    finally:
+        copyreg.remove_extension("posix", "system", code)
+
+
+@pytest.mark.parametrize("where", ["in a nested blob", "in a legacy file"])
+def test_blobs_do_not_nest(where):
+    inner = Reduce(torch.storage._load_from_bytes, (float_storage_blob(),))
+    if where == "in a nested blob":
+        data = pickle.dumps({"w": Reduce(torch.storage._load_from_bytes, (smuggled_blob(inner),))}, protocol=4)
+    else:
+        data = legacy_head() + pickle.dumps({"w": inner}, protocol=2) + pickle.dumps([], protocol=2)
+    with pytest.raises(authors_pkl.PklError, match="^refused global torch.storage._load_from_bytes "):
+        authors_pkl.loads(data)
+
+
+@pytest.mark.parametrize("size, stride", [((10**9, 10**9), (0, 0)), ((4, 3), (1, 0)), ((2, 3), (1, 1)), ((2,), (4,))])
+def test_a_tensor_needs_a_storage_as_big_as_it(size, stride):
+    data = pickle.dumps({"w": a_tensor(a_storage(numel=4), size, stride)}, protocol=4)
+    with pytest.raises(authors_pkl.PklError, match="^a tensor (with a stride of 0|of 6 elements|reaching)"):
+        authors_pkl.loads(data)
+
+
+def test_a_message_quotes_the_file_cut_short():
+    data = b"".join(
+        pickle.dumps(x, protocol=2)
+        for x in (authors_pkl.MAGIC_NUMBER, authors_pkl.PROTOCOL_VERSION, {"little_endian": False, "x": "A\n" * 10**5})
+    )
+    with pytest.raises(authors_pkl.PklError, match="^a big-endian") as error:
+        authors_pkl.loads(data)
+    assert len(str(error.value)) < 300 and "\n" not in str(error.value)
 
 
 # ----------------------------------------------------------------------------- analysis/authors_agents.py
