@@ -1,11 +1,11 @@
 """The portable mode: the same command gives the same bytes on another x86-64 CPU.
 
 tests/data/reference-runs/ holds twelve small runs made on an AMD EPYC (AVX2) and twelve made on an Intel Xeon
-(AVX-512, AMX), each under three settings of the kernel variables (its README). The portable mode must reproduce
-the EPYC's `mkl-compatible` runs byte for byte on whatever machine runs this. On the Xeon that shows the most, since
+(AVX-512, AMX), each under three settings of the kernel variables (its README). --portable must reproduce the
+EPYC's `mkl-compatible` runs byte for byte on whatever machine runs this. On the Xeon that shows the most, since
 unpinned runs there differ from the EPYC's. On an AVX2 machine that computes like the EPYC unpinned, it shows less.
-The four reference runs cost about 4 x 40 s of one core. They skip where the mode cannot hold (not x86-64 with
-AVX2, other package versions than the reference's) and fail there instead under CI=true.
+The four reference runs took 36-59 s each here beside other work (load 2.4), 3 min 8 s in all. They skip where the
+mode cannot hold (not x86-64 with AVX2, other package versions than the reference's), and under CI=true they fail.
 """
 
 import hashlib
