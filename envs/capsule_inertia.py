@@ -61,8 +61,12 @@ def capsule_bodies(spec):
 
 
 def cylinder_copy(spec):
-    """A copy of `spec` with every capsule (radius r, half-length h) a cylinder of radius r and half-length h + r/2."""
+    """A copy of `spec` with every capsule (radius r, half-length h) a cylinder of radius r and half-length h + r/2.
+
+    The copy has no `settotalmass`: its masses are the geoms', and the model's own compile scales them once.
+    """
     cylinders = spec.copy()
+    cylinders.compiler.settotalmass = -1
     for geom in cylinders.geoms:
         if geom.type != mujoco.mjtGeom.mjGEOM_CAPSULE:
             continue
@@ -80,13 +84,15 @@ def cylinder_copy(spec):
 
 
 def take_inertials(spec, model, bodies):
-    """Make the inertial of each body in `bodies` (indices) explicit in `spec`, as compiled in `model`."""
+    """Make the inertial of each body in `bodies` (indices) explicit in `spec`, as compiled in `model`.
+
+    Under inertiafromgeom="true" the compiler would override explicit inertials, so the model is switched to "auto",
+    which keeps them; but "auto" would also apply a body's own parsed `<inertial>`, which "true" ignores, so there
+    every body (not only those in `bodies`) takes its inertial from `model`, where each came from its geoms.
+    """
     if spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE:
-        # Under "true" the compiler would override the explicit inertials set below; "auto" keeps them, and gives every
-        # other body its geoms' inertia as "true" did.
         spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_AUTO
-        for body in spec.bodies[1:]:
-            body.explicitinertial = False
+        bodies = range(1, len(spec.bodies))
     for i in bodies:
         body = spec.bodies[i]
         body.explicitinertial = True
@@ -100,8 +106,12 @@ def take_inertials(spec, model, bodies):
 def cylinder_capsule_inertia(spec):
     """Give `spec` (a mujoco.MjSpec, changed in place) the capsule inertias of MuJoCo before 2.1.1.
 
-    Returns the names of the bodies whose inertial it set (empty: the model has no capsule that counts).
+    Returns the names of the bodies whose inertia changes: those whose inertia comes from geoms, among them a
+    capsule (empty: the model has no capsule that counts).
+    A model with `fusestatic` is refused: the compile merges bodies, so the copy's bodies are not the spec's.
     """
+    if spec.compiler.fusestatic:
+        raise CapsuleInertiaError('capsule_inertia="cylinder" of a model with fusestatic="true" is not supported')
     bodies = capsule_bodies(spec)
     if bodies:
         take_inertials(spec, cylinder_copy(spec).compile(), bodies)

@@ -2,6 +2,7 @@
 
 import json
 import os
+import warnings
 
 import gymnasium as gym
 import mujoco
@@ -36,15 +37,74 @@ def fields(model):
     return {k: getattr(model, k) for k in dir(model) if isinstance(getattr(model, k, None), np.ndarray)}
 
 
-@pytest.mark.parametrize("path", [os.path.join(GYM_ASSETS, "humanoid.xml"), str(ASSETS / "doggo.xml")])
-def test_explicit_inertials_taken_from_a_compile_reproduce_it(path):
+# inertiafromgeom="true" (antpush.xml's compiler) ignores a body's own <inertial>: the box weighs 8, not 7.
+TRUE_WITH_INERTIAL = """<mujoco><compiler inertiafromgeom="true"/><worldbody>
+<body name="capsule" pos="0 0 1"><freejoint/><geom type="capsule" size="0.05 0.2" density="1000"/></body>
+<body name="box" pos="1 0 1"><freejoint/><inertial pos="0 0 0" mass="7" diaginertia="1 1 1"/>
+  <geom type="box" size="0.1 0.1 0.1" density="1000"/></body>
+<body name="empty" pos="2 0 1"/>
+</worldbody></mujoco>"""
+
+
+def spec_and_model(source):
+    if source.endswith(".xml"):
+        return mujoco.MjSpec.from_file(source), mujoco.MjModel.from_xml_path(source)
+    return mujoco.MjSpec.from_string(source), mujoco.MjModel.from_xml_string(source)
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        os.path.join(GYM_ASSETS, "humanoid.xml"),
+        str(ASSETS / "doggo.xml"),
+        str(ASSETS / "antpush.xml"),
+        TRUE_WITH_INERTIAL,
+    ],
+    ids=["humanoid", "doggo", "antpush", "true-with-inertial"],
+)
+def test_explicit_inertials_taken_from_a_compile_reproduce_it(source):
     # The mechanism alone (no capsule replaced): every array of the model is bit for bit the plain compile's.
-    spec = mujoco.MjSpec.from_file(path)
+    spec, plain = spec_and_model(source)
     bodies = capsule_bodies(spec)
     assert bodies
     take_inertials(spec, spec.copy().compile(), bodies)
-    ours, plain = fields(spec.compile()), fields(mujoco.MjModel.from_xml_path(path))
+    ours, plain = fields(spec.compile()), fields(plain)
     assert [k for k in plain if not np.array_equal(plain[k], ours[k], equal_nan=True)] == []
+
+
+def test_under_inertiafromgeom_true_only_the_capsules_change():
+    spec = mujoco.MjSpec.from_string(TRUE_WITH_INERTIAL)
+    assert cylinder_capsule_inertia(spec) == ["capsule"]
+    model = spec.compile()
+    plain = mujoco.MjModel.from_xml_string(TRUE_WITH_INERTIAL)
+    assert model.body("box").mass[0] == plain.body("box").mass[0] == pytest.approx(8.0)  # its geom's 1000 * 0.2**3
+    r, length = 0.05, 2 * 0.2 + 0.05
+    assert model.body("capsule").mass[0] == pytest.approx(1000 * np.pi * r**2 * length, rel=1e-12)
+
+
+def test_settotalmass_scales_the_cylinder_masses_once():
+    spec = mujoco.MjSpec.from_string(
+        """<mujoco><compiler settotalmass="20"/><worldbody>
+        <body name="a"><freejoint/><geom type="capsule" size="0.05 0.2" density="1000"/></body>
+        <body name="b" pos="1 0 0"><freejoint/><geom type="box" size="0.1 0.1 0.1" density="1000"/></body>
+        </worldbody></mujoco>"""
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # MuJoCo: settotalmass is deprecated
+        cylinder_capsule_inertia(spec)
+        model = spec.compile()
+    masses = np.array([1000 * np.pi * 0.05**2 * (0.4 + 0.05), 8.0])  # the cylinder and the box, then scaled to 20
+    np.testing.assert_allclose(model.body_mass[1:], masses * 20 / masses.sum(), rtol=1e-12)
+
+
+def test_fusestatic_is_refused_in_one_line():
+    spec = mujoco.MjSpec.from_string(
+        """<mujoco><compiler fusestatic="true"/><worldbody><body name="a"><freejoint/>
+        <geom type="capsule" size="0.05 0.2"/><body name="static"><geom type="capsule" size="0.05 0.2"/></body>
+        </body></worldbody></mujoco>"""
+    )
+    with pytest.raises(ValueError, match='^capsule_inertia="cylinder" of a model with fusestatic="true" is not'):
+        cylinder_capsule_inertia(spec)
 
 
 def test_a_capsule_weighs_as_a_cylinder_of_length_2h_plus_r():
@@ -164,6 +224,51 @@ def test_gymnasiums_own_envs_are_untouched(env_id):
     # A 3 % lighter robot moves these far more than another CPU's rounding can.
     assert float(np.abs(observations).sum()) == pytest.approx(before["obs_abs_sum"], rel=1e-7)
     assert reward == pytest.approx(before["reward_sum"], rel=1e-7)
+
+
+# The -v0 ids as they were before the -v1 ids came (commit 76bc232): tests/data/v0_models_76bc232.json holds, for
+# each, what `v0_run` gives with the envs/ of that commit (`git archive 76bc232 envs`, imported in place of ours).
+V0_IDS = [
+    "AntZeroContacts-v0",
+    "AntContacts-v0",
+    "HumanoidZeroContacts-v0",
+    "AntPush-v0",
+    "DoggoGoal-v0",
+    "DoggoButton-v0",
+    "DoggoColumns-v0",
+    "CarPush-v0",
+    "PointGoal-v0",
+    "CarGoal-v0",
+]
+
+
+def v0_run(env_id):
+    """An env's body masses and inertias, and per step of a seeded 30-step random run, the sum of |obs| and of obs
+    weighted 1..2 along its dims (a reordering of dims shows), and the reward."""
+    env = gym.make(env_id)
+    model = env.unwrapped.model
+    obs, _ = env.reset(seed=0)
+    env.action_space.seed(0)
+    weights = np.linspace(1.0, 2.0, obs.size)
+    steps = [[float(np.abs(obs).sum()), float(obs @ weights), 0.0]]
+    for _ in range(30):
+        obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        steps.append([float(np.abs(obs).sum()), float(obs @ weights), float(reward)])
+        if terminated or truncated:
+            obs, _ = env.reset(seed=1)
+    return {"body_mass": model.body_mass.tolist(), "body_inertia": model.body_inertia.tolist(), "steps": steps}
+
+
+def test_the_v0_ids_are_what_they_were_before_the_v1_ids():
+    with open(os.path.join(DATA, "v0_models_76bc232.json")) as f:
+        before = json.load(f)
+    assert sorted(before) == sorted(V0_IDS)
+    for env_id in V0_IDS:
+        now = v0_run(env_id)
+        np.testing.assert_allclose(now["body_mass"], before[env_id]["body_mass"], rtol=1e-12, err_msg=env_id)
+        np.testing.assert_allclose(now["body_inertia"], before[env_id]["body_inertia"], rtol=1e-12, err_msg=env_id)
+        # As for gymnasium's envs above: a physics change moves these far more than another CPU's rounding can.
+        np.testing.assert_allclose(now["steps"], before[env_id]["steps"], rtol=1e-7, atol=1e-9, err_msg=env_id)
 
 
 @pytest.mark.parametrize("env_id", ["AntZeroContacts-v1", "AntContacts-v1", "HumanoidZeroContacts-v1"])
