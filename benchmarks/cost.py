@@ -3,7 +3,9 @@
     python benchmarks/cost.py results/fig3-authors-300k results/fig4-authors-300k --seeds 10 --frames 3000000
     python benchmarks/cost.py results/fig3-authors-300k results/fig4-authors-300k --suite fig3 fig4 --protocol authors
 
-Per finished run under the roots: its learning phase's wall-clock seconds per env frame, from the TensorBoard
+Per finished run under the roots that wrote timing.csv (issue 31; committed with the run, so a clone prices it): the
+CPU seconds per frame of its 25k-frame windows past the random phase, what the run cost whatever shared the cores.
+Else, per finished run: its learning phase's wall-clock seconds per env frame, from the TensorBoard
 event files it wrote (they stay on the machine that ran it; git keeps eval.csv, config.json and the FINISHED
 marker only): between two consecutive evaluations past the random phase (and, for SPP under the authors'
 protocol, past the CM pre-training samples), within one process (a resumed run writes a new event file, so the
@@ -27,6 +29,7 @@ beside them: the rate depends on the load). Prints markdown tables.
 from __future__ import annotations
 
 import argparse
+import csv
 import glob
 import os
 import statistics
@@ -39,11 +42,33 @@ import benchmark  # noqa: E402  (the grid of a suite)
 import plot  # noqa: E402  (the labels of runs, as the figures name them)
 
 
+def cpu_rate(run_dir: str, start: int) -> tuple[float, int]:
+    """(CPU seconds per frame, frames measured) from the run's timing.csv: its windows that begin at or past env step
+    `start` (the random phase, the CM pre-training samples) and were timed within one process. What the run itself
+    cost, whatever shared the cores; (nan, 0) where it has no such window."""
+    path = os.path.join(run_dir, "timing.csv")
+    seconds = frames = 0.0
+    if os.path.isfile(path):
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        try:
+            for before, row in zip(rows, rows[1:]):
+                if row["cpu_s"] and int(before["env_step"]) >= start:
+                    seconds, frames = seconds + float(row["cpu_s"]), frames + int(row["frame"]) - int(before["frame"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise plot.RunFileError(f"{path}: not timing.csv's columns ({type(error).__name__}: {error})") from None
+    return (seconds / frames if frames else float("nan")), int(frames)
+
+
 def learning_rates(run_dir: str) -> tuple[float, int]:
-    """(seconds per frame, frames measured) over the run's evaluation intervals past its random phase."""
+    """(seconds per frame, frames measured) past the run's random phase: timing.csv's CPU seconds where the run wrote
+    it (issue 31), else the wall time between its evaluations from its TensorBoard events."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     args = plot.read_config(os.path.join(run_dir, "config.json"))["args"]
+    timed = cpu_rate(run_dir, args.get("random_samples") or 0)
+    if timed[1]:
+        return timed
     # the evaluations' x axis: frames after the CM pre-training samples (authors' protocol, SPP), else every frame
     shifted = args.get("frame_budget") == "after-pretraining" and not args.get("vanilla", False)
     start = 0 if shifted else args.get("random_samples") or 0
@@ -118,7 +143,8 @@ def measured_rates(roots: list[str], allow_mismatch: bool = False) -> dict[tuple
     groups: dict[tuple[str, str], list[tuple[float, int]]] = {}
     for root in roots:
         for run in plot.read_root(root, allow_mismatch):
-            if run.finished and glob.glob(os.path.join(run.path, "events.out.tfevents.*")):
+            timed = os.path.isfile(os.path.join(run.path, "timing.csv"))  # committed: priced in a clone too
+            if run.finished and (timed or glob.glob(os.path.join(run.path, "events.out.tfevents.*"))):
                 rate, frames = learning_rates(run.path)
                 if frames:
                     groups.setdefault((run.env, run.label), []).append((rate, frames))

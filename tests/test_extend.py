@@ -174,4 +174,12 @@ def test_timing_csv_has_a_row_at_every_window_and_the_end(tmp_path, monkeypatch,
     walls = [float(r["wall_s"]) for r in rows]
     assert walls == sorted(walls) and all(float(r["cpu_s"]) >= 0 for r in rows[1:]) and rows[0]["cpu_s"] == ""
     assert all(float(r["load1"]) >= 0 for r in rows)
+    # benchmarks/cost.py prices a run by these CPU seconds: the windows past the 300 random (or pre-training) steps
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import cost
+
+    past = [(a, b) for a, b in zip(rows, rows[1:]) if int(a["env_step"]) >= 300]
+    frames = sum(int(b["frame"]) - int(a["frame"]) for a, b in past)
+    assert frames == (800 if protocol == "paper" else 1300)
+    assert cost.cpu_rate(str(d), 300) == (sum(float(b["cpu_s"]) for _, b in past) / frames, frames)
     shutil.rmtree(d / "checkpoint")
