@@ -1408,6 +1408,14 @@ class RunLog:
         --total-timesteps asks for more frames (check_extension checked the buffer); its last evaluation, at the
         frame it ended on, must be one a run started with the new length makes on its own schedule too. The new
         length goes into config.json, and model*.pt and benchmark.py's FINISHED marker go: the run is unfinished."""
+        here = glob.escape(self.dir)
+        if state is None and any(glob.glob(os.path.join(here, name)) for name in ("FINISHED", "model*.pt")):
+            # a finished run copied without its checkpoint (results/ keeps none): training it again from step 0
+            # would rewrite its eval.csv
+            fail(
+                f"--resume {self.dir}: the run finished, and its checkpoint/ is not here (it stays on the machine "
+                f"that ran it): there is nothing to carry on from"
+            )
         if state is not None and state["finished"]:
             frame = state["step"] - offset
             if frame >= args.total_timesteps:

@@ -183,3 +183,17 @@ def test_timing_csv_has_a_row_at_every_window_and_the_end(tmp_path, monkeypatch,
     assert frames == (800 if protocol == "paper" else 1300)
     assert cost.cpu_rate(str(d), 300) == (sum(float(b["cpu_s"]) for _, b in past) / frames, frames)
     shutil.rmtree(d / "checkpoint")
+
+
+def test_a_finished_run_without_its_checkpoint_is_refused_not_trained_again(finished, tmp_path):
+    d = tmp_path / "copied"  # as a clone holds a committed run: config, eval.csv, timing.csv, FINISHED, no checkpoint
+    shutil.copytree(
+        finished("buffer 2000", "--total-timesteps", "600", "--buffer-mode", "fifo", "--buffer-size", "2000"), d
+    )
+    shutil.rmtree(d / "checkpoint")
+    before = snapshot(d)
+    for more in ([], ["--total-timesteps", "1200"]):
+        done = run("spp_td3.py", "--resume", str(d), *more)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+        assert "the run finished, and its checkpoint/ is not here" in done.stderr
+    assert snapshot(d) == before
