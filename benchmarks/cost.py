@@ -153,6 +153,13 @@ def measured_rates(roots: list[str], allow_mismatch: bool = False) -> dict[tuple
     return groups
 
 
+def earlier_version(env: str) -> str:
+    """The -v0 id of one of envs/'s -v1 ids (the -v1 physics weighs capsules as MuJoCo before 2.1.1 did: other body
+    masses and inertias, the same geoms, contacts and steps, so a -v0 run's seconds per frame price its -v1 twin;
+    DoggoGoal steps at the same speed under both within noise); any other id is itself."""
+    return env[: -len("-v1")] + "-v0" if env.endswith("-v1") else env
+
+
 def price_suites(
     suites: list[str], protocol: str, seeds: int, rate: dict[tuple[str, str], float], source: dict[tuple[str, str], str]
 ) -> None:
@@ -173,10 +180,11 @@ def price_suites(
     measured = 0.0
     missing = []
     for (suite, env, label), frames in cost.items():
-        if (env, label) in rate:
-            hours = rate[(env, label)] * sum(frames) / 3600
+        key = (env, label) if (env, label) in rate else (earlier_version(env), label)
+        if key in rate:
+            hours = rate[key] * sum(frames) / 3600
             measured += hours
-            shown = f"{source[(env, label)]} | {hours:,.0f}"
+            shown = f"{source[key]}{'' if key[0] == env else f' ({key[0]})'} | {hours:,.0f}"
         else:
             missing.append(len(frames))
             shown = "none | not measured here"

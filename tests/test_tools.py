@@ -144,8 +144,9 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
         env="DoggoGoal-v0",
     )
     out = run("benchmarks/cost.py", str(tmp_path / "grid"), "--suite", "fig4", "--protocol", "authors")
-    assert "| fig4 | DoggoGoal-v0 | TD3 | 10 | 3,000,000 | runs | 12 |" in out  # 1.5 ms x 30M frames
-    assert "| fig4 | DoggoGoal-v0 | SPP-TD3 | 10 | 3,000,000 | none | not measured here |" in out
+    # the authors' grid runs DoggoGoal-v1 (capsules as their MuJoCo weighed them): priced at its -v0 twin's rate
+    assert "| fig4 | DoggoGoal-v1 | TD3 | 10 | 3,000,000 | runs (DoggoGoal-v0) | 12 |" in out  # 1.5 ms x 30M frames
+    assert "| fig4 | DoggoGoal-v1 | SPP-TD3 | 10 | 3,000,000 | none | not measured here |" in out
     assert "| all measured | | | | | | 12 |" in out and "19 of 20 env-algorithm pairs (190 runs)" in out
 
     # probes: SPP-TD3 on DoggoGoal (3 ms) prices its pair; TD3's probe (3 ms) is only set beside the long run's
@@ -163,8 +164,8 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
         "benchmarks/cost.py", str(tmp_path / "grid"), "--suite", "fig4", "--protocol", "authors", "--probes", probes
     )
     assert "| DoggoGoal-v0 | TD3 | 3.0 | 1.5 | 2.00 |" in out and "| DoggoGoal-v0 | SPP-TD3 | 3.0 | none |  |" in out
-    assert "| fig4 | DoggoGoal-v0 | TD3 | 10 | 3,000,000 | runs | 12 |" in out
-    assert "| fig4 | DoggoGoal-v0 | SPP-TD3 | 10 | 3,000,000 | probe | 25 |" in out  # 3 ms x 30M frames
+    assert "| fig4 | DoggoGoal-v1 | TD3 | 10 | 3,000,000 | runs (DoggoGoal-v0) | 12 |" in out
+    assert "| fig4 | DoggoGoal-v1 | SPP-TD3 | 10 | 3,000,000 | probe (DoggoGoal-v0) | 25 |" in out  # 3 ms x 30M
     assert "| all measured | | | | | | 38 |" in out  # 12.5 + 25
     assert "18 of 20 env-algorithm pairs (180 runs)" in out
 
