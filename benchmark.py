@@ -14,6 +14,21 @@ OUT/logs/{env}__{algo}__{seed}.log, so the same command again picks the grid up 
 preempted or failed one with a checkpoint resumes from it (--resume), one that left files but no checkpoint starts again
 (--overwrite), the others start. Flags after `--` go to every run that starts fresh; a resumed run goes on with the
 flags it was started with.
+
+The same command with a larger --total-timesteps extends the grid: a run whose config.json plans fewer env steps,
+finished or stopped, goes on to the new length with `--resume RUN_DIR --total-timesteps N` (the status line says
+"extend"; --dry-run shows the commands), and ends with the bytes of a run started with N where the script can promise
+them (it refuses in one line where it cannot: a buffer preset to the old length, an evaluation off the schedule at the
+old end; that run is then reported failed, as a refused resume is, and the grid goes on). A finished run that is
+longer than the grid's length is left alone (never shortened) and said so. A finished run whose checkpoint/ is not
+here (a committed run in a clone) cannot go on: it is refused in one line, left as it is, and the rest of the grid
+runs; the exit status is then 1. A run whose files differ from its FINISHED marker stops the grid before anything
+starts, extension or not. Without --total-timesteps (the paper protocol's own lengths) nothing is extended.
+
+    python benchmark.py --suite fig4 --protocol authors --total-timesteps 100000 --out runs/f4 -- --buffer-size 3000000
+    python benchmark.py --suite fig4 --protocol authors --total-timesteps 200000 --out runs/f4 -- --buffer-size 3000000
+
+(the buffer given at the start, the authors' full length, so that the 100k runs hold what 200k runs would).
 """
 
 from __future__ import annotations
@@ -363,14 +378,25 @@ def build_variant_grid(args: Args, extra: tuple[str, ...]) -> tuple[list[Run], s
 def plan(run: Run, python: str = sys.executable) -> tuple[str, Optional[list[str]]]:
     """What launching `run` does now, from what its directory holds: (action, command or None).
 
-    finished (model.pt or FINISHED): skip, never run twice; checkpoint/: resume from it; other files: start afresh over
-    them (--overwrite); nothing: start.
+    finished (model.pt or FINISHED): skip, never run twice, unless its config.json's length is below the grid's
+    --total-timesteps N: then extend (`--resume DIR --total-timesteps N`) where its checkpoint/ is here, refuse where
+    it is not; checkpoint/: resume from it (extend, to N, where its length is below N); other files: start afresh over
+    them (--overwrite); nothing: start. A run longer than N is never shortened: skipped when finished, resumed to its
+    own length when not.
     """
     script = os.path.join(ROOT, run.script)
+    checkpointed = os.path.isdir(os.path.join(run.run_dir, "checkpoint"))
+    resume = [python, script, "--resume", run.run_dir, "--quiet", *run.track]
+    length = run_length(run.run_dir)
+    if run.total_timesteps is not None and length is not None and length < run.total_timesteps:
+        if checkpointed:
+            return "extend", [*resume[:4], "--total-timesteps", str(run.total_timesteps), *resume[4:]]
+        if is_finished(run.run_dir):
+            return "refuse", None
     if is_finished(run.run_dir):
         return "skip", None
-    if os.path.isdir(os.path.join(run.run_dir, "checkpoint")):
-        return "resume", [python, script, "--resume", run.run_dir, "--quiet", *run.track]
+    if checkpointed:
+        return "resume", resume
     fresh = [python, script, "--env", run.env, "--seed", str(run.seed)]
     if run.total_timesteps is not None:
         fresh += ["--total-timesteps", str(run.total_timesteps)]
@@ -378,6 +404,24 @@ def plan(run: Run, python: str = sys.executable) -> tuple[str, Optional[list[str
     if os.path.isdir(run.run_dir) and os.listdir(run.run_dir):
         return "overwrite", fresh + ["--overwrite", *run.track, *run.extra]
     return "start", fresh + [*run.track, *run.extra]  # the extra flags last, so that they win over ours
+
+
+def run_length(run_dir: str) -> Optional[int]:
+    """The env steps a run directory's config.json plans (args.total_timesteps), or None where it says none."""
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            steps = json.load(f)["args"]["total_timesteps"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return steps if isinstance(steps, int) and not isinstance(steps, bool) else None
+
+
+def refusal(run: Run) -> str:
+    """Why a finished run shorter than the grid cannot be extended here (plan's "refuse"): one line."""
+    return (
+        f"{run.name} (extend) refused: it finished at {run_length(run.run_dir)} env steps and its checkpoint/ is not "
+        f"here (it stays on the machine that ran it), so it cannot go on to {run.total_timesteps}; left as it is"
+    )
 
 
 FINISHED = "FINISHED"  # a run's marker that it ran to the end: kept in git where model.pt and checkpoint/ are not
@@ -400,12 +444,11 @@ def mark_finished(run_dir: str) -> None:
         if name == "model.pt" or (name.endswith(".csv") and os.path.isfile(path)):
             with open(path, "rb") as f:
                 digests[name] = hashlib.sha256(f.read()).hexdigest()
-    try:
-        with open(os.path.join(run_dir, "config.json")) as f:
-            steps = json.load(f)["args"]["total_timesteps"]
-    except (OSError, ValueError, KeyError, TypeError):
-        steps = None
-    marker = {"total_timesteps": steps, "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"), "sha256": digests}
+    marker = {
+        "total_timesteps": run_length(run_dir),
+        "finished_at": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "sha256": digests,
+    }
     tmp = os.path.join(run_dir, FINISHED + ".tmp")
     with open(tmp, "w") as f:
         json.dump(marker, f, indent=2)
@@ -413,14 +456,11 @@ def mark_finished(run_dir: str) -> None:
 
 
 def finished_mismatch(run: Run) -> Optional[str]:
-    """Why a finished run is not the one asked for (other total steps), or None; it is skipped all the same."""
-    try:
-        with open(os.path.join(run.run_dir, "config.json")) as f:
-            steps = json.load(f)["args"]["total_timesteps"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    if run.total_timesteps is not None and steps != run.total_timesteps:
-        return f"it finished with {steps} env steps, not {run.total_timesteps}: choose another --out to run it again"
+    """Why a finished run is not the one asked for (it is longer than the grid's length), or None; it is skipped all
+    the same: a run is never shortened (a shorter one is extended, see plan)."""
+    steps = run_length(run.run_dir)
+    if run.total_timesteps is not None and steps is not None and steps > run.total_timesteps:
+        return f"it ran {steps} env steps, more than the grid's {run.total_timesteps}: left alone, never shortened"
     return None
 
 
@@ -430,6 +470,10 @@ class RunFailed(Exception):
 
 class RunBusy(Exception):
     pass
+
+
+class RunRefused(RunFailed):
+    """A finished run the grid would extend whose checkpoint/ is not here (a committed run in a clone): left alone."""
 
 
 class RunStopped(RunFailed):
@@ -486,6 +530,13 @@ class RunJob:
             except BlockingIOError:
                 raise RunBusy(f"{run.name} is being run by another launch (its lock is held)") from None
             action, cmd = plan(run)  # decided under the lock: the directory cannot change meanwhile
+            if action == "refuse":
+                raise RunRefused(refusal(run))
+            if action == "extend":  # main() checked the marker at launch; a SLURM job may start hours later
+                try:
+                    plot.verify_marker(run.run_dir)
+                except plot.RunFileError as error:
+                    raise RunFailed(f"{run.name} (extend) not started: {error}") from None
             if cmd is None:
                 mark_finished(run.run_dir)  # a run finished by hand, or before markers existed
                 return {"action": action, "seconds": 0.0, "note": finished_mismatch(run)}
@@ -603,6 +654,10 @@ class Progress:
     def failed(self, run: Run, error: Exception, stopping: bool = False) -> None:
         if isinstance(error, RunBusy):
             self.event(run, "busy", "busy", " (another launch is running it; left alone)")
+        elif isinstance(error, RunRefused):
+            with self.lock:
+                self.failures.append(str(error))
+            self.event(run, "refused", "refused", f": {error}")
         elif stopping or isinstance(error, RunStopped):
             self.event(run, "stopped", "stopped", " (a checkpoint it wrote resumes on relaunch)")
         else:
@@ -617,15 +672,24 @@ class Progress:
             f"{self.count('skipped')} had finished before",
             f"{self.count('failed')} failed",
         ]
-        for state, words in [("busy", "run by another launch"), ("stopped", "stopped"), ("queued", "not started")]:
+        for state, words in [
+            ("refused", "could not be extended (no checkpoint/ here)"),
+            ("busy", "run by another launch"),
+            ("stopped", "stopped"),
+            ("queued", "not started"),
+        ]:
             if self.count(state):
                 parts.append(f"{self.count(state)} {words}")
         print(f"{len(self.state)} runs: {', '.join(parts)}; runs in {self.out}", flush=True)
         for failure in self.failures:
             print(f"failed: {failure}", file=sys.stderr)
         unfinished = len(self.state) - self.count("done", "skipped")
-        if unfinished:
-            print(f"{unfinished} runs did not finish: the same command again resumes or retries them", file=sys.stderr)
+        if unfinished - self.count("refused"):
+            print(
+                f"{unfinished - self.count('refused')} runs did not finish: the same command again resumes or retries "
+                "them",
+                file=sys.stderr,
+            )
         return 1 if unfinished else 0
 
 
@@ -676,7 +740,7 @@ def launch_local(runs: list[Run], jobs: int, progress: Progress) -> Optional[int
     return stopped[0] if stopped else None
 
 
-JOB_ERRORS = {"RunFailed": RunFailed, "RunBusy": RunBusy, "RunStopped": RunStopped}
+JOB_ERRORS = {"RunFailed": RunFailed, "RunBusy": RunBusy, "RunStopped": RunStopped, "RunRefused": RunRefused}
 JOB_ERROR = re.compile(rf"^(?:[\w.]+\.)?({'|'.join(JOB_ERRORS)}): (.*)$")
 
 
@@ -785,8 +849,11 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
 
     todo = deque()
     for run in runs:
-        if plan(run)[0] == "skip":  # no job for a finished run (the job itself checks again when it starts)
+        action = plan(run)[0]
+        if action == "skip":  # no job for a finished run (the job itself checks again when it starts)
             progress.finished(run, {"action": "skip", "seconds": 0.0, "note": finished_mismatch(run)})
+        elif action == "refuse":  # nor for one that cannot be extended here
+            progress.failed(run, RunRefused(refusal(run)))
         else:
             todo.append(run)
     active = {}
@@ -852,9 +919,15 @@ def main(argv: list[str]) -> int:
     if args.dry_run:
         for run in runs:
             action, cmd = plan(run)
-            if cmd is None:
+            if action == "refuse":
+                print(f"# {refusal(run)}")
+            elif cmd is None:
                 note = finished_mismatch(run)
                 print(f"# {run.name}: finished, skipped{'; ' + note if note else ''}")
+            elif action == "extend":
+                print(
+                    f"OMP_NUM_THREADS=1 {shlex.join(cmd)}  # extend: {run_length(run.run_dir)} -> {run.total_timesteps}"
+                )
             else:
                 print(f"OMP_NUM_THREADS=1 {shlex.join(cmd)}")
         return 0
