@@ -7,7 +7,7 @@ same place). The high level is rewarded by the env's reward summed over the c st
 the goal kept for (s_t, R, s_{t+c}) is the candidate under which the low level would most likely have taken the
 actions it took, which keeps the high level's experience valid while the low level changes. As in their code, the
 relabelling is done once, as a transition is stored, by the low level's target actor (hiro.py:453-454; the HIRO
-paper relabels at every sampling).
+paper does not say when it is done).
 
 The SPP-RL paper ran "the implementation by Qin (2021)" (Sec. 5.3): github ziangqin-stu/rl_hiro at commit 40ab566.
 Every default here is that code's, at its AntPush row (row 1 of `train_param_hiro.csv`), cited below by file:line
@@ -38,9 +38,9 @@ authors`, the same task in the physics of MuJoCo before 2.1.1) differ; this file
   count those frames (SPP-TD3's flag of the same name under --protocol authors); `all` (the default, their
   max_timestep, hiro.py:415) counts every env step for both.
 - the first goal of an episode: theirs is the one drawn at the last state of the previous episode (an episode ends
-  on a segment's end, hiro.py:443-451, and the goal survives the reset, hiro.py:465, 488); ours is drawn at the new
-  episode's first state (in the random phase, as theirs, at random). Theirs starts training with randn(3)
-  (hiro.py:412); ours with that first draw.
+  on a segment's end: `episode_timestep_h >= episode_len` at hiro.py:479, episode_len 1000 a multiple of c; and the
+  goal survives the reset, hiro.py:465, 488); ours is drawn at the new episode's first state (in the random phase,
+  as theirs, at random). Theirs starts training with randn(3) (hiro.py:412); ours with that first draw.
 
 Where to change what (the algorithm comes first, top to bottom; the harness is the marked block at the end):
 - the goal transition h, the intrinsic reward, the low level's `done`: `goal_transition`, `intrinsic_reward`,
@@ -213,7 +213,9 @@ class Args:
     batch_size: int = 100
     """minibatch of every update (batch_size 100; hiro.py:276, 314)"""
     policy_delay: int = 1
-    """actors and targets move every policy_delay low-level updates (policy_freq 1; hiro.py:294, 332)"""
+    """the low actor and the low targets move every policy_delay low-level updates (hiro.py:294); the high actor and
+    the high targets at a high update where int(low updates / c) % policy_delay == 0 (hiro.py:332), the high level
+    updating once a segment (policy_freq 1)"""
     policy_noise: float = 0.2
     """std of the target smoothing noise, one vector for a whole minibatch, in action and goal units (policy_noise_std
     1 * policy_noise_scale 0.2; hiro.py:279, 317)"""

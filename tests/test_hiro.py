@@ -2,6 +2,7 @@
 against values worked out by hand from theirs (hiro.py:file lines cited), its runs, determinism, exact resume and bad
 input."""
 
+import copy
 import json
 import math
 import os
@@ -49,10 +50,23 @@ def run(*flags, kill_at=None, expect=0):
 
 
 def make_agent(env_id="Hopper-v4", **overrides):
+    """The agent, its online nets then moved off their targets (seeded), so that a formula worked out on the target
+    nets fails where the code reads the online ones, and the other way round (the code starts targets as copies)."""
     args = hiro.Args(env=env_id, quiet=True, **overrides)
     env = gym.make(env_id)
     torch.manual_seed(0)
-    return hiro.HIRO(args, env.observation_space.shape[0], env.action_space, torch.device("cpu")), env
+    agent = hiro.HIRO(args, env.observation_space.shape[0], env.action_space, torch.device("cpu"))
+    g = torch.Generator().manual_seed(11)
+    with torch.no_grad():
+        for p in agent.low_params + agent.high_params:
+            p.add_(0.05 * torch.randn(p.shape, generator=g))
+    assert not any(torch.equal(p, q) for p, q in zip(agent.low_params, agent.low_target_params))
+    return agent, env
+
+
+def frozen(module):
+    """A copy of a net as it stands now, to evaluate a formula at the parameters before an update."""
+    return copy.deepcopy(module).requires_grad_(False)
 
 
 def t(*values):
@@ -110,7 +124,9 @@ def test_the_correction_picks_the_candidate_that_best_explains_the_actions():
     torch.manual_seed(0)
     goal, index = agent.correct_goal(states, actions, original, end)
     assert index.item() == 9 and torch.equal(goal, original)
-    # by hand (hiro.py:263-264): each candidate's -mse of the actions under s_0 + candidate - s_i; argmax
+    # by hand (hiro.py:263-264): each candidate's -mse of the actions under s_0 + candidate - s_i, scored by the
+    # low level's target actor (hiro.py:453, actor_target_l); argmax. The online actor differs (make_agent), so
+    # under it the original goal would not explain the actions exactly
     torch.manual_seed(0)
     candidates = hiro.candidate_goals(original, states[0, DIMS], end[DIMS], agent.max_goal, 8, 0.5)
     with torch.no_grad():
@@ -121,6 +137,9 @@ def test_the_correction_picks_the_candidate_that_best_explains_the_actions():
             for c in candidates
         ]
     assert int(np.argmax(scores)) == 9 and max(scores[:9]) < 0.0
+    with torch.no_grad():
+        online = agent.actor_low(torch.cat([states, states[0, DIMS] + original - states[:, DIMS]], -1))
+    assert torch.nn.functional.mse_loss(online, actions).item() > 1e-4
     # actions taken under the change of state: now the mean candidate (index 8) explains them
     states, actions = segment(agent, t(1.0, 2.0, 0.4))
     goal, index = agent.correct_goal(states, actions, original, states[0] + t(*[1.0, 2.0, 0.4] + [0.0] * 8))
@@ -147,6 +166,7 @@ def test_the_low_level_td3_update_by_hand():
     b = low_batch()
     before = {k: v.clone() for k, v in agent.critic_low.state_dict().items()}
     targets_before = [p.clone() for p in agent.low_target_params]
+    actor_before, critic_before = frozen(agent.actor_low), frozen(agent.critic_low)
     torch.manual_seed(7)
     noise = (torch.randn(3) * 0.2).clamp(-0.5, 0.5)  # one vector for the batch (hiro.py:279-280)
     with torch.no_grad():
@@ -162,12 +182,24 @@ def test_the_low_level_td3_update_by_hand():
     stats = agent.update_low(b)
     assert stats["losses/low_critic_loss"].item() == pytest.approx(loss.item(), rel=1e-5)
     assert agent.updates == 1 and not torch.equal(before["weights.0"], agent.critic_low.weights[0])
-    # policy_freq 1 (hiro.py:294): the actor climbs Q_1 of the updated critic, then every target moves by tau
+    # the same formula on the online nets in place of the targets is another number (make_agent moved them apart)
     with torch.no_grad():
-        critic_after = agent.critic_low.q1(torch.cat([b.obs, b.goals, b.actions], 1))
-    assert critic_after.shape == (16,) and "losses/low_actor_loss" in stats
+        a2_online = (actor_before(torch.cat([b.next_obs, g2], 1)) + noise).clamp(-1.0, 1.0)
+        y_online = r + (1 - done) * 0.99 * critic_before(torch.cat([b.next_obs, g2, a2_online], 1)).min(0).values
+        loss_online = sum(torch.nn.functional.mse_loss(q, y_online) for q in (q1, q2))
+    assert abs(loss_online.item() - loss.item()) > 1e-3 * loss.item()
+    # policy_freq 1 (hiro.py:294): the actor loss is -mean Q_1(s, g, mu(s, g)) of the critic just updated, at the
+    # actor before its step (hiro.py:296), not of the critic before its step
+    x = torch.cat([b.obs, b.goals], 1)
+    with torch.no_grad():
+        actor_loss = -agent.critic_low.q1(torch.cat([x, actor_before(x)], 1)).mean()
+        stale = -critic_before.q1(torch.cat([x, actor_before(x)], 1)).mean()
+    assert stats["losses/low_actor_loss"].item() == pytest.approx(actor_loss.item(), rel=1e-5, abs=1e-6)
+    assert abs(stale.item() - actor_loss.item()) > 1e-4
+    assert not all(torch.equal(p, q) for p, q in zip(actor_before.parameters(), agent.actor_low.parameters()))
+    # then every low target moves by tau towards its (updated) online net (hiro.py:301-304)
     for target, online, old in zip(agent.low_target_params, agent.low_params, targets_before):
-        torch.testing.assert_close(target, old + 0.005 * (online - old))  # hiro.py:301-304
+        torch.testing.assert_close(target, old + 0.005 * (online - old))
 
 
 def test_the_high_level_td3_update_by_hand_and_its_delay():
@@ -181,25 +213,45 @@ def test_the_high_level_td3_update_by_hand_and_its_delay():
         (torch.rand(16, generator=g) < 0.3).float(),
     )
     max_goal = t(10.0, 10.0, 0.5)
-    torch.manual_seed(9)
-    noise = (torch.randn(3) * 0.2).clamp(-0.5, 0.5)  # hiro.py:317-318
-    with torch.no_grad():
-        g2 = torch.minimum(torch.maximum(agent.actor_high_target(b.next_obs) + noise, -max_goal), max_goal)
-        q_next = agent.critic_high_target(torch.cat([b.next_obs, g2], 1)).min(0).values
-        y = 0.1 * b.rewards + (1 - b.terminations) * 0.99 * q_next  # hiro.py:323, reward_scal_h 0.1
-        q1, q2 = agent.critic_high(torch.cat([b.obs, b.goals], 1))
-        loss = torch.nn.functional.mse_loss(q1, y) + torch.nn.functional.mse_loss(q2, y)
+
+    def critic_loss_by_hand(actor_target, critic_target, critic):
+        torch.manual_seed(9)
+        noise = (torch.randn(3) * 0.2).clamp(-0.5, 0.5)  # hiro.py:317-318
+        with torch.no_grad():
+            g2 = torch.minimum(torch.maximum(actor_target(b.next_obs) + noise, -max_goal), max_goal)  # hiro.py:319
+            q_next = critic_target(torch.cat([b.next_obs, g2], 1)).min(0).values  # hiro.py:321-322
+            y = 0.1 * b.rewards + (1 - b.terminations) * 0.99 * q_next  # hiro.py:323, reward_scal_h 0.1
+            q1, q2 = critic(torch.cat([b.obs, b.goals], 1))  # hiro.py:325
+            return (torch.nn.functional.mse_loss(q1, y) + torch.nn.functional.mse_loss(q2, y)).item()  # :326
+
+    loss = critic_loss_by_hand(agent.actor_high_target, agent.critic_high_target, agent.critic_high)
+    wrong = critic_loss_by_hand(agent.actor_high, agent.critic_high, agent.critic_high)  # online nets as targets
+    assert abs(wrong - loss) > 1e-3 * loss
     agent.updates = 10  # int(10 / c) % 2 == 1: the critic only (hiro.py:332)
     actor = [p.clone() for p in agent.actor_high.parameters()]
+    targets = [p.clone() for p in agent.high_target_params]
     torch.manual_seed(9)
     stats = agent.update_high(b)
-    assert stats["losses/high_critic_loss"].item() == pytest.approx(loss.item(), rel=1e-5)
+    assert stats["losses/high_critic_loss"].item() == pytest.approx(loss, rel=1e-5)
     assert "losses/high_actor_loss" not in stats
     assert all(torch.equal(p, q) for p, q in zip(actor, agent.actor_high.parameters()))
-    agent.updates = 20  # int(20 / c) % 2 == 0: the actor and the targets too
+    assert all(torch.equal(p, q) for p, q in zip(targets, agent.high_target_params))
+    agent.updates = 20  # int(20 / c) % 2 == 0: the actor and the targets too (hiro.py:332-342)
+    loss = critic_loss_by_hand(agent.actor_high_target, agent.critic_high_target, agent.critic_high)
+    actor_before, critic_before = frozen(agent.actor_high), frozen(agent.critic_high)
+    torch.manual_seed(9)
     stats = agent.update_high(b)
-    assert "losses/high_actor_loss" in stats
+    assert stats["losses/high_critic_loss"].item() == pytest.approx(loss, rel=1e-5)
+    # the actor loss: -mean Q_1(s, mu(s)) of the critic just updated, at the actor before its step (hiro.py:334)
+    with torch.no_grad():
+        actor_loss = -agent.critic_high.q1(torch.cat([b.obs, actor_before(b.obs)], 1)).mean()
+        stale = -critic_before.q1(torch.cat([b.obs, actor_before(b.obs)], 1)).mean()
+    assert stats["losses/high_actor_loss"].item() == pytest.approx(actor_loss.item(), rel=1e-5, abs=1e-6)
+    assert abs(stale.item() - actor_loss.item()) > 1e-4
     assert not all(torch.equal(p, q) for p, q in zip(actor, agent.actor_high.parameters()))
+    # and every high target moves by tau towards its updated online net (hiro.py:339-342)
+    for target, online, old in zip(agent.high_target_params, agent.high_params, targets):
+        torch.testing.assert_close(target, old + 0.005 * (online - old))
 
 
 def test_exploration_stays_within_the_action_and_goal_bounds():
@@ -414,7 +466,19 @@ def distance_left(path, c=10):
 # exceeds them), 0.85, 1.09, 0.91, 1.01, 1.01 at 2000 ... 12000 steps: the low level does not learn to reach the
 # goals at their defaults in this budget. Not tuned until it passes: a known failure, reported as XFAIL, and XPASS
 # where a machine's numbers come out otherwise.
-HIRO_MEASURED = "HIRO seed 1 at their defaults left 1.01 of the distance to its goals (not under 0.5) at 12000 steps"
+# The check as set is degenerate, so its failure says little about HIRO: with goal bounds 0.1, ||g|| <= 0.141,
+# always within their low-level done distance 1.5 (hiro.py:239, set in ant units, where goals span +-10), so every
+# low transition is done and the low critic never bootstraps (y = r); and their exploration std 1 on Reacher's +-1
+# torques is about 30 times theirs relative to the action range (std 1 on the ant's +-30). A corrected rerun (not
+# made yet) would scale both by the ranges, --low-done-distance 0.015 (1.5 / 10 of the goal bound),
+# --exploration-noise-low 0.033 (1 / 30 of the action bound) and --exploration-noise-high 0.01 (1 / 10 of the goal
+# bound), its expectation committed before it runs.
+HIRO_MEASURED = (
+    "HIRO seed 1 left 1.01 of the distance to its goals (not under 0.5) at 12000 steps, but the check is degenerate:"
+    " goals of norm <= 0.141 are always within the low-level done distance 1.5 (in ant units), so the low critic"
+    " never bootstraps, and exploration std 1 on +-1 actions is ~30x theirs relative to the range; a rerun with both"
+    " scaled (done 0.015, noise 0.033 / 0.01) is not made yet"
+)
 
 
 @pytest.mark.learning
