@@ -2,13 +2,12 @@
 
 import os
 
-import mujoco
 import numpy as np
 from gymnasium import utils
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
-from envs.capsule_inertia import check_capsule_inertia, compile_model
+from envs.capsule_inertia import check_capsule_inertia, simulation
 
 ASSET = os.path.join(os.path.dirname(__file__), "assets", "antpush.xml")
 
@@ -163,10 +162,7 @@ class AntPushEnv(MujocoEnv, utils.EzPickle):
     def _initialize_simulation(self):
         if self.capsule_inertia == "exact":
             return super()._initialize_simulation()
-        model = compile_model(self.fullpath, self.capsule_inertia)
-        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
-        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
-        return model, mujoco.MjData(model)
+        return simulation(self)
 
     def _get_obs(self) -> np.ndarray:
         layout = self.obs_layout

@@ -126,3 +126,12 @@ def compile_model(path, capsule_inertia):
     spec = mujoco.MjSpec.from_file(path)
     cylinder_capsule_inertia(spec)
     return spec.compile()
+
+
+def simulation(env):
+    """(model, data) for a gymnasium MujocoEnv's `_initialize_simulation` under env.capsule_inertia "cylinder": its
+    XML compiled by `compile_model`, with the offscreen buffer sized for the env's renderer as gymnasium sizes it."""
+    model = compile_model(env.fullpath, env.capsule_inertia)
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, env.width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, env.height)
+    return model, mujoco.MjData(model)

@@ -24,13 +24,12 @@ The vanilla baselines' observations are inferred from their SPP counterparts (th
 runs only). Everything else (dynamics, reset noise, termination, 1000-step episodes) is gymnasium's -v4 env.
 """
 
-import mujoco
 import numpy as np
 from gymnasium.envs.mujoco.ant_v4 import AntEnv
 from gymnasium.envs.mujoco.humanoid_v4 import HumanoidEnv
 from gymnasium.spaces import Box
 
-from envs.capsule_inertia import check_capsule_inertia, compile_model
+from envs.capsule_inertia import check_capsule_inertia, simulation
 
 CONTACT_DIMS = 84  # cfrc_ext: 14 bodies x 6 (torque and force); both robots have 14 bodies with the world
 
@@ -46,10 +45,7 @@ class CapsuleInertia:
     def _initialize_simulation(self):
         if self.capsule_inertia == "exact":
             return super()._initialize_simulation()
-        model = compile_model(self.fullpath, self.capsule_inertia)
-        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
-        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
-        return model, mujoco.MjData(model)
+        return simulation(self)
 
 
 class AntZeroContactsEnv(CapsuleInertia, AntEnv):
