@@ -910,6 +910,7 @@ def train(args: Args) -> str:
             elapsed = state["elapsed"]
         else:
             print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
+        run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     finished, step, loop, agent = False, learner.loop.step, learner.loop, learner.agent
     try:
@@ -1408,8 +1409,9 @@ class RunLog:
     def goes_on(self, state: Optional[dict], args: Args, offset: int) -> bool:
         """At a resume, before anything is restored: whether the run trains on. A finished run does where
         --total-timesteps asks for more frames (check_extension checked the buffer); its last evaluation, at the
-        frame it ended on, must be one a run started with the new length makes on its own schedule too. The new
-        length goes into config.json, and model*.pt and benchmark.py's FINISHED marker go: the run is unfinished."""
+        frame it ended on, must be one a run started with the new length makes on its own schedule too. Only checks:
+        the run directory changes in extend(), once the checkpoint is restored, so a refusal leaves the run as it
+        was."""
         here = glob.escape(self.dir)
         if state is None and any(glob.glob(os.path.join(here, name)) for name in ("FINISHED", "model*.pt")):
             # a finished run copied without its checkpoint (results/ keeps none): training it again from step 0
@@ -1435,9 +1437,13 @@ class RunLog:
                     f"does not make (it draws on the evaluation env's random stream): it cannot be extended to the "
                     f"same bytes"
                 )
-            for name in ["FINISHED", *(os.path.basename(p) for p in glob.glob(os.path.join(self.dir, "model*.pt")))]:
-                with contextlib.suppress(FileNotFoundError):
-                    os.remove(os.path.join(self.dir, name))
+        return True
+
+    def extend(self, state: Optional[dict], args: Args) -> None:
+        """After goes_on() and a restore that succeeded: the new length goes into config.json, then model*.pt and
+        benchmark.py's FINISHED marker of a finished run go (the run is unfinished). In that order, so a kill in
+        between leaves a run that says its new length and still holds the old end's files, which the next resume
+        removes, never one at its old length without its model.pt."""
         path = os.path.join(self.dir, "config.json")
         with open(path) as f:
             config = json.load(f)
@@ -1447,7 +1453,10 @@ class RunLog:
             config["extended"] = [*config.get("extended", []), extended]
             text = json.dumps(config, indent=2).encode()
             write_atomically(path, lambda f: f.write(text))
-        return True
+        if state is not None and state["finished"]:
+            for name in ["FINISHED", *(os.path.basename(p) for p in glob.glob(os.path.join(self.dir, "model*.pt")))]:
+                with contextlib.suppress(FileNotFoundError):
+                    os.remove(os.path.join(self.dir, name))
 
     def open(
         self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",), env_step: Optional[int] = None

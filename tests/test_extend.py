@@ -197,3 +197,26 @@ def test_a_finished_run_without_its_checkpoint_is_refused_not_trained_again(fini
         assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
         assert "the run finished, and its checkpoint/ is not here" in done.stderr
     assert snapshot(d) == before
+
+
+def test_an_extension_whose_restore_is_refused_leaves_the_finished_run_as_it_was(finished, tmp_path, monkeypatch,
+                                                                                   capsys):  # fmt: skip
+    """The checks come before the restore and the changes (config.json's length, FINISHED and model.pt gone) after
+    it: a checkpoint refused while it is put back leaves the finished run whole, as refusing() promises."""
+    d = tmp_path / "finished"
+    shutil.copytree(
+        finished("buffer 2000", "--total-timesteps", "600", "--buffer-mode", "fifo", "--buffer-size", "2000"), d
+    )
+    (d / "FINISHED").write_text("{}")
+    before = snapshot(d)
+    assert {"FINISHED", "model.pt", "config.json", "eval.csv"} <= set(before)
+
+    def refused(*_):
+        raise RuntimeError("a checkpoint this version does not restore")
+
+    monkeypatch.setattr(spp_td3, "restore", refused)
+    with pytest.raises(SystemExit) as stopped:
+        spp_td3.train(spp_td3.parse_args(["--resume", str(d), "--total-timesteps", "1200"]))
+    err = capsys.readouterr().err
+    assert stopped.value.code == 1 and err.count("\n") == 1 and "is not one this version" in err, err
+    assert snapshot(d) == before
