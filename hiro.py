@@ -95,17 +95,23 @@ PORTABLE_SETTINGS = {
 }
 
 
+def recorded_kernel_settings(run_dir: str) -> Optional[dict[str, Optional[str]]]:
+    """The four variables as a run's config.json recorded them (None: unset); None where it holds no record (a run
+    from before the record, or a config.json parse_args refuses)."""
+    with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
+        with open(os.path.join(run_dir, "config.json")) as f:
+            recorded = json.load(f)["machine"]["kernel_settings"]
+        return {name: recorded.get(name) for name in PORTABLE_SETTINGS}
+    return None
+
+
 def kernel_settings(argv: list[str]) -> dict[str, Optional[str]]:
     """The four variables as this run is to have them (None: unset). A resume takes what its run recorded in
     config.json, so it keeps its mode; a run from before the record was not pinned, and gets nothing."""
     resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
     resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
     if resume is not None:
-        with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
-            with open(os.path.join(resume, "config.json")) as f:
-                recorded = json.load(f)["machine"]["kernel_settings"]
-            return {name: recorded.get(name) for name in PORTABLE_SETTINGS}
-        return {}  # parse_args says what is wrong with the run directory, if anything
+        return recorded_kernel_settings(resume) or {}  # parse_args says what is wrong with the run directory
     portable = [flag == "--portable" for flag in argv if flag in ("--portable", "--no-portable")]
     return dict(PORTABLE_SETTINGS) if (portable or [False])[-1] else {}
 
@@ -1044,7 +1050,7 @@ def parse_args(argv: list[str]) -> Args:
     resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
     resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
     if resume is None:
-        return resolve_args(parse_cli(argv))
+        return check_kernels(resolve_args(parse_cli(argv)))
     saved = load_run_args(resume)
     args = resolve_args(parse_cli(argv, default=saved))
     differing = [
@@ -1056,7 +1062,27 @@ def parse_args(argv: list[str]) -> Args:
         fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
     if args.total_timesteps != saved.total_timesteps:
         check_extension(resume, saved, args.total_timesteps)
-    return dataclasses.replace(args, resume=resume, run_dir=resume)
+    recorded = recorded_kernel_settings(resume)
+    if recorded is not None and recorded != KERNEL_SETTINGS:
+        fail(
+            f"--resume {resume}: the run computed with the kernel settings {recorded}, this process has "
+            f"{KERNEL_SETTINGS} (numpy and torch were loaded before the script could set them, as when train() is "
+            f"called from another program): resume it by running {os.path.basename(__file__)} itself"
+        )
+    return check_kernels(dataclasses.replace(args, resume=resume, run_dir=resume))
+
+
+def check_kernels(args: Args) -> Args:
+    """--portable's pins are set before numpy and torch load, where the script runs as __main__: an importer that
+    calls train() has loaded them under its own settings, and the run would compute unpinned while its config.json
+    says --portable. The settings in force must be the mode's where it is asked for."""
+    if args.portable and KERNEL_SETTINGS != PORTABLE_SETTINGS:
+        fail(
+            f"--portable: this process computes with the kernel settings {KERNEL_SETTINGS}, not the mode's "
+            f"{PORTABLE_SETTINGS} (numpy and torch were loaded before the script could set them, as when train() is "
+            f"called from another program): run {os.path.basename(__file__)} itself, or set them before the import"
+        )
+    return args
 
 
 def check_extension(run_dir: str, saved: Args, frames: int) -> None:

@@ -8,6 +8,7 @@ The four reference runs took 36-59 s each here beside other work (load 2.4), 3 m
 mode cannot hold (not x86-64 with AVX2, other package versions than the reference's), and under CI=true they fail.
 """
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -187,3 +188,32 @@ def test_config_json_records_the_machine(module):
     if platform.machine() == "x86_64":
         assert "sse2" in machine["cpu_flags"].split()
     assert set(machine["kernel_settings"]) == set(module.PORTABLE_SETTINGS)
+
+
+def test_portable_in_process_is_refused_where_the_settings_in_force_are_not_the_modes(tmp_path, monkeypatch, capsys):
+    """The pins are set only where the script runs as __main__: an importer's train() computes with the settings it
+    loaded torch under, so --portable, and a resume of a run recorded under other settings, are refused there."""
+    pins, unpinned = spp_td3.PORTABLE_SETTINGS, dict.fromkeys(spp_td3.PORTABLE_SETTINGS)
+    monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", unpinned)  # as a plain shell has them
+    for argv, said in [
+        ([*TINY, "--portable"], "--portable: this process computes with the kernel settings"),
+        (["--resume", str(tmp_path)], "the run computed with the kernel settings"),
+    ]:
+        config = {"args": dataclasses.asdict(spp_td3.parse_args([*TINY, "--portable", "--no-portable"]))}
+        config["args"]["portable"] = True
+        (tmp_path / "config.json").write_text(json.dumps({**config, "machine": {"kernel_settings": pins}}))
+        with pytest.raises(SystemExit) as refused:
+            spp_td3.parse_args(argv)
+        err = capsys.readouterr().err
+        assert refused.value.code == 2 and err.count("\n") == 1 and said in err, err
+        monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", dict(pins))  # the settings the mode pins, set by hand
+        assert spp_td3.parse_args(argv).portable
+        monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", unpinned)
+    # an unpinned run resumed by a pinned process would part from its bytes as well
+    config["args"]["portable"] = False
+    (tmp_path / "config.json").write_text(json.dumps({**config, "machine": {"kernel_settings": unpinned}}))
+    assert not spp_td3.parse_args(["--resume", str(tmp_path)]).portable
+    monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", dict(pins))
+    with pytest.raises(SystemExit):
+        spp_td3.parse_args(["--resume", str(tmp_path)])
+    assert "the run computed with the kernel settings" in capsys.readouterr().err
