@@ -220,3 +220,28 @@ def test_an_extension_whose_restore_is_refused_leaves_the_finished_run_as_it_was
     err = capsys.readouterr().err
     assert stopped.value.code == 1 and err.count("\n") == 1 and "is not one this version" in err, err
     assert snapshot(d) == before
+
+
+def test_the_authors_last_evaluation_must_be_on_the_new_lengths_schedule(tmp_path):
+    """--eval-every 400 with --normalize-every 200: the authors' loop evaluates at every second epoch end, and the
+    run's last evaluation at its final epoch's end. A 600-frame run ends at 700, an evaluation a 1200-frame run makes
+    too, and extends to its bytes; a 400- or 800-frame run ends on an evaluation (at 500, 900) that it does not make."""
+    flags = [*SPP, *PROTOCOLS["authors"]]
+    flags[flags.index("--eval-every") + 1] = "400"
+    started = tmp_path / "started"
+    done = run("spp_td3.py", *flags, "--total-timesteps", "1200", "--run-dir", str(started))
+    assert done.returncode == 0, done.stderr
+    for frames, frame in [(400, 500), (600, None), (800, 900)]:
+        d = tmp_path / str(frames)
+        done = run("spp_td3.py", *flags, "--total-timesteps", str(frames), "--run-dir", str(d))
+        assert done.returncode == 0, done.stderr
+        before = snapshot(d)
+        done = run("spp_td3.py", "--resume", str(d), "--total-timesteps", "1200")
+        if frame is None:
+            assert done.returncode == 0, done.stderr
+            for name in ("eval.csv", "model.pt"):
+                assert (d / name).read_bytes() == (started / name).read_bytes(), (frames, name)
+        else:
+            said = f"the run ended with an evaluation at frame {frame}, off the --eval-every 400 schedule"
+            assert done.returncode == 2 and done.stderr.count("\n") == 1 and said in done.stderr, done.stderr
+            assert snapshot(d) == before
