@@ -110,8 +110,9 @@ def kernel_settings(argv: list[str]) -> dict[str, Optional[str]]:
     config.json, so it keeps its mode; a run from before the record was not pinned, and gets nothing."""
     resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
     resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
-    if resume is not None:
-        return recorded_kernel_settings(resume) or {}  # parse_args says what is wrong with the run directory
+    if resume is not None:  # parse_args says what is wrong with the run directory or its record
+        recorded = recorded_kernel_settings(resume) or {}
+        return recorded if all(value is None or isinstance(value, str) for value in recorded.values()) else {}
     portable = [flag == "--portable" for flag in argv if flag in ("--portable", "--no-portable")]
     return dict(PORTABLE_SETTINGS) if (portable or [False])[-1] else {}
 
@@ -1063,6 +1064,9 @@ def parse_args(argv: list[str]) -> Args:
     if args.total_timesteps != saved.total_timesteps:
         check_extension(resume, saved, args.total_timesteps)
     recorded = recorded_kernel_settings(resume)
+    for name, value in (recorded or {}).items():
+        if not (value is None or isinstance(value, str)):
+            fail(f"--resume {resume}: config.json's machine.kernel_settings.{name} is {value!r}, not a string or null")
     if recorded is not None and recorded != KERNEL_SETTINGS:
         fail(
             f"--resume {resume}: the run computed with the kernel settings {recorded}, this process has "

@@ -217,3 +217,13 @@ def test_portable_in_process_is_refused_where_the_settings_in_force_are_not_the_
     with pytest.raises(SystemExit):
         spp_td3.parse_args(["--resume", str(tmp_path)])
     assert "the run computed with the kernel settings" in capsys.readouterr().err
+
+
+def test_a_recorded_setting_that_is_no_string_is_one_line_not_a_traceback(tmp_path):
+    config = {"args": dataclasses.asdict(spp_td3.parse_args(TINY))}
+    settings = {**dict.fromkeys(spp_td3.PORTABLE_SETTINGS), "MKL_CBWR": 1}
+    (tmp_path / "config.json").write_text(json.dumps({**config, "machine": {"kernel_settings": settings}}))
+    assert spp_td3.kernel_settings(["--resume", str(tmp_path)]) == {}  # nothing set from it
+    refused = script_run("spp_td3.py", "--resume", str(tmp_path), expect=2)
+    assert refused.stderr.count("\n") == 1, refused.stderr
+    assert "config.json's machine.kernel_settings.MKL_CBWR is 1, not a string or null" in refused.stderr
