@@ -60,7 +60,9 @@ from typing import Annotated, Iterable, Iterator, Literal, NamedTuple, NoReturn,
 # with AVX2 run alike, at a cost in speed (README, "Portable results"); by default each library chooses. The
 # libraries read these variables as they load, so they are set here, before the imports below.
 PORTABLE_SETTINGS = {
-    "ATEN_CPU_CAPABILITY": "avx2",  # ATen's vectorised kernels
+    # ATen picks its vectorised kernels by the CPU it finds (AVX-512 on a Xeon), and wider vectors reduce in another
+    # order, so the low bits part: avx2's kernels are the widest that every AVX2 CPU, Intel or AMD, runs alike
+    "ATEN_CPU_CAPABILITY": "avx2",
     "MKL_CBWR": "COMPATIBLE",  # MKL's reproducible branch that Intel and AMD CPUs compute alike (its AVX2 one is not)
     "ONEDNN_MAX_CPU_ISA": "AVX2",
     "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's dispatch: nothing beyond AVX2
