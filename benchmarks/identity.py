@@ -2,60 +2,110 @@
 working tree, compared byte for byte (eval.csv and model.pt).
 
     python benchmarks/identity.py --against eda369e
+    python benchmarks/identity.py --against eda369e --resume-across   # and: the earlier commit's run, resumed here
 
 The set: each script (spp_ddpg, spp_td3, spp_sac) in SPP and vanilla mode under both protocols (paper, authors), and a
 spp_td3 --shadow run (SPP-TD3, TD3 and the shadow: three eval files and three models), 1500 steps of InvertedPendulum-v5
-with a 300-step random phase and an evaluation every 500, one torch thread: 13 runs per tree, about 10 s each here;
-every eval*.csv and model*.pt a run writes is compared. The earlier commit is checked out in a temporary git worktree;
-both trees run with this Python and the portable mode's kernel settings. Exits 1 if any file differs.
+with a 300-step random phase and an evaluation every 500, one torch thread; a d3g.py run of 1000 steps and a
+hiro.py run of 600 steps of Hopper-v4 (episodes that end early, so segments shorter than c); and a spp_td3 run under
+each protocol that this tree stops by SIGTERM at env step 777 (inside an episode, and under --protocol authors inside an
+epoch) and then resumes from the checkpoint the signal writes, compared with the earlier commit's uninterrupted run. 17
+runs per tree, about 10 s each here. Every eval*.csv and model*.pt a run writes is compared.
+
+--resume-across adds the case of a run in progress across the change: the earlier commit starts each stopped run, and
+this tree resumes it from that commit's checkpoint.
+
+The stop: the stopped runs' env is SelfStoppingInvertedPendulum-v5 (registered below, gymnasium imports this file for
+"identity:..."), InvertedPendulum-v5 that sends its own process SIGTERM inside env step $IDENTITY_STOP_AT_STEP of the
+first instance a process makes (the training env), so the stop falls at the same step in every run; the earlier
+commit's reference runs on the same id, unstopped. The earlier commit is checked out in a temporary git worktree; both
+trees run with this Python and the portable mode's kernel settings. Exits 1 if any file differs.
 """
 
 from __future__ import annotations
 
 import filecmp
 import os
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from typing import Optional
 
-import tyro
+import gymnasium as gym
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+STOP_AT = 777  # inside an episode and, under --protocol authors, inside the second epoch
 
-from spp_td3 import PORTABLE_SETTINGS  # noqa: E402  (the kernels both trees run with)
 
-FLAGS = [
-    "--env",
-    "InvertedPendulum-v5",
-    "--total-timesteps",
-    "1500",
-    "--random-samples",
-    "300",
-    "--eval-every",
-    "500",
-    "--normalize-every",
-    "500",
-    "--eval-episodes",
-    "2",
-    "--batch-size",
-    "32",
-    "--cm-batch-size",
-    "32",
-    "--gradient-steps",
-    "5",
-    "--quiet",
-    "--torch-threads",
-    "1",
+class SelfStopping(gym.Wrapper):
+    """Sends its process SIGTERM inside env step $IDENTITY_STOP_AT_STEP of the first instance the process makes."""
+
+    instances = 0
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        SelfStopping.instances += 1
+        stop_at = os.environ.get("IDENTITY_STOP_AT_STEP")
+        self.stop_at = int(stop_at) if stop_at and SelfStopping.instances == 1 else None
+        self.steps = 0
+
+    def step(self, action):
+        self.steps += 1
+        if self.steps == self.stop_at:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return self.env.step(action)
+
+
+def self_stopping(env_id: str, **kwargs) -> gym.Env:
+    return SelfStopping(gym.make(env_id, **kwargs).unwrapped)
+
+
+gym.register(
+    "SelfStoppingInvertedPendulum-v5",
+    entry_point=self_stopping,
+    kwargs={"env_id": "InvertedPendulum-v5"},
+    max_episode_steps=1000,
+)
+
+SHORT = ["--eval-episodes", "2", "--batch-size", "32", "--quiet", "--torch-threads", "1"]
+SPP = [
+    *("--total-timesteps", "1500", "--random-samples", "300", "--eval-every", "500", "--normalize-every", "500"),
+    *("--cm-batch-size", "32", "--gradient-steps", "5", *SHORT),
 ]
-RUNS = [
-    (script, flags, protocol)
-    for script in ("spp_ddpg", "spp_td3", "spp_sac")
-    for flags in ((), ("--vanilla",))
-    for protocol in ("paper", "authors")
-] + [("spp_td3", ("--shadow",), "paper")]
+D3G = ["--total-timesteps", "1000", "--random-samples", "300", "--eval-every", "500", "--log-every", "100", *SHORT]
+HIRO = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--log-every", "100", *SHORT]
+
+
+@dataclass(frozen=True)
+class Run:
+    script: str
+    flags: tuple[str, ...]
+    env: str = "InvertedPendulum-v5"
+    stopped: bool = False  # this tree stops it by SIGTERM at STOP_AT and resumes it; the earlier commit runs it through
+
+    @property
+    def name(self) -> str:
+        parts = [f.strip("-") for f in self.flags if f in ("--vanilla", "--shadow", "paper", "authors")]
+        return "_".join([self.script, *parts] + (["stopped"] if self.stopped else []))
+
+
+RUNS = (
+    [
+        Run(script, (*SPP, *flags, "--protocol", protocol))
+        for script in ("spp_ddpg", "spp_td3", "spp_sac")
+        for flags in ((), ("--vanilla",))
+        for protocol in ("paper", "authors")
+    ]
+    + [Run("spp_td3", (*SPP, "--shadow", "--protocol", "paper"))]
+    + [Run("d3g", tuple(D3G)), Run("hiro", tuple(HIRO), env="Hopper-v4")]
+    + [
+        Run("spp_td3", (*SPP, "--protocol", protocol), "identity:SelfStoppingInvertedPendulum-v5", stopped=True)
+        for protocol in ("paper", "authors")
+    ]
+)
 
 
 @dataclass
@@ -66,34 +116,59 @@ class Args:
     """the commit (or branch, tag) whose runs are the reference"""
     out: Optional[str] = None
     """where both sets of runs go; default a temporary directory"""
+    resume_across: bool = False
+    """also start each stopped run in the earlier commit and resume it in this tree"""
 
 
-def make_runs(tree: str, out: str) -> list[str]:
-    names = []
-    for script, flags, protocol in RUNS:
-        name = f"{script}{''.join('_' + f.strip('-') for f in flags)}_{protocol}"
-        cmd = [
-            sys.executable,
-            os.path.join(tree, f"{script}.py"),
-            *FLAGS,
-            "--protocol",
-            protocol,
-            *flags,
-            "--run-dir",
-            os.path.join(out, name),
-        ]
-        # Both trees under the same kernels, whether or not the earlier one has the portable mode: the environment
-        # pins what --portable pins, for both (a tree with the mode leaves variables set outside it alone).
-        env = dict(os.environ, OMP_NUM_THREADS="1", **PORTABLE_SETTINGS)
-        result = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
-        if result.returncode != 0:
-            sys.exit(f"error: {name} failed in {tree}: {result.stderr.strip().splitlines()[-1:]}")
-        names.append(name)
-    return names
+def execute(
+    tree: str, cmd: list[str], what: str, stopping: bool, stop_at: Optional[int] = None, expect: int = 0
+) -> None:
+    # Both trees under the same kernels, whether or not the earlier one has the portable mode: the environment
+    # pins what --portable pins, for both (a tree with the mode leaves variables set outside it alone).
+    from spp_td3 import PORTABLE_SETTINGS
+
+    env = dict(os.environ, OMP_NUM_THREADS="1", **PORTABLE_SETTINGS)
+    if stopping:  # gymnasium imports this file for the id "identity:..."
+        env["PYTHONPATH"] = os.pathsep.join(
+            filter(None, [os.path.dirname(os.path.abspath(__file__)), os.environ.get("PYTHONPATH")])
+        )
+    env.pop("IDENTITY_STOP_AT_STEP", None)
+    if stop_at is not None:
+        env["IDENTITY_STOP_AT_STEP"] = str(stop_at)
+    result = subprocess.run([sys.executable, *cmd], cwd=tree, capture_output=True, text=True, env=env)
+    if result.returncode != expect:
+        sys.exit(f"error: {what} in {tree} exited {result.returncode}: {result.stderr.strip().splitlines()[-1:]}")
+
+
+def make_run(tree: str, run: Run, out: str, stop_in: Optional[str] = None) -> None:
+    """run in tree into out; stop_in: the tree that starts it and is stopped at STOP_AT (tree then resumes it)."""
+    script = f"{run.script}.py"
+    cmd = [script, "--env", run.env, *run.flags, "--run-dir", os.path.join(out, run.name)]
+    if stop_in is None:
+        return execute(tree, [os.path.join(tree, script), *cmd[1:]], run.name, run.stopped)
+    stopped = 128 + signal.SIGTERM
+    execute(stop_in, [os.path.join(stop_in, script), *cmd[1:]], run.name, True, STOP_AT, expect=stopped)
+    execute(tree, [os.path.join(tree, script), "--resume", os.path.join(out, run.name)], f"{run.name} resumed", True)
+
+
+def compare(out: str, reference: str, side: str, name: str) -> tuple[int, int]:
+    before, after = os.path.join(out, reference, name), os.path.join(out, side, name)
+    written = sorted(f for f in os.listdir(before) if f.startswith(("eval", "model")) and f.endswith((".csv", ".pt")))
+    differing = 0
+    for file in written:
+        same = os.path.exists(os.path.join(after, file)) and filecmp.cmp(
+            os.path.join(before, file), os.path.join(after, file), shallow=False
+        )
+        differing += not same
+        print(f"{'same     ' if same else 'DIFFERENT'} {side}/{name}/{file}")
+    return differing, len(written)
 
 
 def main(argv: list[str]) -> int:
+    import tyro
+
     args = tyro.cli(Args, args=argv)
+    sys.path.insert(0, ROOT)
     out = args.out or tempfile.mkdtemp(prefix="identity-")
     tree = os.path.join(out, "tree")
     added = subprocess.run(
@@ -101,24 +176,26 @@ def main(argv: list[str]) -> int:
     )
     if added.returncode != 0:
         sys.exit(f"error: cannot check out {args.against}: {added.stderr.strip().splitlines()[-1:]}")
+    start = time.time()
     try:
-        names = make_runs(tree, os.path.join(out, "before"))
-        make_runs(ROOT, os.path.join(out, "after"))
+        for run in RUNS:
+            make_run(tree, run, os.path.join(out, "before"))
+        for run in RUNS:
+            make_run(ROOT, run, os.path.join(out, "after"), stop_in=ROOT if run.stopped else None)
+        across = [run for run in RUNS if run.stopped] if args.resume_across else []
+        for run in across:
+            make_run(ROOT, run, os.path.join(out, "across"), stop_in=tree)
     finally:
         subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", tree], capture_output=True)
     differing, files = 0, 0
-    for name in names:
-        before, after = (os.path.join(out, side, name) for side in ("before", "after"))
-        written = sorted(
-            f for f in os.listdir(before) if f.startswith(("eval", "model")) and f.endswith((".csv", ".pt"))
-        )
-        for file in written:
-            same = os.path.exists(os.path.join(after, file)) and filecmp.cmp(
-                os.path.join(before, file), os.path.join(after, file), shallow=False
-            )
-            differing, files = differing + (not same), files + 1
-            print(f"{'same     ' if same else 'DIFFERENT'} {name}/{file}")
-    print(f"{len(names)} runs, {files - differing} of {files} files byte-identical to {args.against}; runs in {out}")
+    for side, runs in (("after", RUNS), ("across", across)):
+        for run in runs:
+            d, n = compare(out, "before", side, run.name)
+            differing, files = differing + d, files + n
+    print(
+        f"{len(RUNS)} runs (+{len(across)} resumed across), {files - differing} of {files} files byte-identical to "
+        f"{args.against}; {time.time() - start:.0f} s; runs in {out}"
+    )
     return 1 if differing else 0
 
 
