@@ -451,7 +451,8 @@ class Checker:
                 if t_code != 0:
                     self.problem(c.doc, c.line, f"{target} --help fails (exit {t_code}): {last_line(t_output)}")
                 elif missing:
-                    self.problem(c.doc, c.line, f"{shown(c.argv)}: {target} has no {', '.join(missing)} (after --)")
+                    why = f"unknown flag {', '.join(missing)} after -- ({target} --help does not list it)"
+                    self.problem(c.doc, c.line, f"{shown(c.argv)}: {why}")
             if "--dry-run" in flags and not c.placeholder:
                 c.mode = "dry-run"
                 argv = [*key, *args[:cut], *([] if "--dry-run" in args[:cut] else ["--dry-run"]), *args[cut:]]
@@ -461,8 +462,8 @@ class Checker:
             self.counts["flags"] += 1
             missing = [a.split("=")[0] for a in args[:cut] if is_flag(a) and a.split("=")[0] not in flags]
             if missing:
-                listed = "; its --help lists no " + ", ".join(dict.fromkeys(missing))
-                self.problem(c.doc, c.line, f"{shown(c.argv)}: unknown flag{listed}")
+                why = f"unknown flag {', '.join(dict.fromkeys(missing))} ({' '.join(key)} --help does not list it)"
+                self.problem(c.doc, c.line, f"{shown(c.argv)}: {why}")
         keys = list(runs)
         with concurrent.futures.ThreadPoolExecutor(self.jobs) as pool:
             for argv, (code, output) in zip(keys, pool.map(lambda k: self.run(list(k)), keys)):
@@ -475,7 +476,7 @@ class Checker:
                     cut = args.index("--") if "--" in args else len(args)
                     missing = [a.split("=")[0] for a in args[:cut] if is_flag(a) and a.split("=")[0] not in flags]
                     why = f"unknown flag {', '.join(missing)}" if missing else last_line(output)
-                    self.problem(c.doc, c.line, f"{shown(list(argv))}: exit {code}: {why}")
+                    self.problem(c.doc, c.line, f"{shown(list(argv))} failed (exit {code}): {why}")
 
     # ------------------------------------------------------------------ all of it
     def check(self, paths: list[str], commands: bool = True) -> None:
