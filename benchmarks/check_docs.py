@@ -20,16 +20,18 @@ skips (a doc that trips a rule wrongly is rewritten the way the rule describes, 
    ends in one of EXTENSIONS, or when it has a `/` and its first part is an entry of the repository's top
    level (`envs/`, `tests/data/x.json`, `.ci/run`; `charts/SPS` or `losses/qf1_loss` are not paths). A
    suffix `:12`, `:12-30` or `:29,100` is a line number: the file must have that many lines. `{a,b}` is
-   expanded as the shell does. Skipped:
+   expanded as the shell does. A file name alone (no `/`) may also be a file of that name anywhere in the
+   repository (a run's `eval.csv`, `config.json`). Skipped:
    - another project's paths: a code span right after a possessive, "safety-gym's `envs/engine.py`",
      "the authors' `train/...`", and the spans listed after it with `,`, `and` or `or` ("rltoolkit's `a.py`,
      `b.py` and `c.py`"). So this repository's paths are written without a possessive before them;
    - generated paths: one that is git-ignored (runs/, .venv/: they exist once a command has run) or that
-     holds a placeholder: `<...>`, `*`, `?`, `...`, a `{field}` without a comma, or a word in CAPITALS of
-     three or more characters that is not a file name's stem (RUN_DIR, NAME, DIR/config.json; README.md
+     holds a placeholder: `<...>`, `*`, `?`, `...`, a `{field}` without a comma, or a word in CAPITALS
+     (and digits, `_`) that is not a file name's whole stem (RUN_DIR, DIR/config.json, spp_X.py; README.md
      is a file);
    - absolute paths, URLs, and tokens that start with `-` (flags).
-3. Commands. Every line of a fenced or indented code block that runs a script of this repository,
+3. Commands. Every line of a fenced or indented code block (inline code gets only the path check) that
+   runs a script of this repository,
    `python X.py ...`, `python benchmarks/X.py ...` or `python -m M ...` where M is a module of this
    repository (python3 alike), is run from the repository root with this Python (sys.executable),
    OMP_NUM_THREADS=1, a timeout, two at a time. Before that the line is cut at `&&`, `||`, `;`, `|` and `&`
@@ -37,9 +39,10 @@ skips (a doc that trips a rule wrongly is rewritten the way the rule describes, 
    a line ending in `\\` is joined with the next. Each script's `--help` is run once; then:
    - a script whose --help lists `--dry-run` runs the command with `--dry-run` added (before a bare `--`),
      which must exit 0;
-   - any other script's command, and a command with a placeholder (as in 2, but for `{...}` and `...`; or
-     an alternative `[--a | --b]`) or with `--resume` (which needs a run on disk), is not run: each of its
-     `--flags` must be listed by the script's --help (help alone exits 0 whatever else the line says);
+   - any other script's command, and a command with a placeholder (`<...>`, `*`, a CAPITALS word as in 2:
+     `--slurm-partition PART`; or an alternative or option in brackets, `[--a | --b]`) or with `--resume`
+     (which needs a run on disk), is not run: each of its `--flags` must be listed by the script's --help
+     (--help alone would exit 0 whatever else the line says);
    - flags after a bare `--` go to the training scripts the command launches (benchmark.py, compare.py):
      each must be listed by the --help of every script named by its `--scripts`, or of spp_td3.py when
      it names none.
