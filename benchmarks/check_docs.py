@@ -31,12 +31,12 @@ skips (a doc that trips a rule wrongly is rewritten the way the rule describes, 
      is a file);
    - absolute paths, URLs, and tokens that start with `-` (flags).
 3. Commands. Every line of a fenced or indented code block (inline code gets only the path check) that
-   runs a script of this repository,
-   `python X.py ...`, `python benchmarks/X.py ...` or `python -m M ...` where M is a module of this
-   repository (python3 alike), is run from the repository root with this Python (sys.executable),
-   OMP_NUM_THREADS=1, a timeout, two at a time. Before that the line is cut at `&&`, `||`, `;`, `|` and `&`
-   (redirections dropped), a `$ ` prompt, `VAR=value` prefixes and a trailing `# comment` are removed, and
-   a line ending in `\\` is joined with the next. Each script's `--help` is run once; then:
+   runs a script of this repository, `python X.py ...`, `python benchmarks/X.py ...` or `python -m M ...`
+   where M is a module of this repository (python3 alike), is run from the repository root with this Python
+   (sys.executable), OMP_NUM_THREADS=1, a timeout, two at a time. Before that the line is cut at `&&`, `||`,
+   `;`, `|` and `&` (redirections dropped), a `$ ` prompt, `VAR=value` prefixes (and `nohup`, `time`,
+   `env`) and a trailing `# comment` are removed, and a line ending in `\\` is joined with the next. Each
+   script's `--help` is run once; then:
    - a script whose --help lists `--dry-run` runs the command with `--dry-run` added (before a bare `--`),
      which must exit 0;
    - any other script's command, and a command with a placeholder (`<...>`, `*`, a CAPITALS word as in 2:
@@ -84,6 +84,7 @@ ALTERNATIVE = re.compile(r"\[(\s*--[^\[\]]*)\]")  # [--a | --b], [--flag]
 ASSIGNMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*=")
 SEPARATORS = {"&&", "||", ";", "|", "&", "|&"}
 REDIRECTS = {">", ">>", "<", ">&", "&>", "<<", ">|"}
+WRAPPERS = {"nohup", "time", "env"}  # `nohup python ...`, `env VAR=1 python ...`
 
 
 @dataclass
@@ -375,14 +376,15 @@ class Checker:
 
     def command(self, doc: Doc, line: int, tokens: list[str], alternative: bool) -> Command | None:
         words, skip = [], False
-        for token in tokens:
+        for i, token in enumerate(tokens):
+            redirect = token in REDIRECTS or re.fullmatch(r"\d*[<>]+&?", token)
             if skip:
                 skip = False
-            elif token in REDIRECTS or re.fullmatch(r"\d*[<>]+&?", token):
+            elif redirect:
                 skip = True
-            else:
+            elif not (token.isdigit() and i + 1 < len(tokens) and tokens[i + 1] in REDIRECTS):  # the 2 of 2>&1
                 words.append(token)
-        while words and ASSIGNMENT.match(words[0]):
+        while words and (ASSIGNMENT.match(words[0]) or words[0] in WRAPPERS):
             words.pop(0)
         if len(words) < 2 or os.path.basename(words[0]) not in ("python", "python3"):
             return None
