@@ -35,13 +35,32 @@ def test_docs_check_passes(capsys):
 def test_broken_flag_fails_the_dry_run(tmp_path, capsys):
     doc = write(
         tmp_path,
-        "# Run\n\n```bash\npython spp_td3.py --env Hopper-v5\npython spp_td3.py --env Hopper-v5 --no-such-flag\n```\n",
+        "# Run\n\n```bash\npython spp_td3.py --env Hopper-v5\npython spp_td3.py --env Hopper-v5 --no-such-flag\n"
+        "python spp_td3.py --resume RUN_DIR --no-resume-flag\n```\n",  # a placeholder: its flags against --help
     )
     code, lines = check(capsys, doc)
     assert code == 1
-    assert len(lines) == 1, lines  # the command without the flag dry-runs fine
+    assert len(lines) == 2, lines  # the command without the flag dry-runs fine
     assert lines[0].startswith(f"{doc}:5: python spp_td3.py --env Hopper-v5 --no-such-flag --dry-run failed")
     assert lines[0].endswith("unknown flag --no-such-flag")
+    assert lines[1] == (
+        f"{doc}:6: python spp_td3.py --resume RUN_DIR --no-resume-flag: "
+        "unknown flag --no-resume-flag (spp_td3.py --help does not list it)"
+    )
+
+
+def test_flag_after_double_dash_is_checked_against_the_training_script(tmp_path, capsys):
+    # benchmark.py --dry-run prints the grid's commands without parsing what follows --: spp_td3.py's --help does
+    doc = write(
+        tmp_path,
+        "    python benchmark.py --suite custom --envs Hopper-v5 --scripts spp_td3 --seeds 1 -- --random-samples 10\n"
+        "    python benchmark.py --suite custom --envs Hopper-v5 --scripts spp_td3 --seeds 1 -- --no-such-flag 3\n",
+    )
+    code, lines = check(capsys, doc)
+    assert code == 1
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"{doc}:2: python benchmark.py --suite custom")
+    assert lines[0].endswith("unknown flag --no-such-flag after -- (spp_td3.py --help does not list it)")
 
 
 def test_renamed_flag_of_a_help_only_script_fails(tmp_path, capsys):
