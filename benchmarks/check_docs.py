@@ -525,8 +525,11 @@ def paths_order(name: str, docs: list[Doc]) -> int:
 def github_slug(title: str) -> str:
     """The anchor GitHub gives a heading: its text, lower case, without punctuation but - and _, spaces to -."""
     text = re.sub(r"!?\[([^\]]*)\]\([^)]*\)", r"\1", title)  # a link: its text
-    text = re.sub(r"<[^>]+>", "", text).replace("`", "").replace("*", "")
-    text = re.sub(r"(?<!\w)_+|_+(?!\w)", "", text)  # _emphasis_, not snake_case
+    parts = re.split(r"(`+[^`]*`+)", text)  # code as written; elsewhere markup and *emphasis* go
+    text = "".join(
+        p.strip("`") if p.startswith("`") else re.sub(r"(?<!\w)_+|_+(?!\w)", "", re.sub(r"<[^>]+>|\*", "", p))
+        for p in parts
+    )
     return re.sub(r"[^\w\- ]", "", text.strip().lower()).replace(" ", "-")
 
 
