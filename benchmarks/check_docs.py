@@ -43,6 +43,9 @@ skips (a doc that trips a rule wrongly is rewritten the way the rule describes, 
      `--slurm-partition PART`; or an alternative or option in brackets, `[--a | --b]`) or with `--resume`
      (which needs a run on disk), is not run: each of its `--flags` must be listed by the script's --help
      (--help alone would exit 0 whatever else the line says);
+   - a script whose first argument is another script of this repository wraps it
+     (`python benchmarks/run_profile.py spp_td3.py --env Ant-v4`): the rest is checked as that script's
+     command (`python spp_td3.py --env Ant-v4`);
    - flags after a bare `--` go to the training scripts the command launches (benchmark.py, compare.py):
      each must be listed by the --help of every script named by its `--scripts`, or of spp_td3.py when
      it names none.
@@ -81,6 +84,7 @@ CAPS = re.compile(r"(?<![A-Za-z0-9])[A-Z][A-Z0-9_]*(?![a-z0-9])")  # RUN_DIR, NA
 PATH_PLACEHOLDER = re.compile(r"<[^<>]*>|\*|\?|\.\.\.|\{[^{},]*\}")
 COMMAND_PLACEHOLDER = re.compile(r"<[^<>]*>|\*")
 ALTERNATIVE = re.compile(r"\[(\s*--[^\[\]]*)\]")  # [--a | --b], [--flag]
+RUNS_SCRIPT = re.compile(r"(?<![\w.-])python3?\s+(-m\s+[\w.]+|[^\s-]\S*\.py)(\s|$)")
 ASSIGNMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*=")
 SEPARATORS = {"&&", "||", ";", "|", "&", "|&"}
 REDIRECTS = {">", ">>", "<", ">&", "&>", "<<", ">|"}
@@ -352,7 +356,7 @@ class Checker:
         commands = []
         for line, text in doc.code:
             text = re.sub(r"^\s*\$\s+", "", text)
-            if not re.search(r"(?<![\w.-])python3?\s", text):
+            if not RUNS_SCRIPT.search(text):  # python -c "...", or no python at all
                 continue
             alternative = bool(ALTERNATIVE.search(text))
             text = ALTERNATIVE.sub(lambda m: m.group(1).replace("|", " "), text)
@@ -395,6 +399,8 @@ class Checker:
         elif words[1].endswith(".py") and not words[1].startswith("-"):
             script = words[1] if os.path.isfile(self.at(words[1])) else None  # a missing one: the path check
             argv, args = [words[1]], words[2:]
+            if args and args[0].endswith(".py") and os.path.isfile(self.at(args[0])):  # run_profile.py spp_td3.py
+                script, argv, args = args[0], [args[0]], args[1:]
         else:
             return None
         if script is None:
@@ -566,7 +572,7 @@ def shown(argv: list[str], width: int = 160) -> str:
 def last_line(output: str) -> str:
     """The error's line: tyro draws it in a box, argparse ends with it."""
     lines = [re.sub(r"[│╭╮╰╯─]+", " ", line).strip() for line in output.splitlines()]
-    lines = [line for line in lines if line and not line.startswith(("usage:", "For full helptext"))]
+    lines = [line for line in lines if line and not line.startswith("For full helptext")]
     errors = [line for line in lines if re.search(r"error|unrecognized|invalid|not|unknown", line, re.I)]
     return (errors or lines or ["(no output)"])[-1]
 
