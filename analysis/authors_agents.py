@@ -10,7 +10,7 @@ The file is read by analysis/authors_pkl.py, which runs no pickle code. The file
 overrides it): Ant -> AntZeroContacts-v1 (AntContacts-v1 for SPP-DDPG, whose contact forces were live),
 Humanoid -> HumanoidZeroContacts-v1, DoggoGoal, DoggoButton, DoggoColumns, CarPush, AntPush -> ours of that name,
 -v1: the ids with the physics of the paper's runs (capsule masses and inertias as MuJoCo before 2.1.1 computed
-them; README "The -v1 ids"). `--env X-v0` runs the same agent on today's physics.
+them; docs/envs.md, "The -v1 ids"). `--env X-v0` runs the same agent on today's physics.
 The observation, action and plan sizes of the file are checked against the env and the planned dims, and what was
 found is printed. It prints the mean +- std of the returns, the episode lengths and early ends (terminations
 before the time limit), the goals reached (safety tasks, our `info["goals_reached"]`) or the success rate (AntPush,
