@@ -128,8 +128,11 @@ class Checker:
 
     # ------------------------------------------------------------------ reading a doc
     def read(self, path: str) -> Doc:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
+        try:
+            with open(path, encoding="utf-8") as f:
+                text = f.read()
+        except UnicodeDecodeError:
+            raise OSError(f"{path} is not UTF-8 text") from None
         absolute = os.path.abspath(path)
         inside = os.path.commonpath([absolute, self.root]) == self.root
         doc = Doc(path, os.path.relpath(absolute, self.root) if inside else path, text)
@@ -286,7 +289,8 @@ class Checker:
                     check=True,
                 ).stdout.splitlines()
             except (OSError, subprocess.SubprocessError):
-                listed = [f for _, _, files in os.walk(self.root) for f in files]
+                walk = os.walk(self.root)  # not a git tree: every file but those under hidden directories
+                listed = [f for top, _, files in walk if "/." not in top[len(self.root) :] for f in files]
             self.basenames = {os.path.basename(f) for f in listed}
         return self.basenames
 
@@ -600,7 +604,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"check_docs.py: error: no such file: {', '.join(missing)}", file=sys.stderr)
         return 2
     checker = Checker(args.root, timeout=args.timeout, jobs=args.jobs)
-    checker.check(files, commands=not args.no_commands)
+    try:
+        checker.check(files, commands=not args.no_commands)
+    except OSError as error:  # a doc, or a .md one links to, that cannot be read as text
+        print(f"check_docs.py: error: {error}", file=sys.stderr)
+        return 2
     for name, line, message in checker.problems:
         print(f"{name}:{line}: {message}")
     if checker.problems:
