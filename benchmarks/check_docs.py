@@ -63,6 +63,7 @@ import re
 import shlex
 import subprocess
 import sys
+import time
 import urllib.parse
 from dataclasses import dataclass, field
 
@@ -443,8 +444,15 @@ class Checker:
         wanted = list(dict.fromkeys([tuple(c.argv[:2] if c.argv[0] == "-m" else c.argv[:1]) for c in commands]))
         wanted += [(t,) for c in commands for t in c.targets if (t,) not in wanted]
         wanted = [w for w in dict.fromkeys(wanted) if w not in HELP_CACHE]
+
+        def timed_help(key):
+            start = time.perf_counter()
+            result = self.run([*key, "--help"])
+            START_S[key] = time.perf_counter() - start
+            return result
+
         with concurrent.futures.ThreadPoolExecutor(self.jobs) as pool:
-            for key, (code, output) in zip(wanted, pool.map(lambda w: self.run([*w, "--help"]), wanted)):
+            for key, (code, output) in zip(wanted, pool.map(timed_help, wanted)):
                 HELP_CACHE[key] = (code, output, help_flags(output))
         return HELP_CACHE
 
@@ -479,7 +487,7 @@ class Checker:
             if missing:
                 why = f"unknown flag {', '.join(dict.fromkeys(missing))} ({' '.join(key)} --help does not list it)"
                 self.problem(c.doc, c.line, f"{shown(c.argv)}: {why}")
-        keys = list(runs)
+        keys = sorted(runs, key=lambda k: -START_S.get(k[:2] if k[0] == "-m" else k[:1], 0))  # slow starts first
         with concurrent.futures.ThreadPoolExecutor(self.jobs) as pool:
             for argv, (code, output) in zip(keys, pool.map(lambda k: self.run(list(k)), keys)):
                 if code == 0:
@@ -515,6 +523,7 @@ class Checker:
 
 
 HELP_CACHE: dict[tuple[str, ...], tuple[int, str, set[str]]] = {}  # one --help per script per process
+START_S: dict[tuple[str, ...], float] = {}  # how long each --help took: the dry runs of slow scripts go first
 
 
 def has_placeholder(text: str, pattern: re.Pattern) -> bool:
