@@ -18,7 +18,8 @@ Where to change what (the algorithm comes first, top to bottom; the harness is t
   `pretrain_cm` (when it learns);
 - the actor: `Actor`; the plan's normalisation: `TargetNormalizer`, `planning_target_dims`;
 - the critics: `QNetwork` and `SPPDDPG.td_target`, `SPPDDPG.update_critics`;
-- the schedule (random phase, updates, evaluations, the authors' epochs): `train`, the main loop;
+- the schedule (random phase, updates, evaluations, the authors' epochs): `StepSchedule` (the paper's) and
+  `EpisodeSchedule` (the authors'), asked by `train`, the main loop, which reads as Alg. 1 line by line;
 - a new network, optimiser or learnable tensor on the agent: an attribute of `SPPDDPG` is checkpointed and
   restored on resume by its type (`agent_state` in the harness); model.pt holds what `SPPDDPG.state_dict` names;
 - hyperparameters: `Args` (each field's help names its table), the presets below it, `validate`.
@@ -1126,129 +1127,213 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
     return [Learner("ddpg" if args.vanilla else "spp_ddpg", agent, eval_env, env, buffer, obs)], target_dims
 
 
+class StepSchedule:
+    """The paper's schedule (--schedule steps): each env step collects while D is not full, the CM trains every
+    --cm-update-every frames and the actor and critics every --update-every, the target bounds are recomputed every
+    --normalize-every frames (an "epoch") and the policy evaluated every --eval-every; the run ends at
+    --total-timesteps frames. A frame is an env step of the budget and the x axis: --frame-budget after-pretraining
+    counts none in the random phase (offset)."""
+
+    def __init__(self, args: Args):
+        self.args = args
+        self.offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
+
+    def collects(self, learner: Learner, random_phase: bool) -> bool:
+        return random_phase or not learner.buffer.full
+
+    def new_episode(self, learner: Learner) -> None:
+        """The authors' loop decides at each episode start whether to collect it (a stop buffer that holds
+        --buffer-size transitions ends collecting). Only EpisodeSchedule reads it; a checkpoint holds it under both."""
+        learner.loop.collecting = self.args.buffer_mode == "fifo" or learner.buffer.added < self.args.buffer_size
+
+    def pretrains(self, learner: Learner, step: int) -> bool:
+        """The random phase's last step: an SPP agent's CM pre-training."""
+        return step == self.args.random_samples and not learner.agent.vanilla
+
+    def updates(self, learner: Learner, step: int) -> bool:
+        """The second loop is on: the random phase is over."""
+        return step > self.args.random_samples
+
+    def cm_due(self, learner: Learner, frame: int) -> bool:
+        return not learner.agent.vanilla and frame % self.args.cm_update_every == 0
+
+    def update_due(self, learner: Learner, frame: int) -> bool:
+        return frame % self.args.update_every == 0 and learner.buffer.size > self.args.batch_size
+
+    def end_of_step(self, loop: Loop, frame: int, step: int, episode_ended: bool) -> tuple[bool, bool, bool]:
+        """(epoch_end, evaluating, finished) after this env step."""
+        args = self.args
+        epoch_end = frame > 0 and frame % args.normalize_every == 0
+        evaluating = step >= args.random_samples and (
+            frame % args.eval_every == 0 and (frame > 0 or not self.offset) or frame == args.total_timesteps
+        )
+        return epoch_end, evaluating, frame == args.total_timesteps
+
+    def renormalizes(self, learner: Learner, step: int, epoch_end: bool) -> bool:
+        """Sec. 4: the target bounds once per epoch after the random phase, if D took anything new since."""
+        due = epoch_end and step > self.args.random_samples and not learner.agent.vanilla
+        return due and learner.buffer.added != learner.loop.normalized_at
+
+
+class EpisodeSchedule(StepSchedule):
+    """The authors' schedule (--schedule episodes, off_policy.py): whole episodes, each collected or not as decided
+    at its start; an epoch ends at the first episode end after --normalize-every frames (or at once when collecting
+    has stopped); the CM trains only after the first epoch; evaluations and the run's end fall at an epoch's end.
+    Their vanilla agents update in the random phase too. The counters are the first learner's Loop.epochs and
+    Loop.epoch_frames."""
+
+    def collects(self, learner: Learner, random_phase: bool) -> bool:
+        return random_phase or learner.loop.collecting
+
+    def updates(self, learner: Learner, step: int) -> bool:
+        return step > self.args.random_samples or learner.agent.vanilla
+
+    def cm_due(self, learner: Learner, frame: int) -> bool:
+        return super().cm_due(learner, frame) and learner.loop.epochs > 0  # the CM waits for the first epoch's end
+
+    def end_of_step(self, loop: Loop, frame: int, step: int, episode_ended: bool) -> tuple[bool, bool, bool]:
+        args = self.args
+        loop.epoch_frames += frame > 0
+        epoch_end = frame > 0 and loop.epoch_frames >= args.normalize_every and (episode_ended or not loop.collecting)
+        if not epoch_end:
+            return False, False, False
+        evaluating = loop.epochs % (args.eval_every // args.normalize_every) == 0 or frame >= args.total_timesteps
+        loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
+        return True, evaluating, frame >= args.total_timesteps
+
+
+def make_schedule(args: Args) -> StepSchedule:
+    return EpisodeSchedule(args) if args.schedule == "episodes" else StepSchedule(args)
+
+
+def act_and_store(learner: Learner, action: np.ndarray, run: RunLog, step: int, shown: int) -> bool:
+    """One env step of a collector, stored in its D; at an episode's end its return and length are logged. Whether
+    the episode ended."""
+    learner.obs, reward, ended = env_step(learner.env, learner.buffer, learner.obs, action, step)
+    loop = learner.loop
+    loop.episode_return += reward
+    loop.episode_length += 1
+    if ended:
+        episode = {"charts/episodic_return": loop.episode_return, "charts/episodic_length": loop.episode_length}
+        learner.scalars(run, episode, shown)
+        loop.episode_return, loop.episode_length = 0.0, 0
+    return ended
+
+
+def renormalize(learner: Learner) -> None:
+    """Sec. 4: the target bounds from D, and the buffer position they were computed at."""
+    update_normalizer(learner.agent, learner.buffer)
+    learner.loop.normalized_at = learner.buffer.added
+
+
+def pretrain(learner: Learner, run: RunLog, args: Args, shown: int) -> None:
+    """CM pre-training on the random phase's samples, then the target bounds' first computation."""
+    cm_loss = pretrain_cm(learner.agent, learner.buffer, args)
+    renormalize(learner)
+    learner.scalars(run, {"losses/cm_loss": cm_loss.item()}, shown)
+
+
+def update(learner: Learner, run: RunLog, args: Args, step: int, frame: int, shown: int) -> None:
+    """One update block, its statistics checked finite (one host sync) and logged."""
+    stats = to_floats(update_block(learner.agent, learner.buffer, args))
+    if not all(np.isfinite(v) for v in stats.values()):
+        of = f" of {learner.name}" if learner.files else ""
+        raise FloatingPointError(f"non-finite loss{of} at env step {step}: {stats}")
+    if learner.agent.vanilla:
+        stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
+    stats["charts/SPS"] = step / (time.time() - run.start)
+    learner.scalars(run, stats, shown)
+
+
+def resumed(args: Args, run: RunLog, checkpoints: Checkpoints, learners: list[Learner], offset: int) -> Optional[float]:
+    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
+    state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
+    if not run.goes_on(state, args, offset):
+        return None
+    if state is None:
+        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
+    else:
+        with checkpoints.refusing():
+            restore(state, learners, args.env)
+    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
+    return 0.0 if state is None else state["elapsed"]
+
+
+class Progress:
+    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
+
+    def __init__(self, args: Args, total: int, step: int, run: RunLog, every: int):
+        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
+        if not args.quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
+
+    def show(self, step: int, loop: Loop, finished: bool) -> None:
+        if self.bar is not None and (step % self.every == 0 or finished):
+            self.bar.update(step - self.bar.n)
+            sps = int(step / (time.time() - self.run.start))
+            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def train(args: Args) -> str:
-    """Alg. 1 (SPP-DDPG, or DDPG with --vanilla), one loop over the run's learners."""
+    """Alg. 1 (SPP-DDPG, or DDPG with --vanilla), one loop over the run's learners. When each line runs is the
+    schedule's (StepSchedule, EpisodeSchedule)."""
     torch.set_num_threads(args.torch_threads)
     learners, target_dims = make_learners(args, torch.device(args.device))
     first, collectors = learners[0], [learner for learner in learners if learner.env is not None]
     obs_dim, action_dim = first.env.observation_space.shape[0], first.env.action_space.shape[0]
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
-    checkpoints = Checkpoints(run.dir)
-    elapsed = 0.0
-    # --frame-budget after-pretraining: the CM pre-training steps are no frames of the budget or the x axis
-    offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
-    episodes = args.schedule == "episodes"
-    if args.resume:
-        state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
-        if not run.goes_on(state, args, offset):
-            return run.dir
-        if state is not None:
-            with checkpoints.refusing():
-                restore(state, learners, args.env)
-            elapsed = state["elapsed"]
-        else:
-            print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
-        run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
+    checkpoints, schedule = Checkpoints(run.dir), make_schedule(args)
+    offset = schedule.offset  # --frame-budget after-pretraining: the CM pre-training steps are no frames
+    elapsed = resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
+    if elapsed is None:
+        return run.dir
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     finished, step = False, first.loop.step
     try:
-        evals = tuple(f"eval{learner.files}" for learner in learners)
-        run.open(max(step - offset, 0), elapsed, evals=evals, env_step=step)
-        if not args.quiet:
-            from tqdm import tqdm
-
-            progress = tqdm(
-                total=offset + args.total_timesteps, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr
-            )
+        run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{x.files}" for x in learners), env_step=step)
+        progress = Progress(args, offset + args.total_timesteps, step, run, args.update_every)
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
-            random_phase = step <= args.random_samples
-            ended = {}
+            random_phase = step <= args.random_samples  # Alg. 1: "repeat ... until random exploration is done"
+            ended = dict.fromkeys((c.name for c in collectors), False)
             for c in collectors:  # each collects its own experience, on its own env
-                ended[c.name] = False
-                if random_phase or (c.loop.collecting if episodes else not c.buffer.full):
-                    # Alg. 1, first loop: "Sample random action a ~ U" (z_t = s_{t+1}); then a_t = CM(s_t, z_t)
+                # Alg. 1: "if buffer D is not full then" (the random phase: always)
+                if schedule.collects(c, random_phase):
+                    # "Sample random action a ~ U" (z_t = s_{t+1}), then: "Compute actor prediction z_t = pi(s_t) +
+                    # eps", "Compute action a_t = CM(s_t, z_t)"
                     action = c.env.action_space.sample() if random_phase else c.agent.explore(c.obs)
-                    c.obs, reward, ended[c.name] = env_step(c.env, c.buffer, c.obs, action, step)
-                    c.loop.episode_return += reward
-                    c.loop.episode_length += 1
+                    # "observe reward r_{t+1} and next state s_{t+1}", "Store experience (s_t, z_t, a_t, s_{t+1},
+                    # r_{t+1}) in D"
+                    ended[c.name] = act_and_store(c, action, run, step, shown)
                     if ended[c.name]:
-                        c.scalars(
-                            run,
-                            {
-                                "charts/episodic_return": c.loop.episode_return,
-                                "charts/episodic_length": c.loop.episode_length,
-                            },
-                            shown,
-                        )
-                        c.loop.episode_return, c.loop.episode_length = 0.0, 0
-                        # the authors' loop decides at each episode start whether to collect it (a stop buffer
-                        # that holds --buffer-size transitions ends collecting)
-                        c.loop.collecting = args.buffer_mode == "fifo" or c.buffer.added < args.buffer_size
-
-            for learner in learners:
-                if step == args.random_samples and not learner.agent.vanilla:
-                    # "until random exploration is done": pre-train the CM, then the normaliser's first bounds
-                    cm_loss = pretrain_cm(learner.agent, learner.buffer, args)
-                    update_normalizer(learner.agent, learner.buffer)
-                    learner.loop.normalized_at = learner.buffer.added
-                    learner.scalars(run, {"losses/cm_loss": cm_loss.item()}, shown)
-            # Alg. 1, second loop: "repeat ... until convergence" (the authors' vanilla runs update during their
-            # random phase too)
-            for learner in learners:
-                if not (step > args.random_samples or (episodes and learner.agent.vanilla)):
+                        schedule.new_episode(c)
+            for learner in learners:  # "until random exploration is done": pre-train the CM, then its first bounds
+                if schedule.pretrains(learner, step):
+                    pretrain(learner, run, args, shown)
+            for learner in learners:  # Alg. 1, second loop: "repeat ... until convergence"
+                if not schedule.updates(learner, step):
                     continue
-                cm_due = not learner.agent.vanilla and frame % args.cm_update_every == 0
-                if cm_due and (
-                    learner.loop.epochs > 0 or not episodes
-                ):  # the authors' CM waits for the first epoch's end
-                    learner.scalars(
-                        run, {"losses/cm_loss": train_cm(learner.agent, learner.buffer, args).item()}, shown
-                    )
-                if frame % args.update_every == 0 and learner.buffer.size > args.batch_size:
-                    stats = update_block(learner.agent, learner.buffer, args)
-                    stats = to_floats(stats)
-                    if not all(np.isfinite(v) for v in stats.values()):
-                        of = f" of {learner.name}" if learner.files else ""
-                        raise FloatingPointError(f"non-finite loss{of} at env step {step}: {stats}")
-                    if learner.agent.vanilla:
-                        stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
-                    stats["charts/SPS"] = step / (time.time() - run.start)
-                    learner.scalars(run, stats, shown)
-            loop = first.loop  # the schedule: the first learner's epochs (--shadow runs the paper's steps only)
-            if episodes:
-                loop.epoch_frames += frame > 0
-                epoch_end = (
-                    frame > 0
-                    and loop.epoch_frames >= args.normalize_every
-                    and (ended[first.name] or not loop.collecting)
-                )
-                evaluating = epoch_end and (
-                    loop.epochs % (args.eval_every // args.normalize_every) == 0 or frame >= args.total_timesteps
-                )
-                if epoch_end:
-                    loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
-                    finished = frame >= args.total_timesteps
-            else:
-                epoch_end = frame > 0 and frame % args.normalize_every == 0
-                evaluating = step >= args.random_samples and (
-                    frame % args.eval_every == 0 and (frame > 0 or not offset) or frame == args.total_timesteps
-                )
-                finished = frame == args.total_timesteps
+                # "if it's time to update CM then": "SGD train CM using the batches and MSE loss"
+                if schedule.cm_due(learner, frame):
+                    cm_loss = train_cm(learner.agent, learner.buffer, args)
+                    learner.scalars(run, {"losses/cm_loss": cm_loss.item()}, shown)
+                # "if it's time to update actor and critic then": "for update steps do" (update_block)
+                if schedule.update_due(learner, frame):
+                    update(learner, run, args, step, frame, shown)
+            epoch_end, evaluating, finished = schedule.end_of_step(first.loop, frame, step, ended[first.name])
             for learner in learners:
-                due = epoch_end and step > args.random_samples and not learner.agent.vanilla
-                if due and learner.buffer.added != learner.loop.normalized_at:
-                    # Sec. 4: recompute the target bounds from the buffer once per epoch; they only widen
-                    update_normalizer(learner.agent, learner.buffer)
-                    learner.loop.normalized_at = learner.buffer.added
+                if schedule.renormalizes(learner, step, epoch_end):  # Sec. 4: the bounds once per epoch
+                    renormalize(learner)
             for learner in learners if evaluating else []:
                 evaluate_learner(learner, run, args, shown, step, target_dims)
-            if progress is not None and (step % args.update_every == 0 or finished):
-                progress.update(step - progress.n)
-                progress.set_postfix(
-                    SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False
-                )
+            progress.show(step, first.loop, finished)
             for learner in learners:
                 learner.loop.step = step
             run.timing(step, frame, last=finished)
