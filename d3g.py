@@ -17,7 +17,8 @@ Where to change what (the algorithm comes first, top to bottom; the harness is t
 - the proposal model M and its cycle loss: `StateModel`, `D3G.update_model`;
 - the inverse dynamics I(s, s') (D3G.py calls it the actor) and the forward model f(s, a): `InverseModel`,
   `ForwardModel`, `D3G.update_inverse`, `D3G.update_forward_model`;
-- the schedule (random phase, one update per env step, evaluations): `train`, the main loop;
+- the schedule (random phase, one update per env step, evaluations): `StepSchedule`, asked by `train`, the main
+  loop;
 - a new network, optimiser or learnable tensor on the agent: an attribute of `D3G` is checkpointed and restored on
   resume by its type (`agent_state` in the harness); model.pt holds what `D3G.state_dict` names;
 - hyperparameters: `Args` (each field's help names the D3G code's default), `validate`.
@@ -677,68 +678,116 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
     return [Learner("d3g", agent, eval_env, env, buffer, obs)], target_dims
 
 
+class StepSchedule:
+    """D3G/main.py's schedule: a random action for the first --random-samples env steps, then one update per env step
+    (main.py:211-212); an evaluation every --eval-every steps, the random phase's too, and at the end (main.py:224);
+    the run ends at --total-timesteps steps."""
+
+    def __init__(self, args: Args):
+        self.args, self.offset = args, 0  # every env step is a frame of the budget and the x axis
+
+    def updates(self, learner: Learner, step: int) -> bool:
+        return step > self.args.random_samples
+
+    def end_of_step(self, loop: Loop, step: int) -> tuple[bool, bool]:
+        """(evaluating, finished) after this env step."""
+        finished = step == self.args.total_timesteps
+        return step % self.args.eval_every == 0 or finished, finished
+
+
+def make_schedule(args: Args) -> StepSchedule:
+    return StepSchedule(args)
+
+
+def act_and_store(learner: Learner, action: np.ndarray, run: RunLog, step: int, shown: int) -> bool:
+    """One env step of the learner, stored in its D; at an episode's end its return and length are logged. Whether
+    the episode ended."""
+    learner.obs, reward, ended = env_step(learner.env, learner.buffer, learner.obs, action, step)
+    loop = learner.loop
+    loop.episode_return += reward
+    loop.episode_length += 1
+    if ended:
+        episode = {"charts/episodic_return": loop.episode_return, "charts/episodic_length": loop.episode_length}
+        learner.scalars(run, episode, shown)
+        loop.episode_return, loop.episode_length = 0.0, 0
+    return ended
+
+
+def update(learner: Learner, run: RunLog, args: Args, step: int, shown: int) -> None:
+    """One D3G update; every --log-every steps its statistics checked finite (one host sync) and logged."""
+    stats = update_block(learner.agent, learner.buffer, args)
+    if step % args.log_every == 0:
+        stats = to_floats(stats)
+        if not all(np.isfinite(v) for v in stats.values()):
+            raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
+        stats["charts/SPS"] = step / (time.time() - run.start)
+        learner.scalars(run, stats, shown)
+
+
+def resumed(args: Args, run: RunLog, checkpoints: Checkpoints, learners: list[Learner], offset: int) -> Optional[float]:
+    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
+    state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
+    if not run.goes_on(state, args, offset):
+        return None
+    if state is None:
+        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
+    else:
+        with checkpoints.refusing():
+            restore(state, learners, args.env)
+    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
+    return 0.0 if state is None else state["elapsed"]
+
+
+class Progress:
+    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
+
+    def __init__(self, args: Args, total: int, step: int, run: RunLog, every: int):
+        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
+        if not args.quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
+
+    def show(self, step: int, loop: Loop, finished: bool) -> None:
+        if self.bar is not None and (step % self.every == 0 or finished):
+            self.bar.update(step - self.bar.n)
+            sps = int(step / (time.time() - self.run.start))
+            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def train(args: Args) -> str:
     """D3G/main.py's loop: random actions for --random-samples steps, then one D3G update per env step, an
-    evaluation every --eval-every steps."""
+    evaluation every --eval-every steps. When each runs is the schedule's (StepSchedule)."""
     torch.set_num_threads(args.torch_threads)
     learners, target_dims = make_learners(args, torch.device(args.device))
     learner = learners[0]
     obs_dim, action_dim = learner.env.observation_space.shape[0], learner.env.action_space.shape[0]
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
-    checkpoints = Checkpoints(run.dir)
-    elapsed = 0.0
-    if args.resume:
-        state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
-        if not run.goes_on(state, args, 0):
-            return run.dir
-        if state is not None:
-            with checkpoints.refusing():
-                restore(state, learners, args.env)
-            elapsed = state["elapsed"]
-        else:
-            print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
-        run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
+    checkpoints, schedule = Checkpoints(run.dir), make_schedule(args)
+    elapsed = resumed(args, run, checkpoints, learners, schedule.offset) if args.resume else 0.0
+    if elapsed is None:
+        return run.dir
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     finished, step, loop = False, learner.loop.step, learner.loop
     try:
         run.open(step, elapsed)
-        if not args.quiet:
-            from tqdm import tqdm
-
-            progress = tqdm(total=args.total_timesteps, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
+        progress = Progress(args, args.total_timesteps, step, run, 100)
         while not finished and stop.signal is None:
             step += 1
             # main.py:188-199: a random action for the first --random-samples steps, then I(s, s + M(s)) + noise
             random_phase = step <= args.random_samples
             action = learner.env.action_space.sample() if random_phase else learner.agent.explore(learner.obs)
-            learner.obs, reward, ended = env_step(learner.env, learner.buffer, learner.obs, action, step)
-            loop.episode_return += reward
-            loop.episode_length += 1
-            if ended:
-                learner.scalars(
-                    run,
-                    {"charts/episodic_return": loop.episode_return, "charts/episodic_length": loop.episode_length},
-                    step,
-                )
-                loop.episode_return, loop.episode_length = 0.0, 0
-            # main.py:211-212: one update per env step once the random phase is over
-            if not random_phase:
-                stats = update_block(learner.agent, learner.buffer, args)
-                if step % args.log_every == 0:
-                    stats = to_floats(stats)
-                    if not all(np.isfinite(v) for v in stats.values()):
-                        raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
-                    stats["charts/SPS"] = step / (time.time() - run.start)
-                    learner.scalars(run, stats, step)
-            # main.py:224: an evaluation every --eval-every steps (the random phase's too), and at the end
-            finished = step == args.total_timesteps
-            if step % args.eval_every == 0 or finished:
+            act_and_store(learner, action, run, step, step)  # step the env, store the transition in D
+            if schedule.updates(learner, step):  # main.py:211-212: one update per env step after the random phase
+                update(learner, run, args, step, step)
+            evaluating, finished = schedule.end_of_step(loop, step)
+            if evaluating:  # main.py:224
                 evaluate_learner(learner, run, args, step, step, target_dims)
-            if progress is not None and (step % 100 == 0 or finished):
-                progress.update(step - progress.n)
-                progress.set_postfix(
-                    SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False
-                )
+            progress.show(step, loop, finished)
             loop.step = step
             run.timing(step, step, last=finished)
             if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):

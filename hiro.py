@@ -48,7 +48,8 @@ Where to change what (the algorithm comes first, top to bottom; the harness is t
 - the off-policy correction (its candidate goals and the choice among them): `candidate_goals`, `HIRO.correct_goal`;
 - the two TD3 updates: `HIRO.update_low`, `HIRO.update_high`; exploration: `HIRO.explore_low`, `HIRO.explore_high`;
 - the networks: `Actor`, `TwinQNetwork`; the replay buffer of both levels: `ReplayBuffer`;
-- the schedule (random phase, segments of c steps, one low and, at a segment's end, one high update): `train`;
+- the schedule (random phase, segments of c steps, one low and, at a segment's end, one high update):
+  `StepSchedule`, asked by `train`, the main loop;
 - a new network, optimiser or learnable tensor on the agent: an attribute of `HIRO` is checkpointed and restored on
   resume by its type (`agent_state` in the harness); model.pt holds what `HIRO.state_dict` names;
 - hyperparameters: `Args` (each field's help names the HIRO code's default), `validate`.
@@ -896,75 +897,127 @@ def env_step(learner: Learner, action: np.ndarray, step: int, random_phase: bool
     return float(reward), ended, high is not None
 
 
+class StepSchedule:
+    """hiro.py's schedule (train, hiro.py:375-505): random actions and goals for --random-samples env steps, then at
+    every env step one low-level update and, where a segment ends, one high-level update (hiro.py:467-473); an
+    evaluation every --eval-every frames and at the end; the run ends at --total-timesteps frames. --frame-budget
+    after-pretraining counts no frames in the random phase (offset)."""
+
+    def __init__(self, args: Args):
+        self.args = args
+        self.offset = args.random_samples if args.frame_budget == "after-pretraining" else 0
+
+    def updates(self, learner: Learner, step: int) -> bool:
+        return step > self.args.random_samples
+
+    def end_of_step(self, loop: Loop, frame: int) -> tuple[bool, bool]:
+        """(evaluating, finished) after this env step."""
+        finished = frame == self.args.total_timesteps
+        return frame % self.args.eval_every == 0 and (frame > 0 or not self.offset) or finished, finished
+
+
+def make_schedule(args: Args) -> StepSchedule:
+    return StepSchedule(args)
+
+
+def act_and_store(
+    learner: Learner, action: np.ndarray, run: RunLog, step: int, shown: int, random_phase: bool, c: int
+) -> bool:
+    """One env step of the learner, stored in its D with, where a segment ends, its high-level transition (env_step);
+    at an episode's end its return and length are logged. Whether the segment ended."""
+    reward, ended, segment_ended = env_step(learner, action, step, random_phase, c)
+    loop = learner.loop
+    loop.episode_return += reward
+    loop.episode_length += 1
+    if ended:
+        episode = {"charts/episodic_return": loop.episode_return, "charts/episodic_length": loop.episode_length}
+        learner.scalars(run, episode, shown)
+        loop.episode_return, loop.episode_length = 0.0, 0
+    return segment_ended
+
+
+def update(learner: Learner, run: RunLog, args: Args, step: int, shown: int, segment_ended: bool) -> None:
+    """hiro.py:467-473: the low level's update and, at a segment's end, the high level's; every --log-every steps
+    their statistics checked finite (one host sync) and logged."""
+    agent, buffer = learner.agent, learner.buffer
+    stats = agent.update_low(buffer.sample_low(args.batch_size))
+    if segment_ended:
+        stats.update(agent.update_high(buffer.sample_high(args.batch_size)))
+    if step % args.log_every == 0:
+        stats = to_floats(stats)
+        if not all(np.isfinite(v) for v in stats.values()):
+            raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
+        stats["charts/SPS"] = step / (time.time() - run.start)
+        learner.scalars(run, stats, shown)
+
+
+def resumed(args: Args, run: RunLog, checkpoints: Checkpoints, learners: list[Learner], offset: int) -> Optional[float]:
+    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
+    state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
+    if not run.goes_on(state, args, offset):
+        return None
+    if state is None:
+        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
+    else:
+        with checkpoints.refusing():
+            restore(state, learners, args.env)
+    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
+    return 0.0 if state is None else state["elapsed"]
+
+
+class Progress:
+    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
+
+    def __init__(self, args: Args, total: int, step: int, run: RunLog, every: int):
+        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
+        if not args.quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
+
+    def show(self, step: int, loop: Loop, finished: bool) -> None:
+        if self.bar is not None and (step % self.every == 0 or finished):
+            self.bar.update(step - self.bar.n)
+            sps = int(step / (time.time() - self.run.start))
+            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def train(args: Args) -> str:
     """hiro.py's loop (train, hiro.py:375-505): random actions and goals for --random-samples steps, then at every
     env step one low-level update and, where a segment ends, one high-level update (hiro.py:467-473); an evaluation
-    every --eval-every frames."""
+    every --eval-every frames. When each runs is the schedule's (StepSchedule)."""
     torch.set_num_threads(args.torch_threads)
     learners, target_dims = make_learners(args, torch.device(args.device))
     learner = learners[0]
     obs_dim, action_dim = learner.env.observation_space.shape[0], learner.env.action_space.shape[0]
     run = RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
-    checkpoints = Checkpoints(run.dir)
-    elapsed = 0.0
-    # --frame-budget after-pretraining: the random phase's steps are no frames of the budget or the x axis
-    offset = args.random_samples if args.frame_budget == "after-pretraining" else 0
-    if args.resume:
-        state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
-        if not run.goes_on(state, args, offset):
-            return run.dir
-        if state is not None:
-            with checkpoints.refusing():
-                restore(state, learners, args.env)
-            elapsed = state["elapsed"]
-        else:
-            print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
-        run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
+    checkpoints, schedule = Checkpoints(run.dir), make_schedule(args)
+    offset = schedule.offset  # --frame-budget after-pretraining: the random phase's steps are no frames
+    elapsed = resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
+    if elapsed is None:
+        return run.dir
     progress, stop, stopped = None, StopRequests(), None  # stopped: (message, exit code) of a run that cannot go on
     finished, step, loop, agent = False, learner.loop.step, learner.loop, learner.agent
     try:
         run.open(max(step - offset, 0), elapsed, env_step=step)
-        if not args.quiet:
-            from tqdm import tqdm
-
-            progress = tqdm(
-                total=offset + args.total_timesteps, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr
-            )
+        progress = Progress(args, offset + args.total_timesteps, step, run, 100)
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the random phase at 0)
             # hiro.py:417-421: a random action in the random phase, then mu_low(s, g) + noise
             random_phase = step <= args.random_samples
             action = learner.env.action_space.sample() if random_phase else agent.explore_low(learner.obs, loop.goal)
-            reward, ended, segment_ended = env_step(learner, action, step, random_phase, args.c)
-            loop.episode_return += reward
-            loop.episode_length += 1
-            if ended:
-                learner.scalars(
-                    run,
-                    {"charts/episodic_return": loop.episode_return, "charts/episodic_length": loop.episode_length},
-                    shown,
-                )
-                loop.episode_return, loop.episode_length = 0.0, 0
-            # hiro.py:467-473: the low level every step, the high level at a segment's end, after the random phase
-            if not random_phase:
-                stats = agent.update_low(learner.buffer.sample_low(args.batch_size))
-                if segment_ended:
-                    stats.update(agent.update_high(learner.buffer.sample_high(args.batch_size)))
-                if step % args.log_every == 0:
-                    stats = to_floats(stats)
-                    if not all(np.isfinite(v) for v in stats.values()):
-                        raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
-                    stats["charts/SPS"] = step / (time.time() - run.start)
-                    learner.scalars(run, stats, shown)
-            finished = frame == args.total_timesteps
-            if frame % args.eval_every == 0 and (frame > 0 or not offset) or finished:
+            segment_ended = act_and_store(learner, action, run, step, shown, random_phase, args.c)
+            if schedule.updates(learner, step):  # hiro.py:467-473: after the random phase
+                update(learner, run, args, step, shown, segment_ended)
+            evaluating, finished = schedule.end_of_step(loop, frame)
+            if evaluating:
                 evaluate_learner(learner, run, args, shown, step, target_dims)
-            if progress is not None and (step % 100 == 0 or finished):
-                progress.update(step - progress.n)
-                progress.set_postfix(
-                    SPS=int(step / (time.time() - run.start)), eval=f"{loop.last_eval:.1f}", refresh=False
-                )
+            progress.show(step, loop, finished)
             loop.step = step
             run.timing(step, frame, last=finished)
             if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
