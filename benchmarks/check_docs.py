@@ -513,12 +513,13 @@ class Checker:
             self.check_commands(found)
         self.problems.sort(key=lambda p: (paths_order(p[0], docs), p[1]))
 
-    def summary(self, n_docs: int) -> str:
+    def summary(self, n_docs: int, commands: bool = True) -> str:
         c = self.counts
+        ran = f"{c['commands']} commands ({c['dry-run']} --dry-run, {c['flags']} flags against --help)"
         return (
             f"check_docs: {n_docs} files, {c['links']} links ({c['external']} external not fetched), "
-            f"{c['paths']} paths ({c['skipped']} others' or generated skipped), {c['commands']} commands "
-            f"({c['dry-run']} --dry-run, {c['flags']} flags against --help): no problems"
+            f"{c['paths']} paths ({c['skipped']} others' or generated skipped), "
+            f"{ran if commands else 'commands not checked (--no-commands)'}: no problems"
         )
 
 
@@ -622,7 +623,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}:{line}: {message}")
     if checker.problems:
         return 1
-    print(checker.summary(len(files)))
+    print(checker.summary(len(files), commands=not args.no_commands))
     return 0
 
 
