@@ -55,7 +55,7 @@ from typing import Iterator, Literal, NamedTuple, NoReturn, Optional
 # ----------------------------------------------------------------------------- portable mode (before numpy and torch)
 # A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
 # and an AVX2 EPYC part ways from the first network update. --portable pins those choices to code that x86-64 CPUs
-# with AVX2 run alike, at a cost in speed (README, "Portable results"); by default each library chooses. The
+# with AVX2 run alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses. The
 # libraries read these variables as they load, so they are set here, before the imports below.
 PORTABLE_SETTINGS = {
     # ATen picks its vectorised kernels by the CPU it finds (AVX-512 on a Xeon), and wider vectors reduce in another
@@ -155,7 +155,7 @@ class Args:
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
-    alike, at a cost in speed (README, "Portable results"); by default each library chooses for this CPU"""
+    alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses for this CPU"""
     device: Literal["cpu", "cuda"] = "cpu"
     """where the networks and the replay buffer live"""
 
@@ -1139,7 +1139,7 @@ def versions() -> dict:
 
 
 def machine() -> dict:
-    """The CPU and the kernels this run computes with: what its low bits depend on (README, "Portable results")."""
+    """The CPU and the kernels this run computes with: what its low bits depend on (docs/runs.md)."""
     cpu = {}
     with contextlib.suppress(OSError):
         with open("/proc/cpuinfo") as f:

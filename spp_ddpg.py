@@ -56,7 +56,7 @@ from typing import Annotated, Iterable, Iterator, Literal, NamedTuple, NoReturn,
 # ----------------------------------------------------------------------------- portable mode (before numpy and torch)
 # A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
 # and an AVX2 EPYC part ways from the first network update. --portable pins those choices to code that x86-64 CPUs
-# with AVX2 run alike, at a cost in speed (README, "Portable results"); by default each library chooses. The
+# with AVX2 run alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses. The
 # libraries read these variables as they load, so they are set here, before the imports below.
 PORTABLE_SETTINGS = {
     # ATen picks its vectorised kernels by the CPU it finds (AVX-512 on a Xeon), and wider vectors reduce in another
@@ -170,7 +170,7 @@ class Args:
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
-    alike, at a cost in speed (README, "Portable results"); by default each library chooses for this CPU"""
+    alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses for this CPU"""
     device: Literal["cpu", "cuda"] = "cpu"
     """where the networks and the replay buffer live"""
 
@@ -242,7 +242,7 @@ class Args:
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's
     bounds"""
 
-    # --- the authors' code where it differs from the paper's text (README, "Two protocols"); None: the protocol's
+    # --- the authors' code where it differs from the paper's text (docs/protocols.md); None: the protocol's
     consistency_dims: Annotated[Optional[Literal["varying", "all"]], preset_help("consistency_dims")] = None
     """which planned dims eq. (1b)'s distance averages over: varying (paper: those whose buffer bounds differ; a
     constant dim has nothing to plan) or all (authors, ddpg_acm.py add_custom_loss: every planned dim, a constant one
@@ -266,7 +266,7 @@ class Args:
     a batch, random phase or not; the run ends at the first epoch end past --total-timesteps"""
 
 
-# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
+# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in docs/protocols.md).
 PROTOCOLS = {
     "paper": dict(
         consistency_dims="varying",
@@ -289,7 +289,7 @@ PROTOCOLS = {
 
 # --protocol authors: their yaml configs (train/mujoco/configs/) where they differ from Table 2. SPP runs:
 # spp_ddpg_optimal_mujoco.yaml. Vanilla runs: the repository has no DDPG baseline config; td3_base.yaml, the one
-# for the deterministic-policy baseline, is inferred (README).
+# for the deterministic-policy baseline, is inferred (docs/protocols.md).
 AUTHORS_PRESETS = {
     ("mujoco", False): dict(cm_update_batches=200),
     ("mujoco", True): dict(learning_rate=1e-4, exploration_noise=0.2, random_samples=0),
@@ -1689,7 +1689,7 @@ def versions() -> dict:
 
 
 def machine() -> dict:
-    """The CPU and the kernels this run computes with: what its low bits depend on (README, "Portable results")."""
+    """The CPU and the kernels this run computes with: what its low bits depend on (docs/runs.md)."""
     cpu = {}
     with contextlib.suppress(OSError):
         with open("/proc/cpuinfo") as f:

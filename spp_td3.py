@@ -57,7 +57,7 @@ from typing import Annotated, Iterable, Iterator, Literal, NamedTuple, NoReturn,
 # ----------------------------------------------------------------------------- portable mode (before numpy and torch)
 # A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
 # and an AVX2 EPYC part ways from the first network update. --portable pins those choices to code that x86-64 CPUs
-# with AVX2 run alike, at a cost in speed (README, "Portable results"); by default each library chooses. The
+# with AVX2 run alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses. The
 # libraries read these variables as they load, so they are set here, before the imports below.
 PORTABLE_SETTINGS = {
     # ATen picks its vectorised kernels by the CPU it finds (AVX-512 on a Xeon), and wider vectors reduce in another
@@ -171,7 +171,7 @@ class Args:
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
-    alike, at a cost in speed (README, "Portable results"); by default each library chooses for this CPU"""
+    alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses for this CPU"""
     device: Literal["cpu", "cuda"] = "cpu"
     """where the networks and the replay buffer live"""
 
@@ -253,7 +253,7 @@ class Args:
     """App. E.1 "Q(s, s') critic": the critics take (s, s') and the plan z instead of (s, a); no target action is
     computed"""
 
-    # --- the authors' code where it differs from the paper's text (README, "Two protocols"); None: the protocol's
+    # --- the authors' code where it differs from the paper's text (docs/protocols.md); None: the protocol's
     consistency_dims: Annotated[Optional[Literal["varying", "all"]], preset_help("consistency_dims")] = None
     """which planned dims eq. (1b)'s distance averages over: varying (paper: those whose buffer bounds differ; a
     constant dim has nothing to plan) or all (authors, ddpg_acm.py add_custom_loss: every planned dim, a constant one
@@ -291,7 +291,7 @@ class Args:
     learns from minibatches drawn 50/50 from both buffers; eval.csv, eval_td3.csv, eval_shadow.csv"""
 
 
-# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in README).
+# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in docs/protocols.md).
 PROTOCOLS = {
     "paper": dict(
         consistency_dims="varying",
@@ -1853,7 +1853,7 @@ def versions() -> dict:
 
 
 def machine() -> dict:
-    """The CPU and the kernels this run computes with: what its low bits depend on (README, "Portable results")."""
+    """The CPU and the kernels this run computes with: what its low bits depend on (docs/runs.md)."""
     cpu = {}
     with contextlib.suppress(OSError):
         with open("/proc/cpuinfo") as f:
