@@ -902,6 +902,11 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
 def main(argv: list[str]) -> int:
     cut = argv.index("--") if "--" in argv else len(argv)
     args = parse_cli(argv[:cut])
+    # after `--` every run would get it: each would print its config and exit as if finished, or resume one run
+    if "--dry-run" in argv[cut + 1 :]:
+        fail("--dry-run after `--` goes to every run; give it before `--` to print the grid's commands")
+    if "--resume" in argv[cut + 1 :]:
+        fail("--resume after `--` goes to every run; the same command again resumes each stopped run by itself")
     runs, out = build_grid(args, tuple(argv[cut + 1 :]))
     if not runs:
         fail(f"the grid is empty: {', '.join(NO_VANILLA)} has no vanilla mode; add --modes spp")

@@ -115,6 +115,15 @@ def test_dry_run_prints_every_command_of_a_suite_and_runs_nothing(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("flag", ["--dry-run", "--resume"])
+def test_a_grid_flag_after_double_dash_is_refused_before_anything_runs(tmp_path, flag):
+    out = tmp_path / "grid"
+    result = bench("--suite", "fig4", "--envs", "DoggoGoal-v0", "--seeds", "1", "--out", str(out), "--", flag)
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0 and f"{flag} after `--`" in result.stderr
+    assert not out.exists()
+
+
 def test_track_goes_to_every_run_started_and_resumed(tmp_path, capsys):
     argv = ["--suite", "custom", "--envs", "Ant-v4", "--scripts", "spp_td3", "--seeds", "1", "--out", str(tmp_path)]
     assert benchmark.main([*argv, "--dry-run", "--track", "--wandb-entity", "me", "--", "--eval-episodes", "3"]) == 0
