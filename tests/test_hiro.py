@@ -489,3 +489,20 @@ def test_the_low_level_learns_to_reach_the_goals_of_the_high_level(tmp_path):
     left = [distance_left(p) for p in sorted((d / "trajectories").glob("step_*.npz"))]
     print("hiro: distance left at the segments' ends, per evaluation (2000 ... 12000 steps):", left)
     assert left[-1] < 0.5, left
+
+
+# The same check with HIRO's scales carried over from the ant to Reacher by the ranges (the rerun the XFAIL above
+# names): the low-level done distance 1.5 of goals spanning +-10 becomes 0.015 of goals spanning +-0.1; the
+# exploration std 1 on the ant's +-30 torques becomes 0.033 on Reacher's +-1; the high level's std 1 on goals of
+# +-10 becomes 0.01 on +-0.1. Every other setting and the measure as above. Expectation, fixed and committed before
+# its first run: the final evaluation's distance left below 0.5.
+SCALED_FLAGS = ["--low-done-distance", "0.015", "--exploration-noise-low", "0.033", "--exploration-noise-high", "0.01"]
+
+
+@pytest.mark.learning
+def test_the_low_level_learns_to_reach_the_goals_with_the_scales_carried_over(tmp_path):
+    d = tmp_path / "reacher-scaled"
+    run(*LEARNING_FLAGS, *SCALED_FLAGS, "--run-dir", str(d))
+    left = [distance_left(p) for p in sorted((d / "trajectories").glob("step_*.npz"))]
+    print("hiro (scaled): distance left at the segments' ends, per evaluation (2000 ... 12000 steps):", left)
+    assert left[-1] < 0.5, left
