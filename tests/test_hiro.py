@@ -469,15 +469,15 @@ def distance_left(path, c=10):
 # The check as set is degenerate, so its failure says little about HIRO: with goal bounds 0.1, ||g|| <= 0.141,
 # always within their low-level done distance 1.5 (hiro.py:239, set in ant units, where goals span +-10), so every
 # low transition is done and the low critic never bootstraps (y = r); and their exploration std 1 on Reacher's +-1
-# torques is about 30 times theirs relative to the action range (std 1 on the ant's +-30). A corrected rerun (not
-# made yet) would scale both by the ranges, --low-done-distance 0.015 (1.5 / 10 of the goal bound),
+# torques is about 30 times theirs relative to the action range (std 1 on the ant's +-30). The corrected rerun
+# (below, XFAIL too) scales both by the ranges, --low-done-distance 0.015 (1.5 / 10 of the goal bound),
 # --exploration-noise-low 0.033 (1 / 30 of the action bound) and --exploration-noise-high 0.01 (1 / 10 of the goal
-# bound), its expectation committed before it runs.
+# bound).
 HIRO_MEASURED = (
     "HIRO seed 1 left 1.01 of the distance to its goals (not under 0.5) at 12000 steps, but the check is degenerate:"
     " goals of norm <= 0.141 are always within the low-level done distance 1.5 (in ant units), so the low critic"
     " never bootstraps, and exploration std 1 on +-1 actions is ~30x theirs relative to the range; a rerun with both"
-    " scaled (done 0.015, noise 0.033 / 0.01) is not made yet"
+    " scaled (done 0.015, noise 0.033 / 0.01) left 0.90 (HIRO_SCALED_MEASURED)"
 )
 
 
