@@ -2,6 +2,7 @@
 
     python benchmarks/cost.py results/fig3-authors-300k results/fig4-authors-300k --seeds 10 --frames 3000000
     python benchmarks/cost.py results/fig3-authors-300k results/fig4-authors-300k --suite fig3 fig4 --protocol authors
+    python benchmarks/cost.py results/fig4-authors-100k --windows
 
 Per finished run under the roots that wrote timing.csv (issue 31; committed with the run, so a clone prices it): the
 CPU seconds per frame of its 25k-frame windows past the random phase, what the run cost whatever shared the cores.
@@ -21,6 +22,11 @@ here is listed with its frames and left out of the total.
 suites at 10k frames with a 2k random phase and a small buffer (results/README.md has the command). A probe's
 rate prices a pair only where no run under the roots measures it; where both measure a pair, a table sets the
 probe's rate beside the long runs' (how far an early, short run's speed is from a long run's).
+
+--windows: instead, one row per finished run with timing.csv: what a frame cost from its first 25k-frame window
+of learning to its last (CPU ms per frame of each, and of all of them), the CPU seconds of the phase before it
+(random steps, CM pre-training samples; none for the authors' vanilla runs, which update from their first full batch
+on) where one process timed it, the wall ms per frame and the load it ran beside.
 
 The rate is what this machine gave with two trainings at once on its two cores (and, at times, other work
 beside them: the rate depends on the load). Prints markdown tables.
@@ -58,6 +64,64 @@ def cpu_rate(run_dir: str, start: int) -> tuple[float, int]:
         except (KeyError, TypeError, ValueError) as error:
             raise plot.RunFileError(f"{path}: not timing.csv's columns ({type(error).__name__}: {error})") from None
     return (seconds / frames if frames else float("nan")), int(frames)
+
+
+def windows(run_dir: str, start: int) -> dict:
+    """What a frame of the run cost, window by window, from its timing.csv: `ms` the CPU ms per frame of each window
+    that begins at or past env step `start` and was timed within one process, in order; `before` the CPU seconds of
+    the windows that end at or before `start` ("none" where there are none, None where any of them was not timed in
+    one process: a resume);
+    `wall_ms` the wall ms per frame past `start`; `load` the (min, max) 1-minute load over the run's rows."""
+    with open(os.path.join(run_dir, "timing.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    try:
+        pairs = [
+            (int(a["env_step"]), int(b["env_step"]), int(b["frame"]) - int(a["frame"]), b)
+            for a, b in zip(rows, rows[1:])
+        ]
+        ms = [1000 * float(b["cpu_s"]) / frames for s0, _, frames, b in pairs if s0 >= start and frames and b["cpu_s"]]
+        early = [b["cpu_s"] for _, s1, _, b in pairs if s1 <= start]
+        before = (sum(map(float, early)) if all(early) else None) if early else "none"
+        past = [(a, b) for a, b in zip(rows, rows[1:]) if int(a["env_step"]) >= start]
+        wall = sum(float(b["wall_s"]) - float(a["wall_s"]) for a, b in past)
+        frames = sum(int(b["frame"]) - int(a["frame"]) for a, b in past)
+        loads = [float(r["load1"]) for r in rows if r["load1"]]
+    except (KeyError, TypeError, ValueError) as error:
+        raise plot.RunFileError(
+            f"{run_dir}/timing.csv: not timing.csv's columns ({type(error).__name__}: {error})"
+        ) from None
+    wall_ms = 1000 * wall / frames if frames else float("nan")
+    return dict(ms=ms, before=before, wall_ms=wall_ms, load=(min(loads), max(loads)) if loads else None)
+
+
+def print_windows(roots: list[str], allow_mismatch: bool) -> int:
+    """--windows: a row per finished run with timing.csv (what a frame cost from the first window to the last)."""
+    print("| run | windows | first | last | all: mean (min-max) | before learning, CPU s | wall ms per frame | load |")
+    print("|---|---|---|---|---|---|---|---|")
+    shown = 0
+    for root in roots:
+        for run in plot.read_root(root, allow_mismatch):
+            if not (run.finished and os.path.isfile(os.path.join(run.path, "timing.csv"))):
+                continue
+            args = plot.read_config(os.path.join(run.path, "config.json"))["args"]
+            # the authors' vanilla runs update from their first full batch on, inside their random phase
+            learns_at_once = args.get("schedule") == "episodes" and args.get("vanilla", False)
+            cost = windows(run.path, 0 if learns_at_once else args.get("random_samples") or 0)
+            ms = cost["ms"]
+            if not ms:
+                continue
+            shown += 1
+            spread = f"{statistics.fmean(ms):.2f} ({min(ms):.2f}-{max(ms):.2f})"
+            before = {None: "resumed", "none": "none"}.get(cost["before"]) or f"{cost['before']:.1f}"
+            load = "" if cost["load"] is None else f"{cost['load'][0]:.1f}-{cost['load'][1]:.1f}"
+            print(
+                f"| {run.env} {run.label} {run.seed} | {len(ms)} | {ms[0]:.2f} | {ms[-1]:.2f} | {spread} | {before} | "
+                f"{cost['wall_ms']:.2f} | {load} |"
+            )
+    if not shown:
+        print("error: no finished run with timing.csv under the roots", file=sys.stderr)
+        return 2
+    return 0
 
 
 def learning_rates(run_dir: str) -> tuple[float, int]:
@@ -98,8 +162,13 @@ def main() -> int:
         action="store_true",
         help="read a run whose files differ from its FINISHED marker's digests, marked unverified, not refuse it",
     )
+    parser.add_argument(
+        "--windows", action="store_true", help="a row per run: CPU ms per frame from its first window to its last"
+    )
     options = parser.parse_args()
     try:
+        if options.windows:
+            return print_windows(options.roots, options.allow_mismatch)
         groups = measured_rates(options.roots, options.allow_mismatch)
         probed = measured_rates(options.probes, options.allow_mismatch) if options.probes else {}
     except plot.RunFileError as error:

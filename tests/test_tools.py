@@ -170,6 +170,35 @@ def test_cost_reads_the_learning_phase_speed_from_the_event_files_and_scales_it(
     assert "18 of 20 env-algorithm pairs (180 runs)" in out
 
 
+def test_cost_windows_gives_each_runs_frame_cost_from_its_first_window_to_its_last(tmp_path):
+    import hashlib
+    import json
+
+    def fake(name, args, timing):
+        d = tmp_path / "grid" / name
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"args": {"env": "DoggoGoal-v1", "seed": 2, **args}}))
+        (d / "eval.csv").write_text("env_step,return_mean,return_std,success_rate\n1000,0.0,0.0,\n")
+        rows = "".join(f"{step},{frame},{wall},{cpu},{load}\n" for step, frame, wall, cpu, load in timing)
+        (d / "timing.csv").write_text("env_step,frame,wall_s,cpu_s,load1\n" + rows)
+        digest = hashlib.sha256((d / "eval.csv").read_bytes()).hexdigest()
+        (d / "FINISHED").write_text(json.dumps({"sha256": {"eval.csv": digest}}))
+
+    # SPP under the authors' protocol: 500 random steps before frame 0 (3 CPU s), then 1000-frame windows of 4 and 6 s
+    spp = {"exp_name": "spp_td3", "random_samples": 500, "frame_budget": "after-pretraining", "schedule": "episodes"}
+    fake("spp", spp, [(0, 0, 0, "", 1.0), (500, 0, 4, 3.0, 2.0), (1500, 1000, 9, 4.0, 2.0), (2500, 2000, 15, 6.0, 3.5)])
+    # the authors' vanilla run learns from its first batch on: its random phase is a learning window; it was resumed
+    # at 1000 (the row after a resume has no CPU seconds), so only its last window is timed
+    td3 = {**spp, "exp_name": "td3", "vanilla": True}
+    fake("td3", td3, [(0, 0, 0, "", 1.0), (1000, 1000, 2, "", 1.0), (2000, 2000, 4, 2.0, 1.0)])
+    out = run("benchmarks/cost.py", str(tmp_path / "grid"), "--windows")
+    assert "| DoggoGoal-v1 SPP-TD3 2 | 2 | 4.00 | 6.00 | 5.00 (4.00-6.00) | 3.0 | 5.50 | 1.0-3.5 |" in out
+    assert "| DoggoGoal-v1 TD3 2 | 1 | 2.00 | 2.00 | 2.00 (2.00-2.00) | none | 2.00 | 1.0-1.0 |" in out
+    # an SPP run resumed inside its random phase: the CPU seconds before learning are not known
+    fake("spp_resumed", spp, [(0, 0, 0, "", 1.0), (500, 0, 4, "", 2.0), (1500, 1000, 9, 4.0, 2.0)])
+    assert "| 4.00 (4.00-4.00) | resumed |" in run("benchmarks/cost.py", str(tmp_path / "grid"), "--windows")
+
+
 def test_claims_tests_each_pair_with_a_welch_interval_and_the_papers_rule(tmp_path):
     import json
 
