@@ -70,8 +70,8 @@ def windows(run_dir: str, start: int) -> dict:
     """What a frame of the run cost, window by window, from its timing.csv: `ms` the CPU ms per frame of each window
     that begins at or past env step `start` and was timed within one process, in order; `before` the CPU seconds of
     the windows that end at or before `start` ("none" where there are none, None where any of them was not timed in
-    one process: a resume);
-    `wall_ms` the wall ms per frame past `start`; `load` the (min, max) 1-minute load over the run's rows."""
+    one process: a resume); `wall_ms` the wall ms per frame past `start`; `load` the (min, max) 1-minute load over
+    the run's rows."""
     with open(os.path.join(run_dir, "timing.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
     try:
