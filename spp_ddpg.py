@@ -330,6 +330,7 @@ def preset_help(name: str):
         shown += [f"{'/'.join(TABLES.values())} {value(COMMON[name])}"] if name in COMMON else []
         if name == "exploration_noise":
             shown.append(f"--vanilla {VANILLA_EXPLORATION_NOISE:g}")
+        shown = list(dict.fromkeys(shown))  # one table can serve several presets (Table 6)
         if name in DERIVED and not shown:
             shown.append(f"as {DERIVED[name]}")
         authors = [

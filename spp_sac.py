@@ -133,8 +133,9 @@ class Args:
     """env steps in all, the random phase included (the paper: 1M to 3M)"""
     vanilla: bool = False
     """run plain SAC instead of SPP-SAC, with the same common hyperparameters (Table 6)"""
-    preset: Literal["auto", "mujoco"] = "auto"
-    """hyperparameter table: Table 6, the only one the paper gives for SPP-SAC"""
+    preset: Literal["auto", "mujoco", "safety"] = "auto"
+    """hyperparameter table: Table 6, the only one the paper gives for SPP-SAC, for every env; auto picks safety for
+    Doggo*/Car*/Point*, mujoco otherwise, which differ only in --protocol authors' buffer"""
     protocol: Literal["paper", "authors"] = "paper"
     """paper: the algorithm as the paper's text gives it; authors: as the authors' code and yaml configs ran it (github
     MIMUW-RL/spp-rl at 939f56b), every switch of "the authors' code" below at their value unless given on the command
@@ -317,18 +318,23 @@ AUTHORS_PRESETS = {
     ),
     ("mujoco", True): dict(random_samples=1000, eval_every=5000, normalize_every=1000),
 }
+# train/safetygym/configs/sac_base.yaml is the MuJoCo one but for buffer_size and max_frames (2M, there 1M), so a run
+# of their length never stops collecting. spp-rl has no SPP-SAC safety config: the MuJoCo one with that buffer.
+for vanilla in (False, True):
+    AUTHORS_PRESETS["safety", vanilla] = dict(AUTHORS_PRESETS["mujoco", vanilla], buffer_size=2_000_000)
 
 
 # Table 6; None would mean "same as total-timesteps".
 PRESETS = {
     "mujoco": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop"),
 }
+PRESETS["safety"] = PRESETS["mujoco"]  # the paper gives Table 6 for every env
 
 
 COMMON = dict(eval_every=1000, eval_episodes=10, consistency_threshold=0.2, cm_update_every=1000)  # Table 6
 
 
-TABLES = {"mujoco": "Table 6"}  # the paper's table of each preset
+TABLES = {"mujoco": "Table 6", "safety": "Table 6"}  # the paper's table of each preset
 DERIVED = {
     "buffer_size": "--total-timesteps",
     "normalize_every": "--eval-every",
@@ -347,6 +353,7 @@ def preset_help(name: str):
         shown = [f"--protocol {p} {value(t[name])}" for p, t in PROTOCOLS.items() if name in t]
         shown += [f"{TABLES[f]} {value(t[name])}" for f, t in PRESETS.items() if name in t]
         shown += [f"{'/'.join(TABLES.values())} {value(COMMON[name])}"] if name in COMMON else []
+        shown = list(dict.fromkeys(shown))  # one table can serve several presets (Table 6)
         if name in DERIVED and not shown:
             shown.append(f"as {DERIVED[name]}")
         authors = [
@@ -358,6 +365,9 @@ def preset_help(name: str):
 
 
 def preset_for(env_id: str) -> str:
+    name = env_id.split(":")[-1].split("/")[-1]
+    if name.startswith(("Doggo", "Car", "Point")):  # the safety-gym tasks of envs/
+        return "safety"
     return "mujoco"
 
 

@@ -6,6 +6,7 @@ this machine and in this venv (CPUs differ in their floating point, so stored re
 gymnasium's own MuJoCo tasks (which this work does not change).
 """
 
+import dataclasses
 import json
 import os
 import shutil
@@ -198,6 +199,15 @@ def test_ddpg_and_sac_authors_presets_follow_their_configs():
     )
     vs = spp_sac.resolve_args(spp_sac.Args(protocol="authors", vanilla=True))
     assert (vs.random_samples, vs.eval_every, vs.eval_episodes, vs.critic_learning_rate) == (1000, 5000, 10, 1e-3)
+    assert (vs.buffer_size, sac.buffer_size, paper.buffer_size) == (1_000_000,) * 3
+    # train/safetygym/configs/sac_base.yaml: a 2M buffer for its 2M frames; SPP-SAC (no config there) follows it
+    for vanilla in (False, True):
+        doggo = spp_sac.resolve_args(spp_sac.Args(env="DoggoGoal-v1", protocol="authors", vanilla=vanilla))
+        mujoco = spp_sac.resolve_args(spp_sac.Args(env="Ant-v4", protocol="authors", vanilla=vanilla))
+        assert (doggo.preset, doggo.buffer_size, doggo.buffer_mode) == ("safety", 2_000_000, "stop")
+        assert dataclasses.replace(doggo, env="Ant-v4", preset="mujoco", buffer_size=1_000_000) == mujoco
+    table6 = spp_sac.resolve_args(spp_sac.Args(env="CarPush-v1"))
+    assert dataclasses.replace(table6, env="Ant-v4", preset="mujoco") == paper
 
 
 @pytest.mark.parametrize("script", [spp_ddpg, spp_td3, spp_sac])
