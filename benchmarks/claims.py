@@ -26,8 +26,8 @@ docstring says its rule), each in a table of its own after the first:
   "outperforms vanilla TD3", "matches SPP-TD3" (+-20%), and on Doggo-Button "does not match SPP-TD3".
 - The ablations (Figs. 7a, 7b), ablation_rows: Welch interval of ablation - SPP-TD3 of the same env, protocol and
   seeds: "hurts", "helps", "cannot tell", beside the paper's sentence.
-- The buffer study (Fig. 8), buffer_verdicts: on numbers (the cross-entropies of analysis/buffer_distribution.py),
-  not wired to its files, which name neither the seed nor which pair is a control.
+- The buffer study (Fig. 8), buffer_verdicts: on numbers (the cross-entropies of analysis/buffer_distribution.py);
+  benchmarks/buffer_claims.py reads its files (which pair is a seed, which a control, from their names).
 
 With 3 seeds a group the interval has 2 to 4 degrees of freedom: only large differences can be told apart.
 Prints a markdown table.
@@ -341,8 +341,8 @@ def buffer_verdicts(
     amounts: np.ndarray, cross_entropy: np.ndarray, sac_control: list[float], spp_control: list[float]
 ) -> tuple[str, str]:
     """Fig. 8, results/README.md "The rules for the claims not yet run", the buffer study, on numbers (the
-    cross-entropies analysis/buffer_distribution.py computes; not wired to its files, which name neither the
-    seed nor which pair is a control). amounts: the amounts of experience after the random phase; cross_entropy:
+    cross-entropies analysis/buffer_distribution.py computes; benchmarks/buffer_claims.py reads them from its
+    files). amounts: the amounts of experience after the random phase; cross_entropy:
     seeds x amounts, H(SPP-SAC, SAC) of each seed; the controls: the cross-entropy between two SAC seeds' buffers
     and between two SPP-SAC seeds', at the last amount (one value a pair of seeds).
     "Clearly increasing as the buffer is filled": the t-interval over the seeds (n - 1 degrees of freedom) of each

@@ -228,3 +228,27 @@ def test_main_prints_the_new_tables_beside_the_first(tmp_path, monkeypatch, caps
     assert "The shadow (Fig. 6), paired by seed:" in out and "The ablations (Figs. 7a, 7b):" in out
     # the shadow runs' SPP-TD3 are not the ablation's reference: only sp1, sp2 (51, 52)
     assert "| 1.5 ± 0.5 | 51.5 ± 0.5 | -50.0 [-53.0, -47.0] | hurts |" in out
+
+
+def write_buffer_csv(directory, a, b, entropy, amounts=(1000, 2000, 3000)):
+    with open(directory / f"buffer_distribution_DoggoGoal-v1__{a}_vs_DoggoGoal-v1__{b}.csv", "w") as f:
+        f.write("transitions,fraction,cross_entropy_ab,cross_entropy_ba,entropy_a,entropy_b\n")
+        for n, h in zip(amounts, entropy):
+            f.write(f"{n},{n / amounts[-1]},{h},0,0,0\n")
+
+
+def test_buffer_claims_reads_the_pairs_and_controls_from_the_file_names(tmp_path):
+    import buffer_claims
+
+    for seed, rise in ((1, 0.5), (2, 0.7), (3, 0.6)):
+        write_buffer_csv(tmp_path, f"spp_sac__{seed}", f"sac__{seed}", (6.0, 6.0 + rise / 2, 6.0 + rise))
+    write_buffer_csv(tmp_path, "sac__1", "sac__2", (6.0, 6.1, 6.55))
+    write_buffer_csv(tmp_path, "spp_sac__1", "spp_sac__2", (6.0, 6.1, 6.2))
+    (line,) = buffer_claims.rows(buffer_claims.read_study([str(tmp_path)]))[2:]
+    assert "| DoggoGoal-v1 | spp_sac vs sac | 1, 2, 3 |" in line
+    assert line.endswith("| holds | does not hold |")  # seed 1 (6.5) is not above the SAC control's 6.55
+    write_buffer_csv(tmp_path, "sac__1", "sac__2", (6.0, 6.1, 6.45))
+    assert buffer_claims.rows(buffer_claims.read_study([str(tmp_path)]))[2].endswith("| holds | holds |")
+    write_buffer_csv(tmp_path, "spp_sac__1", "sac__2", (6.0, 6.1, 6.2))
+    with pytest.raises(ValueError, match="neither a seed's pair nor a control"):
+        buffer_claims.read_study([str(tmp_path)])

@@ -1,0 +1,123 @@
+"""Fig. 8's claims judged on the files analysis/buffer_distribution.py wrote: SPP's and vanilla's buffers differ.
+
+    python benchmarks/buffer_claims.py results/fig8-buffer-100k
+
+Reads every buffer_distribution_{A}_vs_{B}.csv in the directories given, A and B run directory names
+({env}__{algo}__{seed}, as benchmark.py names them). A pair of one seed, an SPP run against its vanilla run
+(spp_sac__1 vs sac__1), is a seed of the claim; a pair of two seeds of one algorithm (sac__1 vs sac__2, spp_sac__1
+vs spp_sac__3) is a control. Each env is judged by `claims.buffer_verdicts` (results/README.md, "The rules for the
+claims not yet run", the buffer study): "clearly increasing as the buffer is filled" from the t-interval over the
+seeds of each seed's least-squares slope of H(SPP, vanilla) against the amount of experience; "differ considerably"
+where every seed's H(SPP, vanilla) at the last amount lies above every control's (each control read at its own
+last amount, which the table shows). Prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+import os
+import re
+import sys
+from collections import defaultdict
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import claims  # noqa: E402  (the committed rule)
+
+NAME = re.compile(r"buffer_distribution_(?P<a>.+__.+__\d+)_vs_(?P<b>.+__.+__\d+)\.csv$")
+
+
+def split_run(name: str) -> tuple[str, str, int]:
+    env, algo, seed = name.rsplit("__", 2)
+    return env, algo, int(seed)
+
+
+def read_curve(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(amounts, H(A, B)) of one file: its transitions and cross_entropy_ab columns."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or not {"transitions", "cross_entropy_ab"} <= set(rows[0]):
+        raise ValueError(f"{path}: not a buffer_distribution.py CSV (no transitions, cross_entropy_ab columns)")
+    return np.array([int(r["transitions"]) for r in rows]), np.array([float(r["cross_entropy_ab"]) for r in rows])
+
+
+def read_study(directories: list[str]) -> dict:
+    """env -> {"pairs": {seed: (amounts, H)}, "controls": {algo: [(A, B, amount, H)]}, "algos": (spp, vanilla)}."""
+    study: dict = defaultdict(lambda: {"pairs": {}, "controls": defaultdict(list), "algos": None})
+    for directory in directories:
+        if not os.path.isdir(directory):
+            raise ValueError(f"{directory}: no such directory")
+        for path in sorted(glob.glob(os.path.join(directory, "buffer_distribution_*_vs_*.csv"))):
+            match = NAME.search(os.path.basename(path))
+            if match is None:
+                continue
+            (env_a, algo_a, seed_a), (env_b, algo_b, seed_b) = split_run(match["a"]), split_run(match["b"])
+            if env_a != env_b:
+                raise ValueError(f"{path}: two envs ({env_a}, {env_b})")
+            amounts, entropy = read_curve(path)
+            entry = study[env_a]
+            if algo_a == algo_b:
+                entry["controls"][algo_a].append((match["a"], match["b"], int(amounts[-1]), float(entropy[-1])))
+            elif seed_a == seed_b:
+                if entry["algos"] not in (None, (algo_a, algo_b)):
+                    raise ValueError(f"{path}: {algo_a} vs {algo_b}, where the others compare {entry['algos']}")
+                entry["algos"] = (algo_a, algo_b)
+                entry["pairs"][seed_a] = (amounts, entropy)
+            else:
+                raise ValueError(f"{path}: two algorithms of two seeds is neither a seed's pair nor a control")
+    if not study:
+        raise ValueError(f"no buffer_distribution_*_vs_*.csv in {', '.join(directories)}")
+    return study
+
+
+def rows(study: dict) -> list[str]:
+    lines = [
+        "| env | SPP vs vanilla | seeds | H(SPP, vanilla) first -> last amount, each seed | slope per 10k, each seed "
+        "| controls at their last amount | clearly increasing | differ considerably |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for env, entry in sorted(study.items()):
+        if not entry["pairs"]:
+            raise ValueError(f"{env}: controls but no pair of an SPP run and its vanilla run")
+        spp, vanilla = entry["algos"]
+        seeds = sorted(entry["pairs"])
+        amounts = entry["pairs"][seeds[0]][0]
+        for seed in seeds:
+            if not np.array_equal(entry["pairs"][seed][0], amounts):
+                raise ValueError(f"{env}: seed {seed}'s amounts of experience differ from seed {seeds[0]}'s")
+        entropy = np.array([entry["pairs"][seed][1] for seed in seeds])
+        controls = {algo: [c[3] for c in entry["controls"].get(algo, [])] for algo in (vanilla, spp)}
+        increasing, differ = claims.buffer_verdicts(amounts, entropy, controls[vanilla], controls[spp])
+        slopes = [np.polyfit(amounts.astype(float), row, 1)[0] * 10_000 for row in entropy]
+        shown = "; ".join(
+            f"{a.split('__', 1)[1]}/{b.split('__', 1)[1]} {h:.2f} ({n:,})"
+            for algo in (vanilla, spp)
+            for a, b, n, h in entry["controls"].get(algo, [])
+        )
+        lines.append(
+            f"| {env} | {spp} vs {vanilla} | {', '.join(map(str, seeds))} | "
+            + ", ".join(f"{row[0]:.2f} -> {row[-1]:.2f}" for row in entropy)
+            + f" ({amounts[0]:,} -> {amounts[-1]:,}) | {', '.join(f'{s:+.3f}' for s in slopes)} | {shown or 'none'} "
+            f"| {increasing} | {differ} |"
+        )
+    return lines
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("directories", nargs="+", help="directories holding buffer_distribution.py's CSVs")
+    options = parser.parse_args()
+    try:
+        print("\n".join(rows(read_study(options.directories))))
+    except (OSError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
