@@ -365,7 +365,7 @@ def preset_help(name: str):
     def hint(_default: str) -> str:
         shown = [f"--protocol {p} {value(t[name])}" for p, t in PROTOCOLS.items() if name in t]
         shown += [f"{TABLES[f]} {value(t[name])}" for f, t in PRESETS.items() if name in t]
-        shown += [f"{'/'.join(TABLES.values())} {value(COMMON[name])}"] if name in COMMON else []
+        shown += [f"{'/'.join(dict.fromkeys(TABLES.values()))} {value(COMMON[name])}"] if name in COMMON else []
         shown = list(dict.fromkeys(shown))  # one table can serve several presets (Table 6)
         if name in DERIVED and not shown:
             shown.append(f"as {DERIVED[name]}")

@@ -8,8 +8,9 @@ Reads every buffer_distribution_{A}_vs_{B}.csv in the directories given, A and B
 vs spp_sac__3) is a control. Each env is judged by `claims.buffer_verdicts` (results/README.md, "The rules for the
 claims not yet run", the buffer study): "clearly increasing as the buffer is filled" from the t-interval over the
 seeds of each seed's least-squares slope of H(SPP, vanilla) against the amount of experience; "differ considerably"
-where every seed's H(SPP, vanilla) at the last amount lies above every control's (each control read at its own
-last amount, which the table shows). Prints a markdown table.
+where every seed's H(SPP, vanilla) at the last amount lies above every control's at the same amount (linear
+between a control's two nearest amounts; both directions of a control, H(a, b) and H(b, a), since the rule names
+neither). Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -37,16 +38,18 @@ def split_run(name: str) -> tuple[str, str, int]:
 
 
 def read_curve(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """(amounts, H(A, B)) of one file: its transitions and cross_entropy_ab columns."""
+    """(amounts, H(A, B), H(B, A)) of one file: its transitions and cross-entropy columns."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    if not rows or not {"transitions", "cross_entropy_ab"} <= set(rows[0]):
-        raise ValueError(f"{path}: not a buffer_distribution.py CSV (no transitions, cross_entropy_ab columns)")
-    return np.array([int(r["transitions"]) for r in rows]), np.array([float(r["cross_entropy_ab"]) for r in rows])
+    columns = ("transitions", "cross_entropy_ab", "cross_entropy_ba")
+    if not rows or not set(columns) <= set(rows[0]):
+        raise ValueError(f"{path}: not a buffer_distribution.py CSV (no {', '.join(columns)} columns)")
+    return tuple(np.array([float(r[c]) for r in rows]) for c in columns)
 
 
 def read_study(directories: list[str]) -> dict:
-    """env -> {"pairs": {seed: (amounts, H)}, "controls": {algo: [(A, B, amount, H)]}, "algos": (spp, vanilla)}."""
+    """env -> {"pairs": {seed: (amounts, H)}, "controls": {algo: [(A, B, amounts, H(A, B), H(B, A))]},
+    "algos": (spp, vanilla)}."""
     study: dict = defaultdict(lambda: {"pairs": {}, "controls": defaultdict(list), "algos": None})
     for directory in directories:
         if not os.path.isdir(directory):
@@ -58,11 +61,13 @@ def read_study(directories: list[str]) -> dict:
             (env_a, algo_a, seed_a), (env_b, algo_b, seed_b) = split_run(match["a"]), split_run(match["b"])
             if env_a != env_b:
                 raise ValueError(f"{path}: two envs ({env_a}, {env_b})")
-            amounts, entropy = read_curve(path)
+            amounts, entropy, reverse = read_curve(path)
             entry = study[env_a]
             if algo_a == algo_b:
-                entry["controls"][algo_a].append((match["a"], match["b"], int(amounts[-1]), float(entropy[-1])))
+                entry["controls"][algo_a].append((match["a"], match["b"], amounts, entropy, reverse))
             elif seed_a == seed_b:
+                if not algo_a.startswith("spp_") or algo_b.startswith("spp_"):
+                    raise ValueError(f"{path}: the SPP run comes first (H(SPP, vanilla)), here {algo_a} vs {algo_b}")
                 if entry["algos"] not in (None, (algo_a, algo_b)):
                     raise ValueError(f"{path}: {algo_a} vs {algo_b}, where the others compare {entry['algos']}")
                 entry["algos"] = (algo_a, algo_b)
@@ -70,14 +75,14 @@ def read_study(directories: list[str]) -> dict:
             else:
                 raise ValueError(f"{path}: two algorithms of two seeds is neither a seed's pair nor a control")
     if not study:
-        raise ValueError(f"no buffer_distribution_*_vs_*.csv in {', '.join(directories)}")
+        raise ValueError(f"no buffer_distribution_{{env}}__{{algo}}__{{seed}}_vs_...csv in {', '.join(directories)}")
     return study
 
 
 def rows(study: dict) -> list[str]:
     lines = [
         "| env | SPP vs vanilla | seeds | H(SPP, vanilla) first -> last amount, each seed | slope per 10k, each seed "
-        "| controls at their last amount | clearly increasing | differ considerably |",
+        "| controls H(a, b), H(b, a) at the last amount | clearly increasing | differ considerably |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for env, entry in sorted(study.items()):
@@ -90,18 +95,25 @@ def rows(study: dict) -> list[str]:
             if not np.array_equal(entry["pairs"][seed][0], amounts):
                 raise ValueError(f"{env}: seed {seed}'s amounts of experience differ from seed {seeds[0]}'s")
         entropy = np.array([entry["pairs"][seed][1] for seed in seeds])
-        controls = {algo: [c[3] for c in entry["controls"].get(algo, [])] for algo in (vanilla, spp)}
+        last = amounts[-1]
+        controls = {algo: [] for algo in (vanilla, spp)}
+        shown = []
+        for algo in (vanilla, spp):
+            for a, b, n, ab, ba in entry["controls"].get(algo, []):
+                if not n[0] <= last <= n[-1]:
+                    raise ValueError(
+                        f"{env}: control {a} vs {b} has no amount {last:,.0f} (it reads {n[0]:,.0f}-{n[-1]:,.0f})"
+                    )
+                values = (float(np.interp(last, n, ab)), float(np.interp(last, n, ba)))
+                controls[algo] += values
+                shown.append(f"{a.split('__', 1)[1]}/{b.split('__', 1)[1]} {values[0]:.2f}, {values[1]:.2f}")
         increasing, differ = claims.buffer_verdicts(amounts, entropy, controls[vanilla], controls[spp])
-        slopes = [np.polyfit(amounts.astype(float), row, 1)[0] * 10_000 for row in entropy]
-        shown = "; ".join(
-            f"{a.split('__', 1)[1]}/{b.split('__', 1)[1]} {h:.2f} ({n:,})"
-            for algo in (vanilla, spp)
-            for a, b, n, h in entry["controls"].get(algo, [])
-        )
+        slopes = [np.polyfit(amounts, row, 1)[0] * 10_000 for row in entropy]
+        shown = "; ".join(shown)
         lines.append(
             f"| {env} | {spp} vs {vanilla} | {', '.join(map(str, seeds))} | "
             + ", ".join(f"{row[0]:.2f} -> {row[-1]:.2f}" for row in entropy)
-            + f" ({amounts[0]:,} -> {amounts[-1]:,}) | {', '.join(f'{s:+.3f}' for s in slopes)} | {shown or 'none'} "
+            + f" ({amounts[0]:,.0f} -> {last:,.0f}) | {', '.join(f'{s:+.3f}' for s in slopes)} | {shown or 'none'} "
             f"| {increasing} | {differ} |"
         )
     return lines

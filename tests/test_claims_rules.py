@@ -230,11 +230,11 @@ def test_main_prints_the_new_tables_beside_the_first(tmp_path, monkeypatch, caps
     assert "| 1.5 ± 0.5 | 51.5 ± 0.5 | -50.0 [-53.0, -47.0] | hurts |" in out
 
 
-def write_buffer_csv(directory, a, b, entropy, amounts=(1000, 2000, 3000)):
+def write_buffer_csv(directory, a, b, entropy, amounts=(1000, 2000, 3000), reverse=-1.0):
     with open(directory / f"buffer_distribution_DoggoGoal-v1__{a}_vs_DoggoGoal-v1__{b}.csv", "w") as f:
         f.write("transitions,fraction,cross_entropy_ab,cross_entropy_ba,entropy_a,entropy_b\n")
         for n, h in zip(amounts, entropy):
-            f.write(f"{n},{n / amounts[-1]},{h},0,0,0\n")
+            f.write(f"{n},{n / amounts[-1]},{h},{h + reverse},0,0\n")
 
 
 def test_buffer_claims_reads_the_pairs_and_controls_from_the_file_names(tmp_path):
@@ -249,6 +249,12 @@ def test_buffer_claims_reads_the_pairs_and_controls_from_the_file_names(tmp_path
     assert line.endswith("| holds | does not hold |")  # seed 1 (6.5) is not above the SAC control's 6.55
     write_buffer_csv(tmp_path, "sac__1", "sac__2", (6.0, 6.1, 6.45))
     assert buffer_claims.rows(buffer_claims.read_study([str(tmp_path)]))[2].endswith("| holds | holds |")
+    write_buffer_csv(tmp_path, "sac__1", "sac__2", (6.0, 6.1, 6.45), reverse=0.1)  # H(sac 2, sac 1) 6.55 counts too
+    assert buffer_claims.rows(buffer_claims.read_study([str(tmp_path)]))[2].endswith("| holds | does not hold |")
     write_buffer_csv(tmp_path, "spp_sac__1", "sac__2", (6.0, 6.1, 6.2))
     with pytest.raises(ValueError, match="neither a seed's pair nor a control"):
+        buffer_claims.read_study([str(tmp_path)])
+    os.remove(tmp_path / "buffer_distribution_DoggoGoal-v1__spp_sac__1_vs_DoggoGoal-v1__sac__2.csv")
+    write_buffer_csv(tmp_path, "sac__1", "spp_sac__1", (6.0, 6.1, 6.2))
+    with pytest.raises(ValueError, match="the SPP run comes first"):
         buffer_claims.read_study([str(tmp_path)])
