@@ -37,7 +37,7 @@ def split_run(name: str) -> tuple[str, str, int]:
     return env, algo, int(seed)
 
 
-def read_curve(path: str) -> tuple[np.ndarray, np.ndarray]:
+def read_curve(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(amounts, H(A, B), H(B, A)) of one file: its transitions and cross-entropy columns."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
