@@ -706,7 +706,8 @@ def plot_root(root: str, args: Args) -> list[str]:
     env_order = grid.get("envs", [])
     xlabel = "frames (SPP: after the CM pre-training)" if grid.get("protocol") == "authors" else "env steps"
     if grid.get("protocol") == "authors" and any(c.label == "HIRO" for c in curves):  # Fig. 5a
-        xlabel = "frames (after the random phase: SPP's CM pre-training, HIRO's random steps)"
+        # two lines: one would run into the next panel's label
+        xlabel = "frames after the random phase\n(SPP's CM pre-training, HIRO's random steps)"
     fig = draw(curves, layout, name, env_order, xlabel)
     paths = [os.path.join(out, f"{name}.{ext}") for ext in ("png", "pdf", "md")]
     fig.savefig(paths[0], dpi=150)
