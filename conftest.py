@@ -81,3 +81,21 @@ def one_torch_thread():
     import torch
 
     torch.set_num_threads(1)
+
+
+# The tiers (README.md, docs/testing.md). `serial`: the tests that must have the machine to themselves, run after the
+# parallel phase of tests/all.sh: the learning checks (each runs two trainings at once), the SLURM tests and those
+# marked `timing` (they wait on wall-clock deadlines that a loaded machine can miss). `quick`: every test but the
+# learning checks, the SLURM tests and those marked `slow` (the long identity and reference runs).
+SERIAL_MARKERS = {"learning", "slurm", "timing"}
+NOT_QUICK_MARKERS = {"learning", "slurm", "slow"}
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m selects on the markers added here
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        names = {mark.name for mark in item.iter_markers()}
+        if names & SERIAL_MARKERS:
+            item.add_marker(pytest.mark.serial)
+        if not names & NOT_QUICK_MARKERS:
+            item.add_marker(pytest.mark.quick)

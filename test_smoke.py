@@ -1,12 +1,25 @@
-"""The three scripts end to end with tiny sizes: what a run writes, seeding, and the answers to bad input."""
+"""The smoke test: in about a minute on two cores, that nothing is broken. Add it to your own CI.
+
+- each script (the three SPP scripts, their `--vanilla`, d3g.py and hiro.py) trains a few hundred env steps on
+  InvertedPendulum-v5 and writes its run directory: config.json, eval.csv, TensorBoard scalars and a model.pt that
+  loads into the script's own networks;
+- one bad input per script gets a clear one-line error and a non-zero exit, and no run is written;
+- a run stopped by SIGINT and continued with `--resume` writes the eval.csv and model.pt of the uninterrupted run.
+
+Everything else (every bad input, seeding, resume at every kind of stop, the protocols, the envs, the learning
+checks) is in tests/: `python -m pytest -m quick -n 2` runs the quick tier, README.md names the rest.
+"""
 
 import csv
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 
+import gymnasium as gym
 import pytest
 import torch
 
@@ -16,32 +29,18 @@ import spp_td3
 
 SCRIPTS = {"spp_td3.py": spp_td3, "spp_ddpg.py": spp_ddpg, "spp_sac.py": spp_sac}
 HERE = os.path.dirname(os.path.abspath(__file__))
-TINY = [
-    "--total-timesteps",
-    "600",
-    "--random-samples",
-    "200",
-    "--eval-every",
-    "200",
-    "--eval-episodes",
-    "2",
-    "--batch-size",
-    "32",
-    "--cm-batch-size",
-    "32",
-    "--gradient-steps",
-    "10",
-    "--cm-update-every",
-    "100",
-    "--cm-update-batches",
-    "5",
-    "--quiet",
-]
+ENV = ["--env", "InvertedPendulum-v5"]
+# three evaluations (200, 400, 600), training from step 200; d3g.py and hiro.py take the flags they share
+COMMON = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "2"]
+COMMON += ["--batch-size", "32", "--quiet"]
+SPP = ["--cm-batch-size", "32", "--gradient-steps", "10", "--cm-update-every", "100", "--cm-update-batches", "5"]
+TINY = {"d3g.py": COMMON + ["--log-every", "100"], "hiro.py": COMMON + ["--log-every", "100"]}
+TINY.update({script: COMMON + SPP for script in SCRIPTS})
 
 
-def run_script(script, *flags, cwd=HERE):
+def run_script(script, *flags):
     return subprocess.run(
-        [sys.executable, os.path.join(HERE, script), *flags], cwd=cwd, capture_output=True, text=True, timeout=600
+        [sys.executable, os.path.join(HERE, script), *flags], cwd=HERE, capture_output=True, text=True, timeout=600
     )
 
 
@@ -50,24 +49,30 @@ def read_eval(run_dir):
         return list(csv.reader(f))
 
 
-def scalar_tags(run_dir):
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """One uninterrupted run per script and mode, made on first use and shared by the tests below."""
+    made = {}
 
-    acc = EventAccumulator(run_dir)
-    acc.Reload()
-    return set(acc.Tags()["scalars"])
+    def finished_run(script, mode="spp"):
+        if (script, mode) not in made:
+            run_dir = tmp_path_factory.mktemp("run") / f"{script}-{mode}"
+            vanilla = ["--vanilla"] if mode == "vanilla" else []
+            result = run_script(script, *ENV, *TINY[script], *vanilla, "--run-dir", str(run_dir))
+            assert result.returncode == 0, result.stderr
+            made[script, mode] = run_dir
+        return made[script, mode]
+
+    return finished_run
 
 
 @pytest.mark.parametrize("mode", ["spp", "vanilla"])
 @pytest.mark.parametrize("script", list(SCRIPTS))
-def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, mode):
+def test_run_writes_config_eval_scalars_and_a_loadable_model(finished, script, mode):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
     spp = SCRIPTS[script]
-    run_dir = tmp_path / "run"
-    flags = ["--env", "InvertedPendulum-v5", "--run-dir", str(run_dir), *TINY] + (
-        ["--vanilla"] if mode == "vanilla" else []
-    )
-    result = run_script(script, *flags)
-    assert result.returncode == 0, result.stderr
+    run_dir = finished(script, mode)
 
     config = json.loads((run_dir / "config.json").read_text())
     assert config["args"]["env"] == "InvertedPendulum-v5" and config["args"]["vanilla"] == (mode == "vanilla")
@@ -82,7 +87,9 @@ def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, m
         assert math.isfinite(float(r[1])) and float(r[1]) > 0 and math.isfinite(float(r[2]))
         assert r[3] == ""  # InvertedPendulum reports no success
 
-    tags = scalar_tags(str(run_dir))
+    acc = EventAccumulator(str(run_dir))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
     critic_tags = {"losses/qf_loss"} if script == "spp_ddpg.py" else {"losses/qf1_loss", "losses/qf2_loss"}
     assert {"charts/episodic_return", "charts/SPS", "charts/eval_return", "losses/actor_loss"} | critic_tags <= tags
     if script == "spp_sac.py":
@@ -91,8 +98,6 @@ def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, m
     assert spp_tags <= tags if mode == "spp" else not (spp_tags & tags)
 
     model = torch.load(run_dir / "model.pt", weights_only=True)
-    import gymnasium as gym
-
     env = gym.make("InvertedPendulum-v5")
     plan_dim = 1 if mode == "vanilla" else 4
     actor = spp.Actor(4, plan_dim)
@@ -115,68 +120,41 @@ def test_run_writes_config_eval_scalars_and_a_loadable_model(tmp_path, script, m
         assert action.shape == (1, 1) and torch.isfinite(action).all()
 
 
-@pytest.mark.parametrize("mode", [[], ["--vanilla"]])
-@pytest.mark.parametrize("script", list(SCRIPTS))
-def test_same_seed_gives_identical_eval_csv_and_model(tmp_path, script, mode):
-    dirs = [tmp_path / "a", tmp_path / "b"]
-    for d in dirs:
-        result = run_script(script, "--env", "InvertedPendulum-v5", "--seed", "3", "--run-dir", str(d), *TINY, *mode)
-        assert result.returncode == 0, result.stderr
-    a, b = ((d / "eval.csv").read_bytes() for d in dirs)
-    assert a == b and len(read_eval(dirs[0])) == 4
-    ma, mb = (torch.load(d / "model.pt", weights_only=True) for d in dirs)
-    for key in ma:
-        if not isinstance(ma[key], dict):
-            assert torch.equal(ma[key], mb[key]) if torch.is_tensor(ma[key]) else ma[key] == mb[key], key
-            continue
-        for name, tensor in ma[key].items():
-            assert torch.equal(tensor, mb[key][name]), (key, name)
+# the baselines' run directories: their own networks (docs/baselines.md), the same eval.csv and config.json
+BASELINE_MODELS = {
+    "d3g.py": {"qf", "qf_target", "model", "model_target", "inverse", "forward_model"},
+    "hiro.py": {f"{n}{s}" for n in ["actor_low", "critic_low", "actor_high", "critic_high"] for s in ["", "_target"]},
+}
 
 
-@pytest.mark.parametrize("script", list(SCRIPTS))
-def test_another_seed_gives_other_numbers(tmp_path, script):
-    evals = []
-    for seed in ["1", "2"]:
-        d = tmp_path / seed
-        assert (
-            run_script(script, "--env", "InvertedPendulum-v5", "--seed", seed, "--run-dir", str(d), *TINY).returncode
-            == 0
-        )
-        evals.append(torch.load(d / "model.pt", weights_only=True)["actor"]["net.0.weight"])
-    assert not torch.equal(*evals)
+@pytest.mark.parametrize("script", list(BASELINE_MODELS))
+def test_a_baseline_run_writes_config_eval_and_its_model(finished, script):
+    run_dir = finished(script)
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["args"]["env"] == "InvertedPendulum-v5" and "git_commit" in config["versions"]
+    rows = read_eval(run_dir)
+    assert rows[0] == ["env_step", "return_mean", "return_std", "success_rate"]
+    assert [int(r[0]) for r in rows[1:]] == [200, 400, 600]
+    assert all(math.isfinite(float(r[1])) and float(r[1]) > 0 for r in rows[1:])
+    model = torch.load(run_dir / "model.pt", weights_only=True)
+    assert set(model) == BASELINE_MODELS[script]
+    assert all(torch.isfinite(t).all() for net in model.values() for t in net.values())
 
 
-# Inputs tried, and the one line each gets. {tmp} is the test's own directory, {file} a regular file in it.
-BAD_INPUTS = [
-    (["--env", "Antt-v4"], "close ids: Ant-v4"),  # bad env ids
-    (["--env", "CartPole-v1"], "needs a flat Box"),
-    (["--env", "no_such_module:Thing-v0"], "cannot make env 'no_such_module:Thing-v0'"),
-    (["--env="], "cannot make env '': Malformed environment ID"),
-    (["--total-timesteps", "-5"], "--total-timesteps must be positive"),  # bad numbers
-    (["--total-timesteps", "abc"], "Error parsing --total-timesteps: invalid literal for int()"),
-    (["--seed", "1.5"], "Error parsing --seed"),
-    (["--checkpoint-every", "0"], "--checkpoint-every must be positive"),
-    (["--tau", "nan"], "--tau must be > 0, got nan"),
-    (["--buffer-size", "100", "--random-samples", "200"], "smaller than the random phase"),
-    (["--batch-size", "500", "--random-samples", "200", "--total-timesteps", "1000"], "cannot exceed"),
-    (["--random-samples", "5000", "--total-timesteps", "1000"], "would never train"),
-    (["--learning-rate", "0"], "--learning-rate must be > 0"),
-    (["--gamma", "1.5"], "--gamma and --tau must lie in [0, 1]"),
-    (["--buffer-mode", "ring"], "invalid choice 'ring' for argument '--buffer-mode'"),
-    (["--no-such-flag", "3"], "Unrecognized options: --no-such-flag"),
-    (["--env", "InvertedPendulum-v5", "--run-dir", "{file}/run"], "cannot write the run directory"),  # bad paths
-    (["--env", "InvertedPendulum-v5", "--run-dir", "/proc/spp-run"], "cannot write the run directory /proc/spp-run"),
-    (["--resume", "{tmp}/no-such-run"], "no such run directory"),
-    (["--resume", "{tmp}"], "no run there (it has no config.json)"),
-    (["--resume"], "Missing value for argument '--resume'"),
-]
+# One bad input per script and the start of its one line; tests/test_bad_inputs.py tries 21 per SPP script.
+BAD_INPUT = {
+    "spp_td3.py": (["--env", "Antt-v4"], "close ids: Ant-v4"),
+    "spp_ddpg.py": (["--random-samples", "5000", "--total-timesteps", "1000"], "would never train"),
+    "spp_sac.py": (["--resume", "{tmp}/no-such-run"], "no such run directory"),
+    "d3g.py": (["--batch-size", "0"], "--batch-size must be positive"),
+    "hiro.py": (["--env", "InvertedPendulum-v5", "--goal-dims", "0", "1", "--max-goal", "1"], "must name as many dims"),
+}
 
 
-@pytest.mark.parametrize("flags, message", BAD_INPUTS, ids=[" ".join(f) for f, _ in BAD_INPUTS])
-@pytest.mark.parametrize("script", list(SCRIPTS))
-def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, script, flags, message):
-    (tmp_path / "file").write_text("")
-    flags = [f.format(tmp=tmp_path, file=tmp_path / "file") for f in flags]
+@pytest.mark.parametrize("script", list(BAD_INPUT))
+def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, script):
+    flags, message = BAD_INPUT[script]
+    flags = [f.format(tmp=tmp_path) for f in flags]
     common = ["--quiet"] if flags[0] == "--resume" else ["--run-dir", str(tmp_path / "run"), "--quiet"]
     result = run_script(script, *common, *flags)
     lines = [line for line in result.stderr.splitlines() if line.strip()]
@@ -186,98 +164,26 @@ def test_bad_input_gets_one_line_and_a_nonzero_exit(tmp_path, script, flags, mes
     assert not (tmp_path / "run" / "eval.csv").exists()  # refused before any training
 
 
-@pytest.mark.parametrize("script", list(SCRIPTS))
-def test_non_finite_observations_from_a_wrapped_env_are_one_line_in_a_real_process(tmp_path, script):
-    result = run_script(
-        script,
-        "--env",
-        "conftest:ToyPointNaN-v0",
-        "--total-timesteps",
-        "1000",
-        "--random-samples",
-        "100",
-        "--eval-every",
-        "100",
-        "--eval-episodes",
-        "1",
-        "--batch-size",
-        "32",
-        "--cm-batch-size",
-        "32",
-        "--gradient-steps",
-        "5",
-        "--run-dir",
-        str(tmp_path / "run"),
-        "--quiet",
-    )
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert result.returncode == 1 and len(lines) == 1 and "Traceback" not in result.stderr
-    assert lines[0].startswith("error: non-finite observation or reward from the env at env step 300")
-
-
-@pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA device exists here")
-@pytest.mark.parametrize("script", list(SCRIPTS))
-def test_cuda_without_a_gpu_is_refused(tmp_path, script):
-    result = run_script(script, "--device", "cuda", "--quiet")
-    assert result.returncode == 2 and result.stderr.startswith("error: --device cuda")
-
-
-@pytest.mark.parametrize("script", list(SCRIPTS))
-def test_an_occupied_run_directory_is_never_overwritten(tmp_path, script):
-    (tmp_path / "eval.csv").write_text("precious\n")
-    result = run_script(script, "--env", "InvertedPendulum-v5", "--run-dir", str(tmp_path), *TINY)
-    assert result.returncode == 2 and "already holds a run (eval.csv); continue it with --resume" in result.stderr
-    assert (tmp_path / "eval.csv").read_text() == "precious\n"
-
-
-@pytest.mark.parametrize("script", list(SCRIPTS))
-def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data(tmp_path, capsys, script):
-    spp = SCRIPTS[script]
-    args = spp.resolve_args(
-        spp.Args(
-            env="ToyPointNaN-v0",
-            total_timesteps=1000,
-            random_samples=100,
-            eval_every=100,
-            eval_episodes=1,
-            batch_size=32,
-            cm_batch_size=32,
-            gradient_steps=5,
-            run_dir=str(tmp_path / "run"),
-            quiet=True,
-        )
-    )
-    with pytest.raises(SystemExit) as exit_info:
-        spp.train(args)
-    assert exit_info.value.code == 1
-    err = capsys.readouterr().err
-    assert "non-finite observation" in err and "env step 300" in err and str(tmp_path / "run") in err
-    rows = read_eval(tmp_path / "run")
-    assert [int(r[0]) for r in rows[1:]] == [100, 200]  # the evaluations before the fault stay readable
-    assert json.loads((tmp_path / "run" / "config.json").read_text())["args"]["env"] == "ToyPointNaN-v0"
-
-
-@pytest.mark.parametrize("script", list(SCRIPTS))
-def test_declared_target_dims_reach_the_run_config(tmp_path, script):
-    spp = SCRIPTS[script]
-    args = spp.resolve_args(
-        spp.Args(
-            env="ToyPoint-v0",
-            total_timesteps=400,
-            random_samples=100,
-            eval_every=200,
-            eval_episodes=1,
-            batch_size=32,
-            cm_batch_size=32,
-            gradient_steps=5,
-            run_dir=str(tmp_path / "run"),
-            quiet=True,
-        )
-    )
-    spp.train(args)
-    config = json.loads((tmp_path / "run" / "config.json").read_text())
-    assert config["target_dims"] == [0, 1] and config["obs_dim"] == 3
-    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
-    assert model["actor"]["net.4.weight"].shape[0] == (4 if script == "spp_sac.py" else 2)  # SAC: mean and log std
-    # the goal is not planned: the normaliser covers the two planned dims only
-    assert model["normalizer"]["lo"].shape == (2,)
+def test_sigint_then_resume_gives_the_uninterrupted_eval_csv_and_model(tmp_path, finished):
+    run_dir = tmp_path / "run"
+    command = [sys.executable, os.path.join(HERE, "spp_td3.py"), *ENV, *TINY["spp_td3.py"], "--run-dir", str(run_dir)]
+    process = subprocess.Popen(command, cwd=HERE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while len(read_eval(run_dir) if (run_dir / "eval.csv").exists() else []) < 2:  # the first evaluation is written
+        assert process.poll() is None and time.time() < deadline, "the run ended before the signal"
+        time.sleep(0.01)
+    process.send_signal(signal.SIGINT)  # Ctrl-C, at whatever step the run is in
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 128 + signal.SIGINT, err
+    assert f"--resume {run_dir}" in err and not (run_dir / "model.pt").exists()
+    result = run_script("spp_td3.py", "--resume", str(run_dir))
+    assert result.returncode == 0, result.stderr
+    reference = finished("spp_td3.py")
+    assert (run_dir / "eval.csv").read_bytes() == (reference / "eval.csv").read_bytes()
+    ours, theirs = (torch.load(d / "model.pt", weights_only=True) for d in (run_dir, reference))
+    assert ours.keys() == theirs.keys()
+    for key, value in ours.items():
+        if isinstance(value, dict):
+            assert all(torch.equal(tensor, theirs[key][name]) for name, tensor in value.items()), key
+        else:
+            assert torch.equal(value, theirs[key]) if torch.is_tensor(value) else value == theirs[key], key

@@ -1,0 +1,178 @@
+"""The three SPP scripts end to end with tiny sizes: seeding, non-finite observations, a refused device, an occupied
+run directory, the planned dims in config.json (what a run writes is test_smoke.py's)."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+import spp_ddpg
+import spp_sac
+import spp_td3
+
+SCRIPTS = {"spp_td3.py": spp_td3, "spp_ddpg.py": spp_ddpg, "spp_sac.py": spp_sac}
+HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository root
+TINY = [
+    "--total-timesteps",
+    "600",
+    "--random-samples",
+    "200",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--cm-batch-size",
+    "32",
+    "--gradient-steps",
+    "10",
+    "--cm-update-every",
+    "100",
+    "--cm-update-batches",
+    "5",
+    "--quiet",
+]
+
+
+def run_script(script, *flags, cwd=HERE):
+    return subprocess.run(
+        [sys.executable, os.path.join(HERE, script), *flags], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
+
+
+def read_eval(run_dir):
+    with open(os.path.join(run_dir, "eval.csv")) as f:
+        return list(csv.reader(f))
+
+
+@pytest.mark.parametrize("mode", [[], ["--vanilla"]])
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_same_seed_gives_identical_eval_csv_and_model(tmp_path, script, mode):
+    dirs = [tmp_path / "a", tmp_path / "b"]
+    for d in dirs:
+        result = run_script(script, "--env", "InvertedPendulum-v5", "--seed", "3", "--run-dir", str(d), *TINY, *mode)
+        assert result.returncode == 0, result.stderr
+    a, b = ((d / "eval.csv").read_bytes() for d in dirs)
+    assert a == b and len(read_eval(dirs[0])) == 4
+    ma, mb = (torch.load(d / "model.pt", weights_only=True) for d in dirs)
+    for key in ma:
+        if not isinstance(ma[key], dict):
+            assert torch.equal(ma[key], mb[key]) if torch.is_tensor(ma[key]) else ma[key] == mb[key], key
+            continue
+        for name, tensor in ma[key].items():
+            assert torch.equal(tensor, mb[key][name]), (key, name)
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_another_seed_gives_other_numbers(tmp_path, script):
+    evals = []
+    for seed in ["1", "2"]:
+        d = tmp_path / seed
+        assert (
+            run_script(script, "--env", "InvertedPendulum-v5", "--seed", seed, "--run-dir", str(d), *TINY).returncode
+            == 0
+        )
+        evals.append(torch.load(d / "model.pt", weights_only=True)["actor"]["net.0.weight"])
+    assert not torch.equal(*evals)
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_non_finite_observations_from_a_wrapped_env_are_one_line_in_a_real_process(tmp_path, script):
+    result = run_script(
+        script,
+        "--env",
+        "conftest:ToyPointNaN-v0",
+        "--total-timesteps",
+        "1000",
+        "--random-samples",
+        "100",
+        "--eval-every",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--batch-size",
+        "32",
+        "--cm-batch-size",
+        "32",
+        "--gradient-steps",
+        "5",
+        "--run-dir",
+        str(tmp_path / "run"),
+        "--quiet",
+    )
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 1 and len(lines) == 1 and "Traceback" not in result.stderr
+    assert lines[0].startswith("error: non-finite observation or reward from the env at env step 300")
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA device exists here")
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_cuda_without_a_gpu_is_refused(tmp_path, script):
+    result = run_script(script, "--device", "cuda", "--quiet")
+    assert result.returncode == 2 and result.stderr.startswith("error: --device cuda")
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_an_occupied_run_directory_is_never_overwritten(tmp_path, script):
+    (tmp_path / "eval.csv").write_text("precious\n")
+    result = run_script(script, "--env", "InvertedPendulum-v5", "--run-dir", str(tmp_path), *TINY)
+    assert result.returncode == 2 and "already holds a run (eval.csv); continue it with --resume" in result.stderr
+    assert (tmp_path / "eval.csv").read_text() == "precious\n"
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data(tmp_path, capsys, script):
+    spp = SCRIPTS[script]
+    args = spp.resolve_args(
+        spp.Args(
+            env="ToyPointNaN-v0",
+            total_timesteps=1000,
+            random_samples=100,
+            eval_every=100,
+            eval_episodes=1,
+            batch_size=32,
+            cm_batch_size=32,
+            gradient_steps=5,
+            run_dir=str(tmp_path / "run"),
+            quiet=True,
+        )
+    )
+    with pytest.raises(SystemExit) as exit_info:
+        spp.train(args)
+    assert exit_info.value.code == 1
+    err = capsys.readouterr().err
+    assert "non-finite observation" in err and "env step 300" in err and str(tmp_path / "run") in err
+    rows = read_eval(tmp_path / "run")
+    assert [int(r[0]) for r in rows[1:]] == [100, 200]  # the evaluations before the fault stay readable
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["args"]["env"] == "ToyPointNaN-v0"
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_declared_target_dims_reach_the_run_config(tmp_path, script):
+    spp = SCRIPTS[script]
+    args = spp.resolve_args(
+        spp.Args(
+            env="ToyPoint-v0",
+            total_timesteps=400,
+            random_samples=100,
+            eval_every=200,
+            eval_episodes=1,
+            batch_size=32,
+            cm_batch_size=32,
+            gradient_steps=5,
+            run_dir=str(tmp_path / "run"),
+            quiet=True,
+        )
+    )
+    spp.train(args)
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["target_dims"] == [0, 1] and config["obs_dim"] == 3
+    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    assert model["actor"]["net.4.weight"].shape[0] == (4 if script == "spp_sac.py" else 2)  # SAC: mean and log std
+    # the goal is not planned: the normaliser covers the two planned dims only
+    assert model["normalizer"]["lo"].shape == (2,)
