@@ -225,6 +225,7 @@ class RunData:
     path: str
     eval_every: Optional[int] = None
     verified: Optional[bool] = None  # True: its FINISHED marker's digests hold; None: no marker; False: they do not
+    total_timesteps: Optional[int] = None  # the run's planned length (config.json's, an extension's included)
 
 
 # A --shadow run (Fig. 6) holds three agents: SPP-TD3 in eval.csv, TD3 and the shadow in these ("the darkest
@@ -276,6 +277,7 @@ def read_run(path: str, file: str = "eval.csv", allow_mismatch: bool = False) ->
         path=path,
         eval_every=args.get("eval_every"),
         verified=verified,
+        total_timesteps=args.get("total_timesteps"),
     )
 
 
@@ -575,7 +577,9 @@ def draw(curves: list[Curve], layout: str, title: str, env_order: list[str], xla
 # ----------------------------------------------------------------------------- table
 def seeds_at(curve: Curve, step: int) -> Optional[np.ndarray]:
     """Each seed's return at the curve's first point at or after `step`, within two evaluation intervals (the
-    authors' epochs run past --eval-every frames to the end of an episode), or None where it has none there."""
+    authors' epochs run past --eval-every frames to the end of an episode), or None where it has none there.
+    The figures' tables (table(), --at) read this way; the claims read each seed at exactly the frames named
+    (benchmarks/claims.py's read_seeds, results/README.md "The rules of part 3")."""
     later = np.nonzero(curve.steps >= step)[0]
     every = curve.runs[0].eval_every or 0
     if not len(later) or curve.steps[later[0]] - step > 2 * every:

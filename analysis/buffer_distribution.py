@@ -16,7 +16,11 @@ Definitions (the paper leaves them open):
   collected, the same n for both runs (the paper excludes the random phase; with one seed both scripts
   collect the very same random transitions). In a fifo buffer that has wrapped, the oldest transitions are
   gone and n counts from the oldest one kept.
-- grid: `--bins` x `--bins` equal cells spanning the encodings of all compared transitions of both runs.
+- grid: `--bins` x `--bins` equal cells spanning the encodings of all compared transitions of both runs, or, with
+  `--grid-runs`, of every run named there too (each cut to the fewest compared transitions any of them has, and
+  the comparison with them): give each pair and control of a task the same `--grid-runs`, all of the task's runs,
+  and every file of the task is counted on one grid (results/README.md, "The rules of part 3 (issue 44)"). The
+  CSV's grid_* columns say which grid a file was counted on.
 - distributions: p = (counts / n + epsilon) / (1 + cells * epsilon), so no cell is empty; both
   histograms are smoothed the same way, hence H(p, p) = H(p).
 - cross-entropy, in nats: H(p, q) = -sum_i p_i log q_i, p the first run (SPP), q the second (vanilla): the
@@ -80,6 +84,10 @@ class Args:
     standardize: bool = False
     """standardise each state dim by the mean and std of both buffers before encoding (the paper encodes raw states; raw
     large-valued dims saturate the tanh layers)"""
+    grid_runs: tuple[str, ...] = ()
+    """run directories (plain runs of the same env) whose compared states the grid spans too, each run cut to the fewest
+    compared transitions any of them or the two compared runs has (the comparison too); --standardize then uses all of
+    them. Give every pair and control of a task the same list, all of its runs, to count them on one grid"""
 
 
 # ----------------------------------------------------------------------------- reading a run's buffer
@@ -341,6 +349,18 @@ def plot(
     plt.close(figure)
 
 
+def with_grid(rows: list[dict], edges, bins: int) -> list[dict]:
+    """Each row with the grid it was counted on (benchmarks/buffer_claims.py's one-grid check reads these)."""
+    grid = {
+        "grid_bins": bins,
+        "grid_x_low": float(edges[0][0]),
+        "grid_x_high": float(edges[0][-1]),
+        "grid_y_low": float(edges[1][0]),
+        "grid_y_high": float(edges[1][-1]),
+    }
+    return [{**row, **grid} for row in rows]
+
+
 def write_csv(path: str, rows: list[dict]) -> None:
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -418,21 +438,40 @@ def check_pair(runs: list[Run]) -> None:
         fail(f"the runs' states differ in size ({dims[0]} and {dims[1]} dims)")
 
 
+def grid_sources(args: Args, runs: list[Run]) -> list[Run]:
+    """The --grid-runs other than the two compared, read as the compared ones are (plain runs of the same env and
+    state size); [] without --grid-runs."""
+    compared = {os.path.abspath(run.dir) for run in runs}
+    extra = []
+    for run_dir in dict.fromkeys(args.grid_runs):
+        if os.path.abspath(run_dir) in compared:
+            continue
+        config = read_config(run_dir)
+        if config["args"].get("shadow"):
+            fail(f"--grid-runs {run_dir}: a --shadow run; name plain runs")
+        if config["args"]["env"] != runs[0].config["args"]["env"] or config["obs_dim"] != runs[0].config["obs_dim"]:
+            fail(f"--grid-runs {run_dir}: another env or state size than the compared runs'")
+        extra.append(load_run(run_dir, args.include_random_phase))
+    return extra
+
+
 def main(argv: Optional[list[str]] = None) -> dict[str, str]:
     args = parse_cli(Args, sys.argv[1:] if argv is None else argv, __doc__)
     check(args)
     configs = [read_config(run) for run in args.runs]  # every config before the slower buffer reads
     runs = [load_run(run, args.include_random_phase, name, label) for run, name, label in sources(args.runs, configs)]
     check_pair(runs)
+    extra = grid_sources(args, runs)
     paths = out_paths(args)
     if not os.path.isdir(os.path.dirname(paths["png"])):
         fail(f"--out {os.path.dirname(paths['png'])}: no such directory")
     obs_dim = runs[0].config["obs_dim"]
-    shift, scale = standardizer(runs) if args.standardize else (torch.zeros(obs_dim), torch.ones(obs_dim))
+    shift, scale = standardizer(runs + extra) if args.standardize else (torch.zeros(obs_dim), torch.ones(obs_dim))
     encoder = make_encoder(obs_dim, args.seed)
-    common = min(run.compared for run in runs)  # equal experience: the longer run is cut to the shorter's
+    common = min(run.compared for run in runs + extra)  # equal experience: the longer runs are cut to the shortest's
     encodings = [encode(run, encoder, shift, scale)[:common] for run in runs]
-    edges = grid(encodings, args.bins)
+    others = [encode(run, encoder, shift, scale)[:common] for run in extra]
+    edges = grid(encodings + others, args.bins)
     cell_a, cell_b = (cells(points, edges) for points in encodings)
     rows = curve(cell_a, cell_b, args.bins**2, amounts(common, args.curve_points), args.epsilon)
     title = (
@@ -440,7 +479,7 @@ def main(argv: Optional[list[str]] = None) -> dict[str, str]:
         f"(seed {args.seed}){', standardised' if args.standardize else ''}"
     )
     plot(paths["png"], title, runs, encodings, edges, rows, args.fractions, common)
-    write_csv(paths["csv"], rows)
+    write_csv(paths["csv"], with_grid(rows, edges, args.bins))
     text = markdown(args, runs, rows)
     with open(paths["md"], "w") as f:
         f.write(text)

@@ -10,7 +10,10 @@ claims not yet run", the buffer study): "clearly increasing as the buffer is fil
 seeds of each seed's least-squares slope of H(SPP, vanilla) against the amount of experience; "differ considerably"
 where every seed's H(SPP, vanilla) at the last amount lies above every control's at the same amount (linear
 between a control's two nearest amounts; both directions of a control, H(a, b) and H(b, a), since the rule names
-neither). Prints a markdown table.
+neither). Both verdicts have a p beside them (claims.buffer_tests). "Differ" needs every file of an env, the
+pairs' and the controls', counted on one histogram grid (results/README.md, "The rules of part 3 (issue 44)"):
+analysis/buffer_distribution.py's --grid-runs writes its grid into each CSV (the grid_* columns), and files
+without them, or with grids that differ, make it "cannot tell: not on one grid". Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import os
 import re
 import sys
 from collections import defaultdict
+from typing import Optional
 
 import numpy as np
 
@@ -47,10 +51,24 @@ def read_curve(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return tuple(np.array([float(r[c]) for r in rows]) for c in columns)
 
 
+GRID_COLUMNS = ("grid_bins", "grid_x_low", "grid_x_high", "grid_y_low", "grid_y_high")
+
+
+def read_grid(path: str) -> Optional[tuple[str, ...]]:
+    """The grid a file was counted on (its grid_* columns, as written), or None where it does not say (a file of
+    the per-pair grid, before --grid-runs) or its rows disagree."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or not set(GRID_COLUMNS) <= set(rows[0]):
+        return None
+    grids = {tuple(row[c] for c in GRID_COLUMNS) for row in rows}
+    return grids.pop() if len(grids) == 1 else None
+
+
 def read_study(directories: list[str]) -> dict:
     """env -> {"pairs": {seed: (amounts, H)}, "controls": {algo: [(A, B, amounts, H(A, B), H(B, A))]},
-    "algos": (spp, vanilla)}."""
-    study: dict = defaultdict(lambda: {"pairs": {}, "controls": defaultdict(list), "algos": None})
+    "algos": (spp, vanilla), "grids": {each file's read_grid}}."""
+    study: dict = defaultdict(lambda: {"pairs": {}, "controls": defaultdict(list), "algos": None, "grids": set()})
     for directory in directories:
         if not os.path.isdir(directory):
             raise ValueError(f"{directory}: no such directory")
@@ -63,6 +81,7 @@ def read_study(directories: list[str]) -> dict:
                 raise ValueError(f"{path}: two envs ({env_a}, {env_b})")
             amounts, entropy, reverse = read_curve(path)
             entry = study[env_a]
+            entry["grids"].add(read_grid(path))
             if algo_a == algo_b:
                 entry["controls"][algo_a].append((match["a"], match["b"], amounts, entropy, reverse))
             elif seed_a == seed_b:
@@ -79,6 +98,49 @@ def read_study(directories: list[str]) -> dict:
     return study
 
 
+def judged(env: str, entry: dict) -> dict:
+    """One env's seeds, amounts, H(SPP, vanilla) of each seed, its controls at the last amount (both directions),
+    whether all its files share one grid, and claims.buffer_tests' verdicts and p's."""
+    if not entry["pairs"]:
+        raise ValueError(f"{env}: controls but no pair of an SPP run and its vanilla run")
+    spp, vanilla = entry["algos"]
+    seeds = sorted(entry["pairs"])
+    amounts = entry["pairs"][seeds[0]][0]
+    for seed in seeds:
+        if not np.array_equal(entry["pairs"][seed][0], amounts):
+            raise ValueError(f"{env}: seed {seed}'s amounts of experience differ from seed {seeds[0]}'s")
+    entropy = np.array([entry["pairs"][seed][1] for seed in seeds])
+    last = amounts[-1]
+    controls = {algo: [] for algo in (vanilla, spp)}
+    shown = []
+    for algo in (vanilla, spp):
+        for a, b, n, ab, ba in entry["controls"].get(algo, []):
+            if not n[0] <= last <= n[-1]:
+                raise ValueError(
+                    f"{env}: control {a} vs {b} has no amount {last:,.0f} (it reads {n[0]:,.0f}-{n[-1]:,.0f})"
+                )
+            values = (float(np.interp(last, n, ab)), float(np.interp(last, n, ba)))
+            controls[algo] += values
+            shown.append(f"{a.split('__', 1)[1]}/{b.split('__', 1)[1]} {values[0]:.2f}, {values[1]:.2f}")
+    one_grid = len(entry["grids"]) == 1 and None not in entry["grids"]
+    tests = claims.buffer_tests(amounts, entropy, controls[vanilla], controls[spp], one_grid)
+    return {
+        "spp": spp,
+        "vanilla": vanilla,
+        "seeds": seeds,
+        "amounts": amounts,
+        "entropy": entropy,
+        "shown": shown,
+        "one_grid": one_grid,
+        "tests": tests,
+    }
+
+
+def outcomes(study: dict) -> dict[str, dict]:
+    """env -> claims.buffer_tests' {"increasing": (verdict, p), "differ": (verdict, p)}."""
+    return {env: judged(env, entry)["tests"] for env, entry in sorted(study.items())}
+
+
 def rows(study: dict) -> list[str]:
     lines = [
         "| env | SPP vs vanilla | seeds | H(SPP, vanilla) first -> last amount, each seed | slope per 10k, each seed "
@@ -86,35 +148,19 @@ def rows(study: dict) -> list[str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     for env, entry in sorted(study.items()):
-        if not entry["pairs"]:
-            raise ValueError(f"{env}: controls but no pair of an SPP run and its vanilla run")
-        spp, vanilla = entry["algos"]
-        seeds = sorted(entry["pairs"])
-        amounts = entry["pairs"][seeds[0]][0]
-        for seed in seeds:
-            if not np.array_equal(entry["pairs"][seed][0], amounts):
-                raise ValueError(f"{env}: seed {seed}'s amounts of experience differ from seed {seeds[0]}'s")
-        entropy = np.array([entry["pairs"][seed][1] for seed in seeds])
-        last = amounts[-1]
-        controls = {algo: [] for algo in (vanilla, spp)}
-        shown = []
-        for algo in (vanilla, spp):
-            for a, b, n, ab, ba in entry["controls"].get(algo, []):
-                if not n[0] <= last <= n[-1]:
-                    raise ValueError(
-                        f"{env}: control {a} vs {b} has no amount {last:,.0f} (it reads {n[0]:,.0f}-{n[-1]:,.0f})"
-                    )
-                values = (float(np.interp(last, n, ab)), float(np.interp(last, n, ba)))
-                controls[algo] += values
-                shown.append(f"{a.split('__', 1)[1]}/{b.split('__', 1)[1]} {values[0]:.2f}, {values[1]:.2f}")
-        increasing, differ = claims.buffer_verdicts(amounts, entropy, controls[vanilla], controls[spp])
+        j = judged(env, entry)
+        amounts, entropy, tests = j["amounts"], j["entropy"], j["tests"]
         slopes = [np.polyfit(amounts, row, 1)[0] * 10_000 for row in entropy]
-        shown = "; ".join(shown)
+        shown = "; ".join(j["shown"])
+        cells = []
+        for name in ("increasing", "differ"):
+            result, p = tests[name]
+            cells.append(result if p is None else f"{result} (p {p:.2g})")
         lines.append(
-            f"| {env} | {spp} vs {vanilla} | {', '.join(map(str, seeds))} | "
+            f"| {env} | {j['spp']} vs {j['vanilla']} | {', '.join(map(str, j['seeds']))} | "
             + ", ".join(f"{row[0]:.2f} -> {row[-1]:.2f}" for row in entropy)
-            + f" ({amounts[0]:,.0f} -> {last:,.0f}) | {', '.join(f'{s:+.3f}' for s in slopes)} | {shown or 'none'} "
-            f"| {increasing} | {differ} |"
+            + f" ({amounts[0]:,.0f} -> {amounts[-1]:,.0f}) | {', '.join(f'{s:+.3f}' for s in slopes)} | "
+            f"{shown or 'none'} | {cells[0]} | {cells[1]} |"
         )
     return lines
 

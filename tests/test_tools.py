@@ -224,16 +224,16 @@ def test_claims_tests_each_pair_with_a_welch_interval_and_the_papers_rule(tmp_pa
     out = run("benchmarks/claims.py", str(tmp_path / "grid"), "--at", "10000")
     # difference 10, se sqrt(1/3 + 1/3), 4 degrees of freedom: t 2.776, half-width 2.27
     doggo = "| DoggoGoal-v0 | SPP-TD3 vs TD3 | SPP better | 10,000 | 3, 3 | 11.0 ± 0.8 | 1.0 ± 0.8 |"
-    assert f"{doggo} 10.0 [7.7, 12.3] | holds |" in out
+    assert f"{doggo} 10.0 [7.7, 12.3] | 0.00026 | holds | not in the family |" in out  # p: t 12.2 on 4 dof
     # the same seeds in both modes: difference 0 [-2.3, 2.3], within 20% of 101
     assert (
-        "| Ant-v4 | SPP-TD3 vs TD3 | on par | 10,000 | 3, 3 | 101.0 ± 0.8 | 101.0 ± 0.8 | 0.0 [-2.3, 2.3] | holds |"
-        in out
+        "| Ant-v4 | SPP-TD3 vs TD3 | on par | 10,000 | 3, 3 | 101.0 ± 0.8 | 101.0 ± 0.8 | 0.0 [-2.3, 2.3] | "
+        "1 (within ±20%: 1.6e-05) | holds |" in out
     )
     # SPP-DDPG 0, 10, 20 against 5, 6, 7: the interval holds 0
     assert re.search(r"\| Ant-v4 \| SPP-DDPG vs DDPG \| SPP better \| 10,000 \| 3, 3 \| .* \| cannot tell \|", out)
     # an interval that excludes 0 the wrong way: "on par" and "SPP better" do not hold
     par = "| AntZeroContacts-v0 | SPP-TD3 vs TD3 | on par | 10,000 | 3, 3 | 101.0 ± 0.8 | 201.0 ± 0.8 |"
-    assert f"{par} -100.0 [-102.3, -97.7] | does not hold |" in out
+    assert f"{par} -100.0 [-102.3, -97.7] | 2.7e-08 (within ±20%: 1) | does not hold |" in out
     better = "| Humanoid-v4 | SPP-DDPG vs DDPG | SPP better | 10,000 | 3, 3 | 1.0 ± 0.8 | 11.0 ± 0.8 |"
-    assert f"{better} -10.0 [-12.3, -7.7] | does not hold |" in out
+    assert f"{better} -10.0 [-12.3, -7.7] | 0.00026 | does not hold |" in out
