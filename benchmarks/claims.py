@@ -1096,6 +1096,7 @@ def main() -> int:
         spp, vanilla = modes[True], modes[False]
         claim = "SPP better" if rival else claim_of(env, base)
         comparison = f"{spp.label} vs {vanilla.label}"
+        family_claim = "distance" if rival == "HIRO" else claim  # antpush_rows' distance row, the family's test
         seeds = tuple(sorted({r.seed for r in spp.runs} | {r.seed for r in vanilla.runs}))
         root = where(spp.runs + vanilla.runs)
         for step in options.at:
@@ -1108,7 +1109,7 @@ def main() -> int:
                 f"| {env} | {comparison} | {claim} | {step:,} | {len(a)}, {len(b)} | "
                 f"{a.mean():.1f} ± {a.std():.1f} | {b.mean():.1f} ± {b.std():.1f} | "
                 f"{outcome.diff:.1f} [{outcome.low:.1f}, {outcome.high:.1f}] | {p_text(outcome)} | "
-                f"{outcome.verdict} | {book.cell(env, comparison, claim, step, seeds, root)} |"
+                f"{outcome.verdict} | {book.cell(env, comparison, family_claim, step, seeds, root)} |"
             )
             rows += 1
     more = [*antpush_rows(curves, options.at, book), *shadow_rows(runs, book), *ablation_rows(runs, options.at)]
