@@ -83,16 +83,19 @@ def one_torch_thread():
     torch.set_num_threads(1)
 
 
-# The tiers (README.md, docs/testing.md). `serial`: the tests that must have the machine to themselves, run after the
-# parallel phase of tests/all.sh: the learning checks (each runs two trainings at once), the SLURM tests and those
-# marked `timing` (they wait on wall-clock deadlines that a loaded machine can miss). `quick`: every test but the
-# learning checks, the SLURM tests and those marked `slow` (the long identity and reference runs).
-SERIAL_MARKERS = {"learning", "slurm", "timing"}
+# The tiers (README.md, docs/testing.md). `serial`: the tests that must have the machine to themselves, run by
+# tests/all.sh after its parallel phase: those marked `serial` (the learning checks that run two trainings at once),
+# the SLURM tests and those marked `timing` (they wait on wall-clock deadlines that a loaded machine can miss). The
+# learning checks of d3g.py and hiro.py run one training each and share the machine like any other test. `quick`:
+# every test but the learning checks, the SLURM tests and those marked `slow` (the long identity and reference runs).
+SERIAL_MARKERS = {"serial", "slurm", "timing"}
 NOT_QUICK_MARKERS = {"learning", "slurm", "slow"}
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m selects on the markers added here
 def pytest_collection_modifyitems(config, items):
+    # the learning checks first: in the parallel phase their files, the longest, start at once, not at the end
+    items.sort(key=lambda item: item.get_closest_marker("learning") is None)
     for item in items:
         names = {mark.name for mark in item.iter_markers()}
         if names & SERIAL_MARKERS:

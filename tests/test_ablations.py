@@ -138,6 +138,7 @@ def test_the_shadow_draws_half_of_every_minibatch_from_each_buffer():
         assert torch.equal(b.next_obs[:, 0], b.obs[:, 0] + 1)  # rows stay whole transitions
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_a_shadow_run_evaluates_three_agents_and_resumes_exactly(tmp_path):
     flags = [
         "--env",

@@ -419,6 +419,7 @@ def submitit_job_pid(out):
     raise AssertionError("no submitit job process found")
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_a_grid_stopped_with_sigterm_resumes_bit_for_bit_on_relaunch(tmp_path, uninterrupted):
     run_dir = tmp_path / "InvertedPendulum-v5__spp_td3__1"
     cmd = [sys.executable, str(ROOT / "benchmark.py"), *RESUME_GRID, "--out", str(tmp_path), "--", *RESUME_FLAGS]
@@ -438,6 +439,7 @@ def test_a_grid_stopped_with_sigterm_resumes_bit_for_bit_on_relaunch(tmp_path, u
     assert eval_rows(run_dir) == eval_rows(uninterrupted) and same_model(run_dir, uninterrupted)
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_a_preempted_submitit_job_requeues_itself_and_resumes_bit_for_bit(tmp_path, uninterrupted):
     run_dir = tmp_path / "InvertedPendulum-v5__spp_td3__1"
     cmd = [
@@ -504,6 +506,7 @@ def uninterrupted_vanilla(tmp_path_factory):
 
 
 @pytest.mark.parametrize("launcher", [[], ["--launcher", "slurm", "--cluster", "local"]], ids=["local", "submitit"])
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_trainings_end_with_a_checkpoint_when_benchmark_is_sigkilled(
     tmp_path, uninterrupted, uninterrupted_vanilla, launcher
 ):

@@ -126,6 +126,7 @@ def test_a_run_on_a_mujoco_and_a_safety_task_writes_its_evaluations_and_model(tm
     assert config["args"]["learning_rate"] == 3e-4 and config["target_dims"] == list(range(config["obs_dim"]))
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_same_seed_same_run_and_a_sigkilled_run_resumes_bit_for_bit(tmp_path):
     flags = ["--env", "conftest:KillableHopper-v4", *TINY, "--checkpoint-every", "250"]
     a, b, killed = tmp_path / "a", tmp_path / "b", tmp_path / "killed"

@@ -69,6 +69,7 @@ def timing_rows(d):
 
 
 @pytest.mark.parametrize("script, protocol", CASES)
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_a_finished_run_extended_is_the_run_started_with_the_longer_budget(tmp_path, script, protocol):
     flags, extended, started = flags_of(script, protocol), tmp_path / "extended", tmp_path / "started"
     done = run(script, *flags, "--total-timesteps", "600", "--run-dir", str(extended))
@@ -143,6 +144,7 @@ def test_an_extension_that_could_not_match_is_one_line_and_changes_nothing(finis
     assert snapshot(d) == before
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_an_unfinished_run_resumed_with_more_frames_goes_on_to_them(tmp_path):
     flags = [*SPP, *PROTOCOLS["paper"]]
     started, killed = tmp_path / "started", tmp_path / "killed"
@@ -222,6 +224,7 @@ def test_an_extension_whose_restore_is_refused_leaves_the_finished_run_as_it_was
     assert snapshot(d) == before
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_the_authors_last_evaluation_must_be_on_the_new_lengths_schedule(tmp_path):
     """--eval-every 400 with --normalize-every 200: the authors' loop evaluates at every second epoch end, and the
     run's last evaluation at its final epoch's end. A 600-frame run ends at 700, an evaluation a 1200-frame run makes

@@ -319,6 +319,7 @@ def test_a_run_on_antpush_logs_the_success_rate_and_counts_frames_after_the_rand
     )
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_same_seed_same_run_and_a_sigkilled_run_resumes_bit_for_bit(tmp_path):
     # Hopper ends episodes early: segments shorter than c are stored and corrected too
     flags = ["--env", "conftest:KillableHopper-v4", *TINY, "--checkpoint-every", "250"]

@@ -74,6 +74,7 @@ def cannot_hold() -> str:
 
 # ----------------------------------------------------------------------------- the cross-machine reference
 @pytest.mark.parametrize("name", sorted(RUNS))
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_the_portable_mode_reproduces_the_epyc_reference_byte_for_byte(tmp_path, name):
     reason = cannot_hold()
     if reason:
@@ -136,6 +137,7 @@ TINY += ["--eval-every", "200", "--eval-episodes", "1", "--batch-size", "32", "-
 TINY += ["--checkpoint-every", "200", "--cm-update-batches", "5", "--cm-batch-size", "32"]
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_a_resume_keeps_the_mode_its_run_started_with(tmp_path):
     """A --portable run killed and resumed with no flag stays portable: its bytes are the uninterrupted portable
     run's (an unpinned resume would part from them at its first update, here and on the EPYC alike)."""

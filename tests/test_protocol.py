@@ -99,6 +99,7 @@ def pinned_tree(tmp_path_factory):
 
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
 @pytest.mark.parametrize("mode", ["spp", "vanilla"])
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_paper_protocol_is_byte_identical_to_the_pinned_commit(tmp_path, pinned_tree, script, mode):
     flags = ["--vanilla"] if mode == "vanilla" else []
     ours = run(ROOT, script, tmp_path / "ours", *flags)
@@ -108,12 +109,14 @@ def test_paper_protocol_is_byte_identical_to_the_pinned_commit(tmp_path, pinned_
 
 # App. E.1's "w/o state consistency" ablation, and the shadow experiment of Sec. 5.4 (three eval files, three models)
 @pytest.mark.parametrize("flags", [["--no-consistency"], ["--shadow"]], ids=["ablation", "shadow"])
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_an_ablation_and_the_shadow_run_are_byte_identical_to_the_pinned_commit(tmp_path, pinned_tree, flags):
     ours = run(ROOT, "spp_td3.py", tmp_path / "ours", *flags)
     theirs = run(pinned_tree, "spp_td3.py", tmp_path / "pinned", *flags)
     assert_same_files(ours, theirs, " ".join(flags))
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_a_killed_and_resumed_run_is_byte_identical_to_the_pinned_commits_uninterrupted_one(tmp_path, pinned_tree):
     # killed at env step 430, inside an episode, after the random phase; resumed from the checkpoint at 400
     flags = ["--env", "conftest:KillableHopper-v4", "--checkpoint-every", "200"]

@@ -114,6 +114,7 @@ KILLS = {"inside an episode": (690, 250), "at an episode boundary": (800, 200)}
 @pytest.mark.parametrize("where", list(KILLS))
 @pytest.mark.parametrize("mode", list(MODES))
 @pytest.mark.parametrize("script", list(SCRIPTS))
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_sigkill_then_resume_gives_the_uninterrupted_eval_csv(tmp_path, references, script, mode, where):
     kill_at, every = KILLS[where]
     d = tmp_path / "run"
@@ -256,6 +257,7 @@ def test_a_read_only_run_directory_is_one_line_and_loses_nothing(tmp_path, capsy
     assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == kept
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_fault_injection_survives_random_kills(tmp_path):
     """benchmarks/fault_injection.py: SIGKILL at random moments (checkpoint writes included), resume, compare."""
     result = subprocess.run(
@@ -281,6 +283,7 @@ def test_fault_injection_survives_random_kills(tmp_path):
 
 
 @pytest.mark.parametrize("script", list(SCRIPTS))
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_sigkill_then_resume_under_the_authors_protocol(tmp_path, script):
     # Their schedule: 300 pre-training steps on top of 1200 frames, epochs ending at episode ends (every 200 env
     # steps here), collection stopping at the episode start where D holds 1000, then train-only frames.

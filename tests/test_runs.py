@@ -52,6 +52,7 @@ def read_eval(run_dir):
 
 @pytest.mark.parametrize("mode", [[], ["--vanilla"]])
 @pytest.mark.parametrize("script", list(SCRIPTS))
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_same_seed_gives_identical_eval_csv_and_model(tmp_path, script, mode):
     dirs = [tmp_path / "a", tmp_path / "b"]
     for d in dirs:

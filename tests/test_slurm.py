@@ -32,9 +32,10 @@ SLURM = ["--launcher", "slurm", "--cluster", "slurm", "--wait", "--slurm-partiti
 PAIR = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--seeds", "1"]
 ONE = [*PAIR, "--modes", "spp", "--jobs", "1"]
 RUN = "InvertedPendulum-v5__spp_td3__1"
-# the time-limit test's run: 150k env steps, 3 to 4 minutes of training here (1.2-1.8 ms a step), so that its job,
+# the time-limit test's run: 100k env steps, 2 to 3 minutes of training here (1.2-1.8 ms a step; 150k until issue 42
+# shrank it: 120 s at the fastest is still past the latest signal, 90 s into a start), so that its job,
 # signalled 30 to 90 s into each start, is requeued a few times (at least once: the test asserts that much)
-LONG_STEPS = 150000
+LONG_STEPS = 100000
 LONG_FLAGS = [*TINY[:2], "--eval-every", "5000", *TINY[4:]]
 
 

@@ -118,6 +118,7 @@ def test_track_records_the_resolved_config_and_every_eval_row(tmp_path, script):
     assert (d / "wandb_id").read_text() in next(iter(wandb_records(d)))
 
 
+@pytest.mark.slow  # a long identity or reference run: not in the quick tier
 def test_tracking_changes_nothing_the_run_computes_and_a_resume_goes_on_in_the_same_wandb_run(tmp_path):
     pytest.importorskip("wandb")
     plain, tracked = tmp_path / "plain", tmp_path / "tracked"
