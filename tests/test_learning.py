@@ -1,7 +1,7 @@
 """Learning check: on InvertedPendulum-v4, which TD3 reliably solves within 30k env steps, each script in SPP
 and in vanilla mode must reach 90% of the maximum return (1000) at some evaluation; d3g.py, run at the D3G code's
 own defaults, is a known failure (below). Selected with `-m learning`; tests/all.sh runs them alone (`serial`),
-about 13 minutes on 2 cores.
+about 8 minutes on 2 cores (470 s at issue 42, 13 min before it).
 
 The paper's learning rates (TD3 1e-4, DDPG 5e-4) are too slow for this budget (at 1e-4 neither TD3 mode
 passed ~100 by 20k steps here), so the check runs every script at 1e-3 (SAC's Table 6 value) with a random phase of
