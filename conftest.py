@@ -84,7 +84,7 @@ def one_torch_thread():
 
 
 # The tiers (README.md, docs/testing.md). `serial`: the tests that must have the machine to themselves, run by
-# tests/all.sh after its parallel phase: those marked `serial` (the learning checks that run two trainings at once),
+# the test command after its parallel phase: those marked `serial` (the learning checks that run two trainings at once),
 # the SLURM tests and those marked `timing` (they wait on wall-clock deadlines that a loaded machine can miss). The
 # learning checks of d3g.py and hiro.py run one training each and share the machine like any other test. `quick`:
 # every test but the learning checks, the SLURM tests and those marked `slow` (the long identity and reference runs).

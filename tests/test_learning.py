@@ -1,6 +1,6 @@
 """Learning check: on InvertedPendulum-v4, which TD3 reliably solves within 30k env steps, each script in SPP
 and in vanilla mode must reach 90% of the maximum return (1000) at some evaluation; d3g.py, run at the D3G code's
-own defaults, is a known failure (below). Selected with `-m learning`; tests/all.sh runs them alone (`serial`),
+own defaults, is a known failure (below). Selected with `-m learning`; the test command runs them alone (`serial`),
 about 8 minutes on 2 cores (470 s at issue 42, 13 min before it).
 
 The paper's learning rates (TD3 1e-4, DDPG 5e-4) are too slow for this budget (at 1e-4 neither TD3 mode
@@ -110,7 +110,7 @@ def assert_ran(result):
 
 
 @pytest.mark.learning
-@pytest.mark.serial  # its trainings take both cores: tests/all.sh runs this file alone, after the parallel phase
+@pytest.mark.serial  # its trainings take both cores: run alone, after the parallel phase
 @pytest.mark.parametrize("script", ["spp_td3.py", "spp_ddpg.py", "spp_sac.py"])
 def test_spp_and_vanilla_reach_90_percent_of_the_maximum_return_within_30k_steps(trainings, script):
     best = {}

@@ -1,53 +1,15 @@
 """The three SPP scripts end to end with tiny sizes: seeding, non-finite observations, a refused device, an occupied
 run directory, the planned dims in config.json (what a run writes is test_smoke.py's)."""
 
-import csv
 import json
-import os
-import subprocess
-import sys
 
 import pytest
 import torch
 
-import spp_ddpg
-import spp_sac
-import spp_td3
+from test_smoke import SCRIPTS, read_eval, run_script
+from test_smoke import TINY as SMOKE_TINY
 
-SCRIPTS = {"spp_td3.py": spp_td3, "spp_ddpg.py": spp_ddpg, "spp_sac.py": spp_sac}
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository root
-TINY = [
-    "--total-timesteps",
-    "600",
-    "--random-samples",
-    "200",
-    "--eval-every",
-    "200",
-    "--eval-episodes",
-    "2",
-    "--batch-size",
-    "32",
-    "--cm-batch-size",
-    "32",
-    "--gradient-steps",
-    "10",
-    "--cm-update-every",
-    "100",
-    "--cm-update-batches",
-    "5",
-    "--quiet",
-]
-
-
-def run_script(script, *flags, cwd=HERE):
-    return subprocess.run(
-        [sys.executable, os.path.join(HERE, script), *flags], cwd=cwd, capture_output=True, text=True, timeout=600
-    )
-
-
-def read_eval(run_dir):
-    with open(os.path.join(run_dir, "eval.csv")) as f:
-        return list(csv.reader(f))
+TINY = SMOKE_TINY["spp_td3.py"]  # the smoke test's SPP flags: 600 env steps, three evaluations (the same for all three)
 
 
 @pytest.mark.parametrize("mode", [[], ["--vanilla"]])
@@ -126,23 +88,19 @@ def test_an_occupied_run_directory_is_never_overwritten(tmp_path, script):
     assert (tmp_path / "eval.csv").read_text() == "precious\n"
 
 
+def toy_args(spp, tmp_path, env, total_timesteps, eval_every):
+    """A script's resolved Args for an in-process run of conftest's ToyPoint envs (100 random steps)."""
+    flags = dict(random_samples=100, eval_episodes=1, batch_size=32, cm_batch_size=32, gradient_steps=5, quiet=True)
+    args = spp.Args(
+        env=env, total_timesteps=total_timesteps, eval_every=eval_every, run_dir=str(tmp_path / "run"), **flags
+    )
+    return spp.resolve_args(args)
+
+
 @pytest.mark.parametrize("script", list(SCRIPTS))
 def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data(tmp_path, capsys, script):
     spp = SCRIPTS[script]
-    args = spp.resolve_args(
-        spp.Args(
-            env="ToyPointNaN-v0",
-            total_timesteps=1000,
-            random_samples=100,
-            eval_every=100,
-            eval_episodes=1,
-            batch_size=32,
-            cm_batch_size=32,
-            gradient_steps=5,
-            run_dir=str(tmp_path / "run"),
-            quiet=True,
-        )
-    )
+    args = toy_args(spp, tmp_path, "ToyPointNaN-v0", total_timesteps=1000, eval_every=100)
     with pytest.raises(SystemExit) as exit_info:
         spp.train(args)
     assert exit_info.value.code == 1
@@ -156,20 +114,7 @@ def test_non_finite_observation_stops_the_run_naming_the_step_and_keeps_its_data
 @pytest.mark.parametrize("script", list(SCRIPTS))
 def test_declared_target_dims_reach_the_run_config(tmp_path, script):
     spp = SCRIPTS[script]
-    args = spp.resolve_args(
-        spp.Args(
-            env="ToyPoint-v0",
-            total_timesteps=400,
-            random_samples=100,
-            eval_every=200,
-            eval_episodes=1,
-            batch_size=32,
-            cm_batch_size=32,
-            gradient_steps=5,
-            run_dir=str(tmp_path / "run"),
-            quiet=True,
-        )
-    )
+    args = toy_args(spp, tmp_path, "ToyPoint-v0", total_timesteps=400, eval_every=200)
     spp.train(args)
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["target_dims"] == [0, 1] and config["obs_dim"] == 3
