@@ -158,7 +158,7 @@ def load_buffer(run_dir: str, config: dict, name: str):
     try:
         # the script reports a damaged checkpoint with its own `error:` line, which tells a trainer to start over
         with contextlib.redirect_stderr(captured):
-            state = script.Checkpoints(run_dir).load({name: buffer})
+            state = script.harness.Checkpoints(run_dir, script.__name__).load({name: buffer})
     except SystemExit:
         reason = captured.getvalue().strip().removeprefix("error: ").split("; start the run again")[0]
         fail(f"{run_dir}: cannot read its replay buffer: {reason}")

@@ -95,13 +95,13 @@ def final_distances(run_dir: str, episodes: int, given: Optional[str]) -> dict:
         if not os.path.isfile(os.path.join(run_dir, name)):
             fail(f"{run_dir}: no {name} (a finished run writes both)")
     module = importlib.import_module(script_of(run_dir, given))
-    args = module.load_run_args(run_dir)
+    args = module.harness.load_run_args(run_dir, module.Args)
     torch.set_num_threads(1)
     learners, _ = module.make_learners(args, torch.device("cpu"))
     learner = learners[0]
     load_model(learner.agent, torch.load(os.path.join(run_dir, "model.pt"), map_location="cpu"), run_dir)
     env = LastInfo(learner.eval_env)
-    result = module.evaluate(learner.agent, env, episodes)
+    result = module.harness.evaluate(learner.agent, env, episodes)
     if not env.last or "distance" not in env.last[0]:
         fail(f"{run_dir}: {args.env} reports no info['distance'] (an AntPush env does)")
     distance = np.array([info["distance"] for info in env.last])

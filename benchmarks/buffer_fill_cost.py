@@ -39,7 +39,7 @@ class Args:
 def main(args: Args) -> None:
     torch.set_num_threads(1)
     flags = ["--env", "DoggoGoal-v0", "--protocol", "authors", "--buffer-size", "3000000"]
-    run_args = spp_td3.resolve_args(spp_td3.parse_cli(flags))
+    run_args = spp_td3.resolve_args(spp_td3.harness.parse_cli(flags, spp_td3.Args))
     learner = spp_td3.make_learners(run_args, torch.device("cpu"))[0][0]
     agent, buffer = learner.agent, learner.buffer
     if max(args.fills) >= buffer.slots:

@@ -56,7 +56,7 @@ def main(args: Args) -> None:
     agent = agent(run_args, obs_dim, env.action_space, list(range(obs_dim)), torch.device("cpu"))
     buffer = spp.ReplayBuffer(args.capacity, obs_dim, action_dim, "stop", torch.device("cpu"))
     out = args.out or tempfile.mkdtemp(prefix="spp-checkpoint-cost-")
-    checkpoints = spp.Checkpoints(out)
+    checkpoints = spp.harness.Checkpoints(out, spp.__name__)
     rng = np.random.default_rng(0)
     block_obs = rng.normal(size=(args.every, obs_dim))
     block_actions = rng.uniform(-1, 1, size=(args.every, action_dim)).astype(np.float32)
@@ -73,7 +73,7 @@ def main(args: Args) -> None:
         began = time.perf_counter()
         state = {
             "step": buffer.added,
-            "agent": spp.agent_state(agent),
+            "agent": spp.harness.agent_state(agent),
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
         }
         checkpoints.save(state, {"replay": buffer})
@@ -87,7 +87,7 @@ def main(args: Args) -> None:
             )
     began = time.perf_counter()
     rebuilt = spp.ReplayBuffer(args.capacity, obs_dim, action_dim, "stop", torch.device("cpu"))
-    spp.Checkpoints(out).load({"replay": rebuilt})
+    spp.harness.Checkpoints(out, spp.__name__).load({"replay": rebuilt})
     print(
         f"loading it all back (a resume, once): {time.perf_counter() - began:.2f} s; "
         f"buffer rows in memory {buffer.rows.numel() * 4 / 1e6:.0f} MB; rebuilt identical: "

@@ -7,13 +7,15 @@ working tree, compared byte for byte (eval.csv and model.pt).
 The set: each script (spp_ddpg, spp_td3, spp_sac) in SPP and vanilla mode under both protocols (paper, authors), and a
 spp_td3 --shadow run (SPP-TD3, TD3 and the shadow: three eval files and three models), 1500 steps of InvertedPendulum-v5
 with a 300-step random phase and an evaluation every 500, one torch thread; a d3g.py run of 1000 steps and a
-hiro.py run of 600 steps of Hopper-v4 (episodes that end early, so segments shorter than c); and a spp_td3 run under
-each protocol that this tree stops by SIGTERM at env step 777 (inside an episode, and under --protocol authors inside an
-epoch) and then resumes from the checkpoint the signal writes, compared with the earlier commit's uninterrupted run. 17
-runs per tree, about 10 s each here. Every eval*.csv and model*.pt a run writes is compared.
+hiro.py run of 600 steps of Hopper-v4 (episodes that end early, so segments shorter than c); and three spp_td3 runs
+under each protocol that this tree interrupts, each compared with the earlier commit's uninterrupted run: stopped by
+SIGTERM at env step 777 (inside an episode, and under --protocol authors inside an epoch) and resumed from the
+checkpoint the signal writes; killed by SIGKILL at step 777 and resumed from its last periodic checkpoint (step 500);
+and run to 1000 steps, then extended with --resume --total-timesteps 1500. 21 runs per tree, about 10 s each here.
+Every eval*.csv and model*.pt a run writes is compared.
 
---resume-across adds the case of a run in progress across the change: the earlier commit starts each stopped run, and
-this tree resumes it from that commit's checkpoint.
+--resume-across adds the case of a run in progress across the change: the earlier commit starts each interrupted run,
+and this tree resumes (or extends) it from that commit's checkpoint.
 
 The stop: the stopped runs' env is SelfStoppingInvertedPendulum-v5 (registered below, gymnasium imports this file for
 "identity:..."), InvertedPendulum-v5 that sends its own process SIGTERM inside env step $IDENTITY_STOP_AT_STEP of the
@@ -50,12 +52,13 @@ class SelfStopping(gym.Wrapper):
         SelfStopping.instances += 1
         stop_at = os.environ.get("IDENTITY_STOP_AT_STEP")
         self.stop_at = int(stop_at) if stop_at and SelfStopping.instances == 1 else None
+        self.signal = signal.SIGKILL if os.environ.get("IDENTITY_STOP_SIGNAL") == "KILL" else signal.SIGTERM
         self.steps = 0
 
     def step(self, action):
         self.steps += 1
         if self.steps == self.stop_at:
-            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), self.signal)
         return self.env.step(action)
 
 
@@ -76,6 +79,8 @@ SPP = [
     *("--cm-batch-size", "32", "--gradient-steps", "5", *SHORT),
 ]
 D3G = ["--total-timesteps", "1000", "--random-samples", "300", "--eval-every", "500", "--log-every", "100", *SHORT]
+# an extended run's buffer is given at the start, as large as the longest run: what a run started with 1500 holds
+EXTENDED, EXTEND_FROM = ("--buffer-size", "1500"), 1000
 HIRO = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--log-every", "100", *SHORT]
 
 
@@ -84,12 +89,15 @@ class Run:
     script: str
     flags: tuple[str, ...]
     env: str = "InvertedPendulum-v5"
-    stopped: bool = False  # this tree stops it by SIGTERM at STOP_AT and resumes it; the earlier commit runs it through
+    # this tree stops it at STOP_AT and resumes it, the earlier commit runs it through: "stopped" by SIGTERM (it
+    # checkpoints on the signal), "killed" by SIGKILL (it resumes from its last periodic checkpoint, at 500), or
+    # "extended": it runs EXTEND_FROM frames, then --resume --total-timesteps carries it on to the full length
+    stopped: Optional[str] = None
 
     @property
     def name(self) -> str:
         parts = [f.strip("-") for f in self.flags if f in ("--vanilla", "--shadow", "paper", "authors")]
-        return "_".join([self.script, *parts] + (["stopped"] if self.stopped else []))
+        return "_".join([self.script, *parts] + ([self.stopped] if self.stopped else []))
 
 
 RUNS = (
@@ -102,7 +110,8 @@ RUNS = (
     + [Run("spp_td3", (*SPP, "--shadow", "--protocol", "paper"))]
     + [Run("d3g", tuple(D3G)), Run("hiro", tuple(HIRO), env="Hopper-v4")]
     + [
-        Run("spp_td3", (*SPP, "--protocol", protocol), "identity:SelfStoppingInvertedPendulum-v5", stopped=True)
+        Run("spp_td3", (*SPP, *flags, "--protocol", protocol), "identity:SelfStoppingInvertedPendulum-v5", stopped=how)
+        for how, flags in (("stopped", ()), ("killed", ("--checkpoint-every", "500")), ("extended", EXTENDED))
         for protocol in ("paper", "authors")
     ]
 )
@@ -125,16 +134,21 @@ def execute(
 ) -> None:
     # Both trees under the same kernels, whether or not the earlier one has the portable mode: the environment
     # pins what --portable pins, for both (a tree with the mode leaves variables set outside it alone).
-    from spp_td3 import PORTABLE_SETTINGS
+    try:
+        from harness import PORTABLE_SETTINGS
+    except ImportError:  # a tree from before the harness module
+        from spp_td3 import PORTABLE_SETTINGS
 
     env = dict(os.environ, OMP_NUM_THREADS="1", **PORTABLE_SETTINGS)
     if stopping:  # gymnasium imports this file for the id "identity:..."
         env["PYTHONPATH"] = os.pathsep.join(
             filter(None, [os.path.dirname(os.path.abspath(__file__)), os.environ.get("PYTHONPATH")])
         )
-    env.pop("IDENTITY_STOP_AT_STEP", None)
+    env.pop("IDENTITY_STOP_AT_STEP", None), env.pop("IDENTITY_STOP_SIGNAL", None)
     if stop_at is not None:
         env["IDENTITY_STOP_AT_STEP"] = str(stop_at)
+    if expect == -signal.SIGKILL:
+        env["IDENTITY_STOP_SIGNAL"] = "KILL"
     result = subprocess.run([sys.executable, *cmd], cwd=tree, capture_output=True, text=True, env=env)
     if result.returncode != expect:
         sys.exit(f"error: {what} in {tree} exited {result.returncode}: {result.stderr.strip().splitlines()[-1:]}")
@@ -146,9 +160,15 @@ def make_run(tree: str, run: Run, out: str, stop_in: Optional[str] = None) -> No
     cmd = [script, "--env", run.env, *run.flags, "--run-dir", os.path.join(out, run.name)]
     if stop_in is None:
         return execute(tree, [os.path.join(tree, script), *cmd[1:]], run.name, run.stopped)
-    stopped = 128 + signal.SIGTERM
-    execute(stop_in, [os.path.join(stop_in, script), *cmd[1:]], run.name, True, STOP_AT, expect=stopped)
-    execute(tree, [os.path.join(tree, script), "--resume", os.path.join(out, run.name)], f"{run.name} resumed", True)
+    resume = [os.path.join(tree, script), "--resume", os.path.join(out, run.name)]
+    if run.stopped == "extended":
+        shorter = ["--total-timesteps", str(EXTEND_FROM)]
+        execute(stop_in, [os.path.join(stop_in, script), *cmd[1:], *shorter], run.name, True)
+        total = run.flags[run.flags.index("--total-timesteps") + 1]
+        return execute(tree, [*resume, "--total-timesteps", total], f"{run.name} extended", True)
+    exit_code = 128 + signal.SIGTERM if run.stopped == "stopped" else -signal.SIGKILL
+    execute(stop_in, [os.path.join(stop_in, script), *cmd[1:]], run.name, True, STOP_AT, expect=exit_code)
+    execute(tree, resume, f"{run.name} resumed", True)
 
 
 def compare(out: str, reference: str, side: str, name: str) -> tuple[int, int]:

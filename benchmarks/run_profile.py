@@ -56,8 +56,8 @@ def main() -> None:
         (agent_class, "explore", "explore"),
         (mod.TargetNormalizer, "update", "normaliser"),
         (mod, "evaluate", "evaluate"),
-        (mod.Checkpoints, "save", "checkpoint"),
-        (mod.RunLog, "scalars", "logging"),
+        (mod.harness.Checkpoints, "save", "checkpoint"),
+        (mod.harness.RunLog, "scalars", "logging"),
     ]:
         timed(owner, name, totals, calls, label)
     flags = sys.argv[2:]

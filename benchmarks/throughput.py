@@ -167,7 +167,7 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
     import torch
 
     mod = load_script(algo)
-    probe = mod.make_env(env_id)
+    probe = mod.harness.make_env(env_id)
     target_dims = mod.planning_target_dims(probe)
     obs_dim, action_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
     device = torch.device("cpu")
@@ -313,7 +313,7 @@ def buffer_megabytes(env_id: str, capacity: int) -> float:
     import torch
 
     mod = load_script("td3")
-    env = mod.make_env(env_id)
+    env = mod.harness.make_env(env_id)
     buffer = mod.ReplayBuffer(
         capacity, env.observation_space.shape[0], env.action_space.shape[0], "stop", torch.device("cpu")
     )

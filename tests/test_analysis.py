@@ -17,6 +17,7 @@ import pytest
 import torch
 
 import envs  # noqa: F401
+import harness
 import spp_td3
 from analysis import buffer_distribution as bd
 from analysis import paths
@@ -143,7 +144,7 @@ def write_run(run_dir, buffer, env="ToyPoint-v0", random_samples=0, **args):
     }
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(config, f)
-    spp_td3.Checkpoints(str(run_dir)).save({"step": buffer.added}, {bd.BUFFER: buffer})
+    harness.Checkpoints(str(run_dir), "spp_td3").save({"step": buffer.added}, {bd.BUFFER: buffer})
 
 
 def counting_buffer(capacity, mode, transitions, episode_every=7):

@@ -472,6 +472,7 @@ def counting_run(run_dir, transitions, offset, seed):
     """A run directory holding only a checkpoint of a buffer whose transition k has s_t = (k + offset, -k) / 1000."""
     import torch
 
+    import harness
     import spp_td3
     from analysis import buffer_distribution as bd
 
@@ -483,7 +484,7 @@ def counting_run(run_dir, transitions, offset, seed):
     config = {"args": {**args, "buffer_mode": "stop", "random_samples": 0}, "obs_dim": 2, "action_dim": 1}
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(config, f)
-    spp_td3.Checkpoints(str(run_dir)).save({"step": transitions}, {bd.BUFFER: buffer})
+    harness.Checkpoints(str(run_dir), "spp_td3").save({"step": transitions}, {bd.BUFFER: buffer})
 
 
 def test_buffer_distribution_counts_every_file_of_a_task_on_one_grid(tmp_path, capsys):

@@ -13,6 +13,7 @@ import sys
 
 import pytest
 
+import harness
 import spp_td3
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -163,7 +164,7 @@ def test_an_unfinished_run_resumed_with_more_frames_goes_on_to_them(tmp_path):
 
 @pytest.mark.parametrize("protocol", list(PROTOCOLS))
 def test_timing_csv_has_a_row_at_every_window_and_the_end(tmp_path, monkeypatch, protocol):
-    monkeypatch.setattr(spp_td3.RunLog, "TIMING_EVERY", 400)
+    monkeypatch.setattr(harness.RunLog, "TIMING_EVERY", 400)
     d = tmp_path / "run"
     flags = [*SPP, *PROTOCOLS[protocol], "--total-timesteps", "1200", "--run-dir", str(d)]
     spp_td3.train(spp_td3.parse_args(flags))

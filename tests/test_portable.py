@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 import torch
 
+import harness
 import spp_ddpg
 import spp_sac
 import spp_td3
@@ -43,7 +44,7 @@ REFERENCE_VERSIONS = {"torch": "2.13.0+cpu", "numpy": "2.4.6", "mujoco": "4.0.1"
 
 def clean_env(**extra) -> dict:
     """This process's environment without the variables the mode pins: what a user's shell has, by default."""
-    env = {k: v for k, v in os.environ.items() if k not in spp_td3.PORTABLE_SETTINGS and k != "SPP_KILL_AT_STEP"}
+    env = {k: v for k, v in os.environ.items() if k not in harness.PORTABLE_SETTINGS and k != "SPP_KILL_AT_STEP"}
     return {**env, "OMP_NUM_THREADS": "1", **extra}
 
 
@@ -106,7 +107,7 @@ def test_the_references_agree_where_the_mode_pins_and_differ_where_it_does_not()
         args = json.loads((there / "mkl-compatible" / name / "config.json").read_text())["args"]
         assert args["seed"] == 11 and args["total_timesteps"] == 3000 and args["env"] == "Hopper-v4"
     recorded = json.loads((REFERENCE / "xeon-avx512" / "mkl-compatible" / "machine.json").read_text())
-    assert recorded["kernel_settings"] == spp_td3.PORTABLE_SETTINGS and recorded["portable"]
+    assert recorded["kernel_settings"] == harness.PORTABLE_SETTINGS and recorded["portable"]
 
 
 # ----------------------------------------------------------------------------- the mode's switch and its record
@@ -120,16 +121,16 @@ def test_the_portable_lines_are_the_same_in_every_script():
 
 
 def test_the_switch_and_a_resume_choose_the_settings(tmp_path):
-    pins = spp_td3.PORTABLE_SETTINGS
-    assert spp_td3.kernel_settings([]) == {} and spp_td3.kernel_settings(["--no-portable"]) == {}
-    assert spp_td3.kernel_settings(["--env", "Ant-v4", "--portable"]) == pins
-    assert spp_td3.kernel_settings(["--portable", "--no-portable"]) == {}  # the last one wins, as in tyro
+    pins = harness.PORTABLE_SETTINGS
+    assert harness.kernel_settings([]) == {} and harness.kernel_settings(["--no-portable"]) == {}
+    assert harness.kernel_settings(["--env", "Ant-v4", "--portable"]) == pins
+    assert harness.kernel_settings(["--portable", "--no-portable"]) == {}  # the last one wins, as in tyro
     recorded = {**dict.fromkeys(pins), "MKL_CBWR": "AVX2"}  # an unpinned run started with MKL_CBWR=AVX2 set by hand
     (tmp_path / "config.json").write_text(json.dumps({"args": {}, "machine": {"kernel_settings": recorded}}))
-    assert spp_td3.kernel_settings(["--resume", str(tmp_path)]) == recorded
-    assert spp_td3.kernel_settings([f"--resume={tmp_path}", "--portable"]) == recorded  # parse_args refuses the flag
+    assert harness.kernel_settings(["--resume", str(tmp_path)]) == recorded
+    assert harness.kernel_settings([f"--resume={tmp_path}", "--portable"]) == recorded  # parse_args refuses the flag
     (tmp_path / "config.json").write_text(json.dumps({"args": {}}))  # from before the record: nothing was pinned
-    assert spp_td3.kernel_settings(["--resume", str(tmp_path)]) == {}
+    assert harness.kernel_settings(["--resume", str(tmp_path)]) == {}
 
 
 TINY = ["--env", "conftest:KillablePendulum-v0", "--total-timesteps", "600", "--random-samples", "200"]
@@ -149,14 +150,14 @@ def test_a_resume_keeps_the_mode_its_run_started_with(tmp_path):
     for name in ("eval.csv", "model.pt"):
         assert (killed / name).read_bytes() == (alone / name).read_bytes(), name
     machine = json.loads((killed / "config.json").read_text())["machine"]
-    assert machine["portable"] and machine["kernel_settings"] == spp_td3.PORTABLE_SETTINGS
+    assert machine["portable"] and machine["kernel_settings"] == harness.PORTABLE_SETTINGS
     assert machine["torch_cpu_capability"] == "AVX2"
     refused = script_run("spp_td3.py", "--resume", str(killed), "--no-portable", expect=2)
     assert refused.stderr.count("\n") == 1 and "--portable (run: True, given: False)" in refused.stderr
 
 
 def machine_of(**changes) -> dict:
-    return {**spp_td3.machine(), **changes}
+    return {**harness.machine(), **changes}
 
 
 @pytest.mark.parametrize(
@@ -172,9 +173,9 @@ def machine_of(**changes) -> dict:
 def test_a_resume_on_another_machine_says_in_one_line_whether_its_bytes_can_equal(
     tmp_path, capsys, then, versions, said
 ):
-    config = {"args": {}, "machine": machine_of(**then), "versions": {**spp_td3.versions(), **versions}}
+    config = {"args": {}, "machine": machine_of(**then), "versions": {**harness.versions(), **versions}}
     (tmp_path / "config.json").write_text(json.dumps(config))
-    spp_td3.note_machine_change(str(tmp_path))
+    harness.note_machine_change(str(tmp_path))
     err = capsys.readouterr().err
     if said is None:
         assert err == ""
@@ -184,18 +185,18 @@ def test_a_resume_on_another_machine_says_in_one_line_whether_its_bytes_can_equa
 
 @pytest.mark.parametrize("module", [spp_td3, spp_ddpg, spp_sac], ids=lambda m: m.__name__)
 def test_config_json_records_the_machine(module):
-    machine = module.machine()
+    machine = harness.machine()
     assert machine["cpu"] and machine["blas"] == "mkl" and machine["torch_cpu_capability"]
     assert any("Math Kernel Library" in line for line in machine["blas_libraries"])
     if platform.machine() == "x86_64":
         assert "sse2" in machine["cpu_flags"].split()
-    assert set(machine["kernel_settings"]) == set(module.PORTABLE_SETTINGS)
+    assert set(machine["kernel_settings"]) == set(harness.PORTABLE_SETTINGS)
 
 
 def test_portable_in_process_is_refused_where_the_settings_in_force_are_not_the_modes(tmp_path, monkeypatch, capsys):
     """The pins are set only where the script runs as __main__: an importer's train() computes with the settings it
     loaded torch under, so --portable, and a resume of a run recorded under other settings, are refused there."""
-    pins, unpinned = spp_td3.PORTABLE_SETTINGS, dict.fromkeys(spp_td3.PORTABLE_SETTINGS)
+    pins, unpinned = harness.PORTABLE_SETTINGS, dict.fromkeys(harness.PORTABLE_SETTINGS)
     monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", unpinned)  # as a plain shell has them
     for argv, said in [
         ([*TINY, "--portable"], "--portable: this process computes with the kernel settings"),
@@ -223,9 +224,9 @@ def test_portable_in_process_is_refused_where_the_settings_in_force_are_not_the_
 
 def test_a_recorded_setting_that_is_no_string_is_one_line_not_a_traceback(tmp_path):
     config = {"args": dataclasses.asdict(spp_td3.parse_args(TINY))}
-    settings = {**dict.fromkeys(spp_td3.PORTABLE_SETTINGS), "MKL_CBWR": 1}
+    settings = {**dict.fromkeys(harness.PORTABLE_SETTINGS), "MKL_CBWR": 1}
     (tmp_path / "config.json").write_text(json.dumps({**config, "machine": {"kernel_settings": settings}}))
-    assert spp_td3.kernel_settings(["--resume", str(tmp_path)]) == {}  # nothing set from it
+    assert harness.kernel_settings(["--resume", str(tmp_path)]) == {}  # nothing set from it
     refused = script_run("spp_td3.py", "--resume", str(tmp_path), expect=2)
     assert refused.stderr.count("\n") == 1, refused.stderr
     assert "config.json's machine.kernel_settings.MKL_CBWR is 1, not a string or null" in refused.stderr

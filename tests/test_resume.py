@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import torch
 
+import harness
 import spp_ddpg
 import spp_sac
 import spp_td3
@@ -524,7 +525,7 @@ def test_a_module_added_to_the_agent_is_checkpointed_without_being_named(script,
     restored on resume (not silently left at its fresh initialisation), and a checkpoint without it is refused."""
     spp = SCRIPTS[script]
     args = spp.resolve_args(spp.Args(env="Pendulum-v1", total_timesteps=1000, random_samples=300))
-    env = spp.make_env(args.env)
+    env = harness.make_env(args.env)
 
     def agent_with_extra(seed):
         torch.manual_seed(seed)
@@ -543,15 +544,15 @@ def test_a_module_added_to_the_agent_is_checkpointed_without_being_named(script,
     with torch.no_grad():
         trained.extra_scale.mul_(3)
     path = tmp_path / "agent.pt"
-    torch.save(spp.to_plain(spp.agent_state(trained)), path)
+    torch.save(harness.to_plain(harness.agent_state(trained)), path)
     fresh = agent_with_extra(2)
     assert not torch.equal(fresh.extra.weight, trained.extra.weight)
     saved = torch.load(path, weights_only=True)
-    spp.check_like(saved, spp.to_plain(spp.agent_state(fresh)), "state.agent")
-    spp.load_agent_state(fresh, spp.from_plain(saved))
+    harness.check_like(saved, harness.to_plain(harness.agent_state(fresh)), "state.agent")
+    harness.load_agent_state(fresh, harness.from_plain(saved))
     assert torch.equal(fresh.extra.weight, trained.extra.weight) and torch.equal(fresh.extra_scale, trained.extra_scale)
     assert fresh.extra_steps == 7 and fresh.extra_optimizer.state_dict()["state"][0]["step"] == 1
     without = agent_with_extra(3)
     del without.extra, without.extra_optimizer
-    with pytest.raises(spp.BadCheckpoint, match="unknown entry 'extra'"):
-        spp.check_like(saved, spp.to_plain(spp.agent_state(without)), "state.agent")
+    with pytest.raises(harness.BadCheckpoint, match="unknown entry 'extra'"):
+        harness.check_like(saved, harness.to_plain(harness.agent_state(without)), "state.agent")

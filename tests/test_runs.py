@@ -2,6 +2,7 @@
 run directory, the planned dims in config.json (what a run writes is test_smoke.py's)."""
 
 import json
+import os
 
 import pytest
 import torch
@@ -122,3 +123,30 @@ def test_declared_target_dims_reach_the_run_config(tmp_path, script):
     assert model["actor"]["net.4.weight"].shape[0] == (4 if script == "spp_sac.py" else 2)  # SAC: mean and log std
     # the goal is not planned: the normaliser covers the two planned dims only
     assert model["normalizer"]["lo"].shape == (2,)
+
+
+def test_a_copied_script_runs_from_any_folder_and_computes_what_the_original_does(tmp_path):
+    """The research use: copy spp_td3.py out of the repository and change it. harness.py and envs/ come from the
+    installed project (pyproject.toml; README's install line), not from the script's folder."""
+    import shutil
+    import subprocess
+    import sys
+
+    from test_smoke import HERE
+
+    copy = tmp_path / "elsewhere" / "my_spp_td3.py"
+    copy.parent.mkdir()
+    shutil.copy(os.path.join(HERE, "spp_td3.py"), copy)
+    flags = ["--env", "InvertedPendulum-v5", *TINY, "--quiet"]
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    copied = subprocess.run(
+        [sys.executable, str(copy), *flags, "--run-dir", str(tmp_path / "copied")],
+        cwd=copy.parent,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert copied.returncode == 0, copied.stderr[-2000:]
+    original = run_script("spp_td3.py", *flags, "--run-dir", str(tmp_path / "original"))
+    assert original.returncode == 0, original.stderr
+    assert (tmp_path / "copied" / "eval.csv").read_bytes() == (tmp_path / "original" / "eval.csv").read_bytes()

@@ -185,10 +185,10 @@ def test_ant_with_contact_forces_by_env_kwargs_observes_111_dims(tmp_path):
     assert json.loads(done.stdout)["env_kwargs"] == '{"use_contact_forces": true}'
     import gymnasium as gym
 
-    import spp_td3
+    import harness
 
-    env = spp_td3.make_env("Ant-v4", env_kwargs='{"use_contact_forces": true}')
-    assert env.observation_space.shape == (111,) and spp_td3.make_env("Ant-v4").observation_space.shape == (27,)
+    env = harness.make_env("Ant-v4", env_kwargs='{"use_contact_forces": true}')
+    assert env.observation_space.shape == (111,) and harness.make_env("Ant-v4").observation_space.shape == (27,)
     assert isinstance(env, gym.Env)
 
 

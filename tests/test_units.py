@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+import harness
 import spp_ddpg
 import spp_sac
 import spp_td3
@@ -364,7 +365,7 @@ def test_checkpointed_buffer_comes_back_exactly_from_its_chunks(spp, tmp_path, m
     """Checkpoints at irregular intervals while a ring wraps (side table grown, slots freed and reused); each
     rebuilt buffer equals the live one, row for row and in its bookkeeping, and old chunks are dropped."""
     buffer = spp.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
-    checkpoints = spp.Checkpoints(str(tmp_path))
+    checkpoints = harness.Checkpoints(str(tmp_path), spp.__name__)
     rng = np.random.default_rng(0)
     k = 0
     for interval in [1, 13, 40, 3, 90, 27, 5, 60]:
@@ -376,7 +377,7 @@ def test_checkpointed_buffer_comes_back_exactly_from_its_chunks(spp, tmp_path, m
             k += 1
         checkpoints.save({"step": k}, {"replay": buffer})
         rebuilt = spp.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
-        assert spp.Checkpoints(str(tmp_path)).load({"replay": rebuilt})["step"] == k
+        assert harness.Checkpoints(str(tmp_path), spp.__name__).load({"replay": rebuilt})["step"] == k
         assert rebuilt.counters() == buffer.counters()
         assert torch.equal(rebuilt.rows, buffer.rows) and np.array_equal(rebuilt.final_host, buffer.final_host)
         assert torch.equal(rebuilt.final_of, buffer.final_of)
@@ -826,7 +827,7 @@ def test_a_full_stop_buffer_stops_collecting_but_training_goes_on(spp, monkeypat
 def test_seed_fixes_the_action_space_and_the_evaluation_env(spp):
     def draw(seed):
         env, eval_env = gym.make("ToyPoint-v0"), gym.make("ToyPoint-v0")
-        spp.seed_everything(seed, env, eval_env)
+        harness.seed_everything(seed, env, eval_env)
         actions = [env.action_space.sample().item() for _ in range(5)]
         return actions, eval_env.reset()[0][0], torch.rand(1).item(), np.random.rand()
 

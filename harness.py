@@ -1,0 +1,1147 @@
+"""The harness: what a run does beyond its algorithm, written once for spp_ddpg.py, spp_td3.py, spp_sac.py, d3g.py
+and hiro.py. The paper describes none of it; each script holds its whole algorithm and calls this module for the
+bookkeeping around it, inside its own loop (as CleanRL's scripts import their buffer and helpers).
+
+What a script uses, in the order a run meets it:
+
+    harness.portable_mode(sys.argv[1:])           # first in `if __name__ == "__main__"`: pin the kernels, or re-exec
+    args = harness.parse_args(argv, Args, resolve_args)   # tyro, one-line errors, --resume's checks
+    env = harness.EpisodeRecorder(harness.make_env(args.env, env_kwargs=args.env_kwargs))
+    harness.seed_everything(args.seed, env, eval_env)
+    run = harness.RunLog(args, extra)             # run dir, config.json, the lock; .open() starts eval.csv, timing.csv,
+                                                  # TensorBoard, wandb; .eval_row(), .scalars(), .save_model()
+    checkpoints = harness.Checkpoints(run.dir, "spp_td3")   # checkpoint/: state.pt and the buffer's chunks
+    state = checkpoints.load(harness.buffers_of(learners), like=harness.checkpoint_state(learners, 0.0))
+    harness.restore(state, learners, args.env)    # the agents (found by type), the envs' episodes, every RNG
+    stop = harness.StopRequests()                 # SIGTERM, SIGUSR1, Ctrl-C: stop after this env step, checkpointed
+    harness.evaluate(agent, eval_env, episodes)   # the deterministic actor's returns (and success, trajectory, video)
+    harness.save_checkpoint(checkpoints, learners, run, finished=True)
+    harness.fail("one line")                      # bad input: one line on stderr, exit 2, never a traceback
+
+A "learner" is what a script's loop keeps per agent: attributes name, agent, loop (a dataclass of counters), env
+(an EpisodeRecorder, or None for an agent that collects nothing), eval_env, obs and buffer. A checkpoint holds
+every agent's state found by type (`agent_state`), so a script adds a network or an optimiser without naming it
+here. The bytes a run writes (eval.csv, model.pt) depend on the script's algorithm and seed only: nothing here
+draws a random number or changes the order the script draws them in.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import ctypes
+import dataclasses
+import difflib
+import fcntl
+import glob
+import io
+import json
+import os
+import pickle
+import platform
+import random
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import warnings
+import weakref
+import zipfile
+from typing import Any, Callable, Iterator, NamedTuple, NoReturn, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import tyro
+
+# ----------------------------------------------------------------------------- portable mode
+# A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
+# and an AVX2 EPYC part ways from the first network update. --portable pins those choices to code that x86-64 CPUs
+# with AVX2 run alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses. The
+# libraries read these variables as they load, which in a script is before this module is imported (ruff sorts
+# numpy and torch first): `portable_mode` therefore starts the script again with them set where they differ.
+PORTABLE_SETTINGS = {
+    # ATen picks its vectorised kernels by the CPU it finds (AVX-512 on a Xeon), and wider vectors reduce in another
+    # order, so the low bits part: avx2's kernels are the widest that every AVX2 CPU, Intel or AMD, runs alike
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "MKL_CBWR": "COMPATIBLE",  # MKL's reproducible branch that Intel and AMD CPUs compute alike (its AVX2 one is not)
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's dispatch: nothing beyond AVX2
+}
+
+
+def recorded_kernel_settings(run_dir: str) -> Optional[dict[str, Optional[str]]]:
+    """The four variables as a run's config.json recorded them (None: unset); None where it holds no record (a run
+    from before the record, or a config.json parse_args refuses)."""
+    with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
+        with open(os.path.join(run_dir, "config.json")) as f:
+            recorded = json.load(f)["machine"]["kernel_settings"]
+        return {name: recorded.get(name) for name in PORTABLE_SETTINGS}
+    return None
+
+
+def kernel_settings(argv: list[str]) -> dict[str, Optional[str]]:
+    """The four variables as this run is to have them (None: unset). A resume takes what its run recorded in
+    config.json, so it keeps its mode; a run from before the record was not pinned, and gets nothing."""
+    resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
+    resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
+    if resume is not None:  # parse_args says what is wrong with the run directory or its record
+        recorded = recorded_kernel_settings(resume) or {}
+        return recorded if all(value is None or isinstance(value, str) for value in recorded.values()) else {}
+    portable = [flag == "--portable" for flag in argv if flag in ("--portable", "--no-portable")]
+    return dict(PORTABLE_SETTINGS) if (portable or [False])[-1] else {}
+
+
+KERNEL_SETTINGS = {name: os.environ.get(name) for name in PORTABLE_SETTINGS}  # as the libraries read them
+REEXEC_MARK = "SPP_KERNELS_SET"  # set in the process portable_mode starts, so that it never starts another
+
+
+def portable_mode(argv: list[str]) -> None:
+    """At a script's start: where this run is to compute with other kernel settings than the ones numpy and torch
+    loaded with (--portable, or the resume of a portable run), run the script again in this process (exec: the
+    same pid, so a launcher's signals and SLURM's still reach it) with the variables set, so that the libraries
+    load under them. A run that needs no change goes on at once. check_kernels refuses what is still wrong."""
+    wanted = kernel_settings(argv)
+    if all(KERNEL_SETTINGS[name] == value for name, value in wanted.items()) or os.environ.get(REEXEC_MARK):
+        return
+    environment = {k: v for k, v in os.environ.items() if k not in wanted}
+    environment.update({name: value for name, value in wanted.items() if value is not None})
+    environment[REEXEC_MARK] = "1"
+    sys.stdout.flush(), sys.stderr.flush()
+    os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]], environment)
+
+
+# ----------------------------------------------------------------------------- command line
+def fail(message: str, code: int = 2) -> NoReturn:
+    """Bad input ends the run with one line on stderr, never a traceback."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+# Flags a resumed run may change: none of them alters what the run computes.
+RESUME_MAY_CHANGE = {
+    "resume",
+    "run_dir",
+    "overwrite",
+    "quiet",
+    "dry_run",
+    "track",
+    "wandb_project_name",
+    "wandb_entity",
+}
+
+
+def parse_cli(argv: list[str], args_type: type, default: Any = None) -> Any:
+    """tyro's parse into the script's Args, its boxed usage errors turned into one `error:` line."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(args_type, args=argv, default=default)
+    except SystemExit as exit_:
+        if not exit_.code:  # --help
+            raise
+        box = [line.strip().strip("\u2502").strip() for line in captured.getvalue().splitlines()[1:]]
+        message = []
+        for line in box:  # the message runs from below the title to the box's first rule
+            if not line or set(line) <= set("\u2500\u2570\u256f"):
+                break
+            message.append(line)
+        fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
+
+
+def script_name(args_type: type) -> str:
+    """The file of the script whose Args this is (`spp_td3.py`), for messages that say what to run."""
+    module = sys.modules.get(args_type.__module__)
+    return os.path.basename(getattr(module, "__file__", None) or f"{args_type.__module__}.py")
+
+
+def parse_args(argv: list[str], args_type: type, resolve: Callable[[Any], Any]) -> Any:
+    """The command line, parsed into the script's Args and resolved by its `resolve` (the protocol's presets).
+    With --resume DIR the defaults are DIR's config: a flag left out keeps the run's value, and a flag that
+    contradicts it is refused, so a resumed run computes what the uninterrupted one would."""
+    resume = next((argv[i + 1] for i, flag in enumerate(argv[:-1]) if flag == "--resume"), None)
+    resume = next((flag.split("=", 1)[1] for flag in argv if flag.startswith("--resume=")), resume)
+    if resume is None:
+        return check_kernels(resolve(parse_cli(argv, args_type)))
+    saved = load_run_args(resume, args_type)
+    args = resolve(parse_cli(argv, args_type, default=saved))
+    differing = [
+        f"--{f.name.replace('_', '-')} (run: {getattr(saved, f.name)}, given: {getattr(args, f.name)})"
+        for f in dataclasses.fields(args_type)
+        if f.name not in RESUME_MAY_CHANGE | {"total_timesteps"} and getattr(args, f.name) != getattr(saved, f.name)
+    ]
+    if differing:
+        fail(f"--resume {resume}: flags contradict the run's config: {', '.join(differing)}")
+    if args.total_timesteps != saved.total_timesteps:
+        check_extension(resume, saved, args.total_timesteps)
+    recorded = recorded_kernel_settings(resume)
+    for name, value in (recorded or {}).items():
+        if not (value is None or isinstance(value, str)):
+            fail(f"--resume {resume}: config.json's machine.kernel_settings.{name} is {value!r}, not a string or null")
+    if recorded is not None and recorded != KERNEL_SETTINGS:
+        fail(
+            f"--resume {resume}: the run computed with the kernel settings {recorded}, this process has "
+            f"{KERNEL_SETTINGS} (numpy and torch were loaded before the script could set them, as when train() is "
+            f"called from another program): resume it by running {script_name(args_type)} itself"
+        )
+    return check_kernels(dataclasses.replace(args, resume=resume, run_dir=resume))
+
+
+def check_kernels(args: Any) -> Any:
+    """--portable's pins are set before numpy and torch load, where the script runs as __main__: an importer that
+    calls train() has loaded them under its own settings, and the run would compute unpinned while its config.json
+    says --portable. The settings in force must be the mode's where it is asked for."""
+    if args.portable and KERNEL_SETTINGS != PORTABLE_SETTINGS:
+        fail(
+            f"--portable: this process computes with the kernel settings {KERNEL_SETTINGS}, not the mode's "
+            f"{PORTABLE_SETTINGS} (numpy and torch were loaded before the script could set them, as when train() is "
+            f"called from another program): run {script_name(type(args))} itself, or set them before the import"
+        )
+    return args
+
+
+def check_extension(run_dir: str, saved: Any, frames: int) -> None:
+    """--resume RUN --total-timesteps N carries the run on to N frames, finished or not, and it then writes what a
+    run started with N writes (eval.csv, model.pt), so that each budget is a prefix of the next. Of what the planned
+    length decides, the buffer is checked here: the presets size it to --total-timesteps, so a run started with N
+    would hold N transitions where this one holds its own length (a --buffer-size given at the start stays, as in
+    a run started with N and that --buffer-size). A finished run's last evaluation is checked at its checkpoint
+    (RunLog.goes_on)."""
+    if frames < saved.total_timesteps:
+        fail(
+            f"--resume {run_dir}: --total-timesteps {frames} is below the run's {saved.total_timesteps}: a run is "
+            f"extended, never shortened"
+        )
+    if saved.buffer_size == saved.total_timesteps:
+        fail(
+            f"--resume {run_dir}: its buffer is its length ({saved.buffer_size}, the preset's size where "
+            f"--buffer-size is not given), and a run started with --total-timesteps {frames} would hold {frames}: "
+            f"only a run started with a --buffer-size of its full length extends to the same bytes"
+        )
+
+
+def load_run_args(run_dir: str, args_type: type) -> Any:
+    """The resolved Args a run recorded in its config.json."""
+    if not os.path.isdir(run_dir):
+        fail(f"--resume {run_dir}: no such run directory")
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        fail(f"--resume {run_dir}: no run there (it has no config.json)")
+    try:
+        with open(path) as f:  # a run from before --portable had nothing pinned
+            return args_type(**{"portable": False, **json.load(f)["args"]})
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
+
+
+# ----------------------------------------------------------------------------- environment and episode replay
+def parse_env_kwargs(text: str) -> dict:
+    """--env-kwargs: a JSON object of keyword arguments for gym.make, or one line saying what is wrong with it."""
+    try:
+        kwargs = json.loads(text)
+    except ValueError as error:
+        fail(f"--env-kwargs {text!r} is not JSON ({error})")
+    if not isinstance(kwargs, dict):
+        fail(f"--env-kwargs {text!r} is not a JSON object like '{{\"use_contact_forces\": true}}'")
+    if "render_mode" in kwargs:
+        fail("--env-kwargs cannot set render_mode: the evaluation env renders under --capture-video")
+    return kwargs
+
+
+def make_env(env_id: str, render_mode: Optional[str] = None, env_kwargs: str = "{}") -> gym.Env:
+    """gym.make with --env-kwargs, and a one-line error for unknown ids, kwargs the env does not take and spaces SPP
+    cannot plan in."""
+    kwargs = parse_env_kwargs(env_kwargs)
+    try:
+        env = gym.make(env_id, **kwargs, **({"render_mode": render_mode} if render_mode else {}))  # not every env
+    except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
+        close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
+        hint = f"; close ids: {', '.join(close)}" if close else ""
+        fail(f"cannot make env {env_id!r}: {str(error).splitlines()[0]}{hint}")
+    except TypeError as error:  # a keyword the env's constructor does not take
+        unknown = re.search(r"unexpected keyword argument '(\w+)'", str(error))
+        what = f"keyword argument {unknown.group(1)!r}" if unknown else f"--env-kwargs ({error})"
+        fail(f"env {env_id!r} does not take the {what} of --env-kwargs {env_kwargs}")
+    obs_space, act_space = env.observation_space, env.action_space
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        fail(f"env {env_id!r} has observation space {obs_space}; SPP needs a flat Box")
+    if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
+        fail(f"env {env_id!r} has action space {act_space}; the agent needs a flat Box")
+    if not (np.isfinite(act_space.low).all() and np.isfinite(act_space.high).all()):
+        fail(f"env {env_id!r} has unbounded actions {act_space}; the actor needs finite bounds")
+    return env
+
+
+class EpisodeRecorder(gym.Wrapper):
+    """Records what brings the env back to this point of its episode: its RNG state before the episode's reset
+    and the actions taken since. A resumed run replays them, which is exact for any env that is deterministic
+    given its seed and actions (MuJoCo is) and reaches what a copy of the simulator's arrays would miss: the
+    solver's warm start, the time limit's counter, an env's own Python state.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.reset_seed, self.reset_rng = None, None
+        self.actions = np.zeros((1024, env.action_space.shape[0]), dtype=np.float64)
+        self.single = np.zeros(1024, dtype=bool)  # the action came as float32 (an env may compute in its dtype)
+        self.taken = 0
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        if options is not None:
+            raise ValueError("EpisodeRecorder replays resets without options only")
+        self.reset_seed = seed
+        self.reset_rng = None if seed is not None else self.env.unwrapped.np_random.bit_generator.state
+        self.taken = 0
+        return self.env.reset(seed=seed)
+
+    def step(self, action: np.ndarray):
+        if self.taken == len(self.actions):  # a longer episode than any before: double the record
+            self.actions = np.concatenate([self.actions, np.zeros_like(self.actions)])
+            self.single = np.concatenate([self.single, np.zeros_like(self.single)])
+        self.actions[self.taken] = action
+        self.single[self.taken] = action.dtype == np.float32
+        self.taken += 1
+        return self.env.step(action)
+
+    def state(self) -> dict:
+        return {
+            "reset_seed": self.reset_seed,
+            "reset_rng": self.reset_rng,
+            "actions": self.actions[: self.taken].copy(),
+            "single": self.single[: self.taken].copy(),
+        }
+
+    def replay(self, state: dict) -> np.ndarray:
+        """Reset as the episode began and take its actions again; the observation reached."""
+        if state["reset_seed"] is None:
+            self.env.unwrapped.np_random.bit_generator.state = state["reset_rng"]
+        obs, _ = self.reset(seed=state["reset_seed"])
+        for action, single in zip(state["actions"], state["single"]):
+            obs = self.step(action.astype(np.float32) if single else action)[0]
+        return obs
+
+
+def seed_everything(seed: int, env: gym.Env, eval_env: gym.Env) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    env.action_space.seed(seed)
+    eval_env.action_space.seed(seed + 1)
+    eval_env.reset(seed=seed + 1)  # later evaluation resets continue from this seed's stream
+
+
+# ----------------------------------------------------------------------------- evaluation and video
+class Evaluation(NamedTuple):
+    returns: list[float]
+    success_rate: Optional[float]  # where the env reports info["success"]
+    trajectory: Optional[dict[str, np.ndarray]]  # every step's s_t, planned z_t, s_{t+1} and episode index
+
+
+def evaluate(
+    agent: Any, env: gym.Env, episodes: int, trajectories: bool = False, video: Optional[str] = None
+) -> Evaluation:
+    """The deterministic actor on its own env, `episodes` times; the first episode filmed to `video` (MP4)."""
+    returns, successes, steps = [], [], []
+    for episode in range(episodes):
+        obs, _ = env.reset()
+        film = open_video(video, env) if video and episode == 0 else None
+        if film is not None:
+            film.append_data(env.render())
+        done, total, info = False, 0.0, {}
+        while not done:
+            next_obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+            if trajectories:
+                steps.append((episode, obs, agent.planned_state(obs), next_obs))
+            if film is not None:
+                film.append_data(env.render())
+            obs, total, done = next_obs, total + float(reward), terminated or truncated
+        if film is not None:
+            film.close()
+        if not np.isfinite(total):
+            raise FloatingPointError("non-finite return in evaluation")
+        returns.append(total)
+        if "success" in info:
+            successes.append(float(info["success"]))
+    trajectory = None
+    if trajectories:
+        episode, obs, planned, next_obs = zip(*steps)
+        trajectory = {
+            "episode": np.array(episode, dtype=np.int64),
+            "obs": np.array(obs, dtype=np.float64),
+            "targets": np.array(planned, dtype=np.float32),
+            "next_obs": np.array(next_obs, dtype=np.float64),
+        }
+    return Evaluation(returns, float(np.mean(successes)) if successes else None, trajectory)
+
+
+def open_video(path: str, env: gym.Env):
+    """An MP4 writer at the env's frame rate (imageio's ffmpeg); frames go to disk as they come, not to memory."""
+    import imageio.v2 as imageio
+
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    return imageio.get_writer(path, fps=env.metadata.get("render_fps", 30), macro_block_size=1)
+
+
+def check_rendering(env: gym.Env, env_id: str) -> None:
+    """--capture-video needs an OpenGL context: say so at the start, not at the first evaluation."""
+    try:
+        with warnings.catch_warnings():  # GLFW warns on its way to failing: the one line below says it all
+            warnings.simplefilter("ignore")
+            env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
+            env.render()
+    except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
+        first_line = (str(error).splitlines() or [""])[0]
+        fail(
+            f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
+            f"set MUJOCO_GL=egl (or osmesa)"
+        )
+
+
+# ----------------------------------------------------------------------------- run directory and logs
+def versions() -> dict:
+    import mujoco
+
+    try:
+        commit = (
+            subprocess.run(
+                ["git", "rev-parse", "HEAD"],
+                cwd=os.path.dirname(os.path.abspath(__file__)),
+                capture_output=True,
+                text=True,
+                timeout=5,
+            ).stdout.strip()
+            or None
+        )
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "gymnasium": gym.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "git_commit": commit,
+    }
+
+
+def machine() -> dict:
+    """The CPU and the kernels this run computes with: what its low bits depend on (docs/runs.md)."""
+    cpu = {}
+    with contextlib.suppress(OSError):
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                cpu.setdefault(key.strip(), value.strip())
+    build = torch.__config__.show()
+    blas = re.search(r"BLAS_INFO=(\w+)", build)
+    libraries = [line.strip(" -") for line in build.splitlines() if re.search(r"Math Kernel|OpenBLAS|MKL-DNN", line)]
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+        numpy_dispatch = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
+    except ImportError:
+        numpy_dispatch = None
+    return {
+        "cpu": cpu.get("model name") or platform.processor() or platform.machine(),
+        "cpu_flags": cpu.get("flags") or cpu.get("Features"),  # x86 / arm
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "blas": blas.group(1) if blas else None,
+        "blas_libraries": libraries,  # torch's BLAS and oneDNN with their versions, as torch was built
+        "numpy_dispatch": numpy_dispatch,
+        "portable": KERNEL_SETTINGS == PORTABLE_SETTINGS,
+        "kernel_settings": KERNEL_SETTINGS,  # the variables the mode pins, as this run had them (None: unset)
+    }
+
+
+def note_machine_change(run_dir: str) -> None:
+    """A resume on another machine (a requeue to another node) says in one line whether its bytes can still be the
+    uninterrupted run's: they can where the run is portable and the packages are the same."""
+    with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
+        with open(os.path.join(run_dir, "config.json")) as f:
+            config = json.load(f)
+        then, now = config["machine"], machine()
+        before, after = config["versions"], versions()
+        same_cpu = all(then[k] == now[k] for k in ("cpu", "cpu_flags", "torch_cpu_capability", "blas_libraries"))
+        packages = [f"{k} {before.get(k)} -> {v}" for k, v in after.items() if k != "git_commit" and before.get(k) != v]
+        if same_cpu and not packages:
+            return
+        where = (
+            f"this resume runs on {now['cpu']} ({now['torch_cpu_capability']}), "
+            f"the run began on {then['cpu']} ({then['torch_cpu_capability']})"
+        )
+        if packages:
+            verdict = f"with other packages ({', '.join(packages)}) its bytes may differ from an uninterrupted run's"
+        elif then["portable"] and "avx2" in (now["cpu_flags"] or "").split():
+            verdict = "the run is portable, so its bytes can still equal an uninterrupted run's"
+        elif then["portable"]:
+            verdict = "this CPU lacks AVX2, which the portable mode's kernels need: its bytes may differ from here on"
+        else:
+            verdict = "the run is not portable (no --portable), so its bytes may differ from an uninterrupted run's"
+        print(f"note: {where}: {verdict}", file=sys.stderr)
+
+
+class RunLog:
+    """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
+
+    eval.csv holds only what the seed determines (TensorBoard's events carry the wall time), so a resumed run
+    and an uninterrupted one compare byte for byte.
+    """
+
+    EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
+    # timing.csv: what the frames cost, a row every TIMING_EVERY frames and at the run's last. wall_s counts from the
+    # start, across resumes (a resumed run's clock goes on from its checkpoint's); cpu_s is this process's CPU time
+    # since the row before (empty where that row came from another process), load1 the 1-minute load average: a
+    # window whose cpu_s is below its wall time ran beside other work.
+    TIMING_HEADER = ["env_step", "frame", "wall_s", "cpu_s", "load1"]
+    TIMING_EVERY = 25_000
+    RUN_FILES = [
+        "config.json",
+        "eval*.csv",
+        "timing.csv",
+        "model*.pt",
+        "checkpoint",
+        "trajectories",
+        "videos",
+        "events.out.tfevents.*",
+        "wandb",
+        "wandb_id",
+    ]
+
+    def __init__(self, args: Any, extra: dict):
+        env_name = args.env.replace("/", "_").replace(":", "_")
+        self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
+        self.timing_file = None
+        self.track, self.wandb = (args.wandb_project_name, args.wandb_entity) if args.track else None, None
+        if self.resumed:
+            self.lock = DirLock(self.dir)
+            note_machine_change(self.dir)
+        else:
+            self.claim(args, extra)
+
+    def claim(self, args: Any, extra: dict) -> None:
+        """A new run's directory: refused where an earlier run left its files, unless --overwrite says replace them.
+        Other files (a launcher's log, say) are left alone."""
+        try:
+            os.makedirs(self.dir, exist_ok=True)
+        except OSError as error:
+            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+        self.lock = DirLock(self.dir)  # before anything in it is looked at or replaced
+        here = glob.escape(self.dir)
+        earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
+        if earlier and not args.overwrite:
+            names = dict.fromkeys(
+                "events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier
+            )
+            fail(
+                f"run directory {self.dir} already holds a run ({', '.join(names)}); "
+                f"continue it with --resume {self.dir} or replace it with --overwrite"
+            )
+        try:
+            for path in earlier:
+                shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
+            config = {"args": dataclasses.asdict(args), **extra, "versions": versions(), "machine": machine()}
+            # atomically: a run killed while writing it must leave no half a config for --resume to trip on
+            text = json.dumps(config, indent=2).encode()
+            write_atomically(os.path.join(self.dir, "config.json"), lambda f: f.write(text))
+        except OSError as error:
+            fail(f"cannot write the run directory {self.dir}: {error.strerror}")
+
+    def goes_on(self, state: Optional[dict], args: Any, offset: int) -> bool:
+        """At a resume, before anything is restored: whether the run trains on. A finished run does where
+        --total-timesteps asks for more frames (check_extension checked the buffer); its last evaluation, at the
+        frame it ended on, must be one a run started with the new length makes on its own schedule too. Only checks:
+        the run directory changes in extend(), once the checkpoint is restored, so a refusal leaves the run as it
+        was."""
+        here = glob.escape(self.dir)
+        if state is None and any(glob.glob(os.path.join(here, name)) for name in ("FINISHED", "model*.pt")):
+            # a finished run copied without its checkpoint (results/ keeps none): training it again from step 0
+            # would rewrite its eval.csv
+            fail(
+                f"--resume {self.dir}: the run finished, and its checkpoint/ is not here (it stays on the machine "
+                f"that ran it): there is nothing to carry on from"
+            )
+        if state is not None and state["finished"]:
+            frame = state["step"] - offset
+            if frame >= args.total_timesteps:
+                print(f"the run in {self.dir} finished at env step {state['step']}; nothing to resume")
+                return False
+            if getattr(args, "schedule", "steps") == "episodes":  # evaluated at the epoch that ended the run
+                epochs = max(learner["loop"]["epochs"] for learner in state["learners"].values())
+                on_schedule = (epochs - 1) % (args.eval_every // args.normalize_every) == 0
+            else:
+                on_schedule = frame % args.eval_every == 0
+            if not on_schedule:
+                fail(
+                    f"--resume {self.dir}: the run ended with an evaluation at frame {frame}, off the --eval-every "
+                    f"{args.eval_every} schedule, which a run started with --total-timesteps {args.total_timesteps} "
+                    f"does not make (it draws on the evaluation env's random stream): it cannot be extended to the "
+                    f"same bytes"
+                )
+        return True
+
+    def extend(self, state: Optional[dict], args: Any) -> None:
+        """After goes_on() and a restore that succeeded: the new length goes into config.json, then model*.pt and
+        benchmark.py's FINISHED marker of a finished run go (the run is unfinished). In that order, so a kill in
+        between leaves a run that says its new length and still holds the old end's files, which the next resume
+        removes, never one at its old length without its model.pt."""
+        path = os.path.join(self.dir, "config.json")
+        with open(path) as f:
+            config = json.load(f)
+        if config["args"]["total_timesteps"] != args.total_timesteps:
+            extended = {"from": config["args"]["total_timesteps"], "to": args.total_timesteps}
+            config["args"]["total_timesteps"] = args.total_timesteps
+            config["extended"] = [*config.get("extended", []), extended]
+            text = json.dumps(config, indent=2).encode()
+            write_atomically(path, lambda f: f.write(text))
+        if state is not None and state["finished"]:
+            for name in ["FINISHED", *(os.path.basename(p) for p in glob.glob(os.path.join(self.dir, "model*.pt")))]:
+                with contextlib.suppress(FileNotFoundError):
+                    os.remove(os.path.join(self.dir, name))
+
+    def open(
+        self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",), env_step: Optional[int] = None
+    ) -> None:
+        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step` (and
+        timing.csv up to `env_step`, the same where no pre-training comes before the frames), and TensorBoard drops
+        the events a killed run logged after it."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        env_step = step if env_step is None else env_step
+        path, rows = os.path.join(self.dir, "timing.csv"), []
+        if self.resumed and os.path.exists(path):
+            with open(path, newline="") as f:
+                rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= env_step]
+        write_atomically(path, lambda f: f.write(csv_text([self.TIMING_HEADER, *rows]).encode()))
+        self.timing_file, self.timed, self.cpu_at = open(path, "a", newline=""), env_step, None
+        for name in evals:
+            path, rows = os.path.join(self.dir, f"{name}.csv"), []
+            if self.resumed and os.path.exists(path):
+                with open(path, newline="") as f:
+                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
+            write_atomically(path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
+            self.eval_files[name] = open(path, "a", newline="")
+            self.eval_csvs[name] = csv.writer(self.eval_files[name])
+        self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
+        if self.track:
+            self.wandb = start_wandb(self.dir, *self.track)
+        if not self.resumed:
+            with open(os.path.join(self.dir, "config.json")) as f:
+                args = json.load(f)["args"]
+            table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
+            self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
+        self.start = time.time() - elapsed
+        if not rows:
+            self.timing_row(env_step, step)
+
+    def timing(self, env_step: int, frame: int, last: bool = False) -> None:
+        """Called at every env step: timing.csv's rows at frame 0 (after any pre-training), at each multiple of
+        TIMING_EVERY frames and at the run's last step. It reads clocks only, so eval.csv and model.pt are as
+        without it."""
+        if env_step > self.timed and (last or frame >= 0 and frame % self.TIMING_EVERY == 0):
+            self.timing_row(env_step, max(frame, 0))
+
+    def timing_row(self, env_step: int, frame: int) -> None:
+        cpu, load = time.process_time(), f"{os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else ""
+        window = "" if self.cpu_at is None else f"{cpu - self.cpu_at:.1f}"
+        self.timing_file.write(csv_text([[env_step, frame, f"{time.time() - self.start:.1f}", window, load]]))
+        self.timing_file.flush()
+        self.timed, self.cpu_at = env_step, cpu
+
+    def scalars(self, values: dict[str, float], step: int) -> None:
+        for name, value in values.items():
+            self.writer.add_scalar(name, value, step)
+        if self.wandb is not None:
+            self.wandb.log(values, step=step)
+
+    def eval_row(self, step: int, returns: list[float], success_rate: Optional[float], name: str = "eval") -> None:
+        row = [step, float(np.mean(returns)), float(np.std(returns)), "" if success_rate is None else success_rate]
+        self.eval_csvs[name].writerow(row)
+        self.eval_files[name].flush()
+        if self.wandb is not None:  # the row as eval.csv has it; the summary keeps the last one
+            self.wandb.log(
+                {f"{name}/{column}": value for column, value in zip(self.EVAL_HEADER[1:], row[1:])}, step=step
+            )
+
+    def attach_video(self, path: str, step: int, files: str = "") -> None:
+        if self.wandb is not None and os.path.exists(path):
+            import wandb
+
+            self.wandb.log({f"videos{files}": wandb.Video(path, format="mp4")}, step=step)
+
+    def save_trajectory(
+        self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int], files: str = ""
+    ) -> None:
+        os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
+        path = os.path.join(self.dir, "trajectories", f"step_{step:09d}{files}.npz")
+        write_atomically(path, lambda f: np.savez(f, target_dims=np.array(target_dims, dtype=np.int64), **trajectory))
+
+    def video_path(self, step: int, files: str = "") -> str:
+        return os.path.join(self.dir, "videos", f"step_{step:09d}{files}.mp4")
+
+    def save_model(self, model: dict, name: str = "model.pt") -> None:
+        write_atomically(os.path.join(self.dir, name), lambda f: torch.save(model, f))
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):  # a full disk must not hide the error that stopped the run
+            if self.writer is not None:
+                self.writer.close()
+            for f in [*self.eval_files.values(), *([self.timing_file] if self.timing_file else [])]:
+                f.close()
+        if self.wandb is not None:
+            with contextlib.suppress(Exception):  # nor may wandb's upload: the run's own files are written
+                self.wandb.finish()
+        self.lock.release()
+
+
+def start_wandb(run_dir: str, project: str, entity: Optional[str]):
+    """--track: a wandb run of the TensorBoard scalars, the eval rows, the config and the videos. Its id is kept in
+    run_dir/wandb_id, so a resumed run goes on in the same wandb run. wandb is imported only here."""
+    try:
+        import wandb
+    except ImportError:
+        fail("--track needs wandb (pip install wandb)", code=1)
+    id_path = os.path.join(run_dir, "wandb_id")
+    if os.path.exists(id_path):
+        with open(id_path) as f:
+            run_id = f.read().strip()
+    else:
+        run_id = os.urandom(4).hex()  # wandb ids: lowercase letters and digits
+        write_atomically(id_path, lambda f: f.write(run_id.encode()))
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = json.load(f)
+    config = {**saved["args"], **{k: v for k, v in saved.items() if k != "args"}}  # the resolved Args, versions
+    try:
+        return wandb.init(
+            project=project,
+            entity=entity,
+            id=run_id,
+            resume="allow",
+            name=os.path.basename(os.path.abspath(run_dir)),
+            dir=run_dir,
+            config=config,
+        )
+    except Exception as error:  # no login, no network: say so in one line; the run directory is kept
+        fail(f"--track: wandb did not start ({type(error).__name__}: {str(error).splitlines()[0]})", code=1)
+
+
+class DirLock:
+    """An flock on the run directory itself, held for the run's lifetime: a second process on the same directory
+    (a resume while the run goes on, two launches by hand) refuses in one line before it reads or writes anything
+    there. The kernel releases it when the process ends, however it ends, so a killed run's resume takes it."""
+
+    def __init__(self, path: str):
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            holder = lock_holder(path)
+            fail(
+                f"run directory {path} is in use by another run "
+                f"({f'pid {holder}' if holder else 'it holds the lock'}); "
+                f"wait for it to end, or stop it (SIGTERM: it checkpoints and exits)",
+                code=1,
+            )
+        self.release = weakref.finalize(self, os.close, fd)  # also when a run ends by an exception
+
+
+def lock_holder(path: str) -> Optional[int]:
+    """The pid that holds an flock on `path`, from Linux's /proc/locks; None where that cannot be told."""
+    try:
+        st = os.stat(path)
+        inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+        with open("/proc/locks") as f:
+            for fields in map(str.split, f):
+                if "FLOCK" in fields and inode in fields:
+                    return int(fields[fields.index(inode) - 1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def csv_text(rows: list[list]) -> str:
+    text = io.StringIO()
+    csv.writer(text).writerows(rows)
+    return text.getvalue()
+
+
+def write_atomically(path: str, write) -> None:
+    """Write to a temporary name, flush it to disk, then rename: `path` is the old file or the new, never half."""
+    temporary = path + ".tmp"
+    with open(temporary, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(temporary, path)
+
+
+# ----------------------------------------------------------------------------- checkpoints and exact resume
+# state.pt holds tensors and plain values only, read back with torch.load(weights_only=True): a checkpoint from
+# anywhere (a shared folder, a download) cannot run code on the machine that resumes it. The format names the
+# algorithm, so that another script's checkpoint, or an older format, is refused by name.
+CHECKPOINT_VERSION = 4  # a checkpoint of another version is refused by its format
+
+
+class BadCheckpoint(ValueError):
+    """A checkpoint that is not what this script writes, with the first entry that differs."""
+
+
+def to_plain(value):
+    """The checkpoint's form of `value`: numpy arrays (the obs, numpy's RNG state, the episode's actions) become
+    tagged tensors, so that torch.load(weights_only=True) can read everything back."""
+    if isinstance(value, np.ndarray):
+        return {"numpy": torch.from_numpy(np.array(value, copy=True))}
+    if isinstance(value, dict):
+        return {key: to_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(to_plain(item) for item in value)
+    return value
+
+
+def from_plain(value):
+    if isinstance(value, dict):
+        if value.keys() == {"numpy"} and isinstance(value["numpy"], torch.Tensor):
+            return value["numpy"].numpy()
+        return {key: from_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(from_plain(item) for item in value)
+    return value
+
+
+def check_like(value, like, where: str, any_rows: bool = False) -> None:
+    """Raise BadCheckpoint at the first entry of `value` (loaded) that differs in kind from `like` (what this run
+    would save): dict keys, tensor and array dtypes and shapes (any length along dim 0 where `like` has none, or
+    with any_rows), tuple lengths, the types of numbers and strings. A list may have any length, each item like
+    like's first; None on either side stands for an entry that is sometimes empty (a seed, a state not yet set)."""
+    if like is None or value is None:
+        return
+    if isinstance(like, dict):
+        if not isinstance(value, dict):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a dict")
+        if like and value.keys() != like.keys():
+            odd = sorted(map(str, like.keys() - value.keys())) or sorted(map(str, value.keys() - like.keys()))
+            raise BadCheckpoint(
+                f"{where} {'lacks' if like.keys() - value.keys() else 'has an unknown'} entry {odd[0]!r}"
+            )
+        for key in like:
+            check_like(value[key], like[key], f"{where}.{key}", any_rows)
+    elif isinstance(like, (torch.Tensor, np.ndarray)):
+        if type(value) is not type(like):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
+        rows = any_rows or (like.ndim > 0 and like.shape[0] == 0)
+        shape, expected = tuple(value.shape), tuple(like.shape)
+        if value.dtype != like.dtype or len(shape) != len(expected) or shape[rows:] != expected[rows:]:
+            raise BadCheckpoint(f"{where} is {value.dtype} {list(shape)}, not {like.dtype} {list(expected)}")
+    elif isinstance(like, tuple):
+        if not isinstance(value, tuple) or len(value) != len(like):
+            raise BadCheckpoint(f"{where} is not a tuple of {len(like)}")
+        for i, (item, template) in enumerate(zip(value, like)):
+            check_like(item, template, f"{where}[{i}]", any_rows)
+    elif isinstance(like, list):
+        if not isinstance(value, list):
+            raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a list")
+        for i, item in enumerate(value if like else []):
+            check_like(item, like[0], f"{where}[{i}]", any_rows)
+    elif type(value) is not type(like) and not (type(like) is float and type(value) is int):
+        raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
+
+
+def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> None:
+    """An optimiser's saved moments must have their parameters' shapes and dtypes: torch would cast or fail later."""
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    for index, moments in saved["state"].items():
+        if not (isinstance(index, int) and 0 <= index < len(params) and isinstance(moments, dict)):
+            raise BadCheckpoint(f"{where}.state has an entry {index!r} for no parameter")
+        for key, moment in moments.items():
+            p = params[index]
+            if (
+                not isinstance(moment, torch.Tensor)
+                or moment.ndim
+                and (moment.shape != p.shape or moment.dtype != p.dtype)
+            ):
+                raise BadCheckpoint(
+                    f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}"
+                )
+
+
+class Checkpoints:
+    """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
+
+    A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
+    state.pt names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt
+    last, so a crash at any moment leaves the previous checkpoint whole. Loading trusts nothing in them: state.pt
+    is read with weights_only=True and checked against what this run would save, each chunk against the buffer's
+    rows (np.load without pickles), and any difference is refused in one line before the run directory changes.
+    """
+
+    def __init__(self, run_dir: str, algorithm: str):
+        """algorithm: the script's name without .py (`spp_td3`), which the format records."""
+        self.format = {"algorithm": algorithm, "version": CHECKPOINT_VERSION}
+        self.dir = os.path.join(run_dir, "checkpoint")
+        self.state_path, self.chunk_dir = os.path.join(self.dir, "state.pt"), os.path.join(self.dir, "buffer")
+        self.chunks: dict[str, list[tuple[str, int]]] = {}  # per buffer: (file, transitions stored when written)
+        self.saved_added: dict[str, int] = {}
+        self.step = 0
+
+    def save(self, state: dict, buffers: dict[str, Any]) -> None:
+        os.makedirs(self.chunk_dir, exist_ok=True)
+        for name, buffer in buffers.items():
+            chunks, saved = self.chunks.setdefault(name, []), self.saved_added.get(name, 0)
+            if buffer.added > saved or not chunks:
+                chunk = buffer.rows_since(saved)
+                file = f"{name}-{int(chunk['first']):012d}-{buffer.added:012d}.npz"
+                write_atomically(os.path.join(self.chunk_dir, file), lambda f: np.savez(f, **chunk))
+                chunks.append((file, buffer.added))
+            # a chunk whose every row has been written again since is needed no more
+            self.chunks[name] = [(file, added) for file, added in chunks if buffer.added - added <= buffer.slots]
+        counters = {name: buffer.counters() for name, buffer in buffers.items()}
+        payload = to_plain({"format": self.format, **state, "buffers": counters, "chunks": self.chunks})
+        write_atomically(self.state_path, lambda f: torch.save(payload, f))
+        directory = os.open(self.dir, os.O_RDONLY)
+        try:  # the renames themselves reach the disk
+            os.fsync(directory)
+        finally:
+            os.close(directory)
+        self.step, self.saved_added = state["step"], {name: b.added for name, b in buffers.items()}
+        needed = {file for chunks in self.chunks.values() for file, _ in chunks}
+        for file in set(os.listdir(self.chunk_dir)) - needed:  # replaced chunks, and those of a killed write
+            os.remove(os.path.join(self.chunk_dir, file))
+
+    def load(self, buffers: dict[str, Any], like: Optional[dict] = None) -> Optional[dict]:
+        """The last checkpoint's state, its rows written into `buffers`; None where there is none yet. like: the
+        state this run would save now (what save() is given), which the loaded one must match entry for entry
+        (without it, as analysis/ reads a buffer, only the buffers' part is checked)."""
+        if not os.path.exists(self.state_path):
+            return None
+        try:
+            plain = torch.load(self.state_path, map_location="cpu", weights_only=True)
+        except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
+            if isinstance(error, pickle.UnpicklingError) and zipfile.is_zipfile(self.state_path):  # torch.save's
+                fail(
+                    f"checkpoint {self.state_path} holds objects beyond tensors and plain values (a checkpoint of "
+                    f"an older version of this script, or not one it wrote); nothing in it was run. Start the run "
+                    f"again with --overwrite",
+                    code=1,
+                )
+            fail(
+                f"checkpoint {self.state_path} is unreadable ({type(error).__name__}: {first_line(error)}); start "
+                f"the run again with --overwrite",
+                code=1,
+            )
+        rows_like = {name: buffer.rows_since(buffer.added) for name, buffer in buffers.items()}
+        with self.refusing():
+            written = plain.get("format") if isinstance(plain, dict) else None
+            if written != self.format:
+                raise BadCheckpoint(
+                    f"its format is {written!r}, not {self.format!r}: another script's checkpoint, or another version's"
+                )
+            template = {
+                "format": self.format,
+                **(like or {}),
+                "buffers": {name: buffer.counters() for name, buffer in buffers.items()},
+                "chunks": {name: [] for name in buffers},
+            }
+            if like is None:  # a reader of some of the buffers (analysis/): their entries alone
+
+                def only(part):
+                    return {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
+
+                plain = {
+                    "format": written,
+                    "buffers": only(plain.get("buffers")),
+                    "chunks": only(plain.get("chunks")),
+                    "step": plain.get("step"),
+                }
+                template["step"] = 0
+            check_like(plain, to_plain(template), "state")
+            state = from_plain(plain)
+            for name, buffer in buffers.items():
+                counters = state["buffers"][name]
+                if not (
+                    0 <= counters["ptr"] < buffer.slots
+                    and 0 <= counters["size"] <= min(buffer.slots, counters["added"])
+                    and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])
+                ):
+                    raise BadCheckpoint(
+                        f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}"
+                    )
+                buffer.load_counters(counters)
+                for entry in state["chunks"][name]:
+                    if not (
+                        isinstance(entry, tuple)
+                        and len(entry) == 2
+                        and isinstance(entry[0], str)
+                        and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])
+                    ):
+                        raise BadCheckpoint(f"state.chunks.{name} names {entry!r}, not a chunk file of its own")
+                    with np.load(os.path.join(self.chunk_dir, entry[0]), allow_pickle=False) as chunk:
+                        rows = dict(chunk)
+                    check_like(rows, rows_like[name], f"chunk {entry[0]}", any_rows=True)
+                    buffer.write_rows(rows)
+            self.chunks, self.step = state["chunks"], state["step"]
+        self.saved_added = {name: buffer.added for name, buffer in buffers.items()}
+        return state
+
+    @contextlib.contextmanager
+    def refusing(self) -> Iterator[None]:
+        """Any error while a loaded checkpoint is checked or put back (restore()) refuses it in one line: a foreign,
+        crafted or damaged checkpoint, caught before the run directory changes."""
+        try:
+            yield
+        except Exception as error:
+            fail(
+                f"checkpoint {self.state_path} is not one this version of {self.format['algorithm']}.py resumes "
+                f"({type(error).__name__}: {first_line(error)}); start the run again with --overwrite",
+                code=1,
+            )
+
+
+def first_line(error: BaseException) -> str:
+    return (str(error).splitlines() or [""])[0]
+
+
+def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
+    """Every random stream the run draws from; a training env's own comes back with its episode's replay."""
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
+        "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
+        "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs],
+    }
+
+
+def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) -> None:
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])
+    torch.set_rng_state(states["torch"])
+    if states["cuda"] is not None:
+        torch.cuda.set_rng_state_all(states["cuda"])
+    for env, state in zip(envs + eval_envs, states["action_spaces"], strict=True):
+        env.action_space.np_random.bit_generator.state = state
+    for env, state in zip(eval_envs, states["eval_envs"], strict=True):
+        env.unwrapped.np_random.bit_generator.state = state
+
+
+def agent_state(agent) -> dict:
+    """What a resume brings back of the agent, found by type over its attributes, so that a network, optimiser or
+    learnable tensor added to the agent is checkpointed without being named anywhere: the state_dict of every
+    module, optimiser and other object that has one (the normaliser), every tensor that requires grad (lambda's p,
+    SAC's log alpha), every int counter (TD3's critic steps). Constants and scratch tensors the constructor
+    rebuilds. (model.pt, the networks a user loads, is the agent's own state_dict().)"""
+    state = {"modules": {}, "optimizers": {}, "tensors": {}, "counters": {}}
+    for name, value in vars(agent).items():
+        if isinstance(value, torch.optim.Optimizer):
+            state["optimizers"][name] = value.state_dict()
+        elif isinstance(value, nn.Module) or hasattr(value, "load_state_dict"):
+            state["modules"][name] = value.state_dict()
+        elif isinstance(value, torch.Tensor) and value.requires_grad:
+            state["tensors"][name] = value.detach().cpu().clone()
+        elif type(value) is int:
+            state["counters"][name] = value
+    return state
+
+
+@torch.no_grad()
+def load_agent_state(agent, state: dict) -> None:
+    """Put agent_state() back (its names were checked against this agent's own by Checkpoints.load)."""
+    for name, value in state["modules"].items():
+        getattr(agent, name).load_state_dict(value)
+    for name, value in state["tensors"].items():
+        getattr(agent, name).copy_(value)  # in place: the optimiser holds this tensor
+    for name, value in state["optimizers"].items():
+        check_moments(getattr(agent, name), value, f"state.agent.optimizers.{name}")
+        getattr(agent, name).load_state_dict(value)
+    for name, value in state["counters"].items():
+        setattr(agent, name, value)
+
+
+def buffers_of(learners: list) -> dict:
+    """The replay buffers a checkpoint saves, by name: "replay" for a run's one, else each collector's name."""
+    collectors = [learner for learner in learners if learner.env is not None]
+    return {("replay" if len(collectors) == 1 else learner.name): learner.buffer for learner in collectors}
+
+
+def checkpoint_state(learners: list, elapsed: float, finished: bool = False) -> dict:
+    """What a checkpoint holds besides the buffers; at a resume, what the loaded one is checked against."""
+    collectors = [learner for learner in learners if learner.env is not None]
+    saved = {
+        learner.name: {
+            "agent": agent_state(learner.agent),
+            "loop": dataclasses.asdict(learner.loop),
+            "obs": learner.obs,
+            "episode": learner.env.state() if learner.env is not None else None,
+        }
+        for learner in learners
+    }
+    return {
+        "step": learners[0].loop.step,
+        "finished": finished,
+        "elapsed": elapsed,
+        "learners": saved,
+        "rng": rng_states([learner.env for learner in collectors], [learner.eval_env for learner in learners]),
+    }
+
+
+def save_checkpoint(checkpoints: Checkpoints, learners: list, run: RunLog, finished: bool = False) -> None:
+    checkpoints.save(checkpoint_state(learners, time.time() - run.start, finished), buffers_of(learners))
+
+
+def restore(state: dict, learners: list, env_id: str) -> None:
+    """Bring agents, envs and random streams back to the checkpoint (the buffers are back already)."""
+    for learner in learners:
+        saved = state["learners"][learner.name]
+        load_agent_state(learner.agent, saved["agent"])
+        learner.loop = type(learner.loop)(**saved["loop"])
+        if learner.env is not None:
+            learner.obs = learner.env.replay(saved["episode"])
+            if not np.array_equal(learner.obs, saved["obs"]):
+                fail(
+                    f"replaying the episode's {len(saved['episode']['actions'])} actions did not bring {env_id} "
+                    f"back to its checkpointed state: the env is not deterministic given its seed and actions, so "
+                    f"it cannot resume exactly",
+                    code=1,
+                )
+    collectors = [learner for learner in learners if learner.env is not None]
+    set_rng_states(state["rng"], [learner.env for learner in collectors], [learner.eval_env for learner in learners])
+
+
+# ----------------------------------------------------------------------------- signals
+class StopRequests:
+    """SIGTERM, SIGUSR1 (what SLURM sends before it preempts a job) and Ctrl-C ask the run to stop after the
+    current env step with a checkpoint, rather than die mid-write. A second Ctrl-C stops at once."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT)
+
+    def __init__(self):
+        self.signal: Optional[signal.Signals] = None
+        self.previous = {}
+        with contextlib.suppress(ValueError):  # signal handlers can only be set from the main thread
+            self.previous = {sig: signal.signal(sig, self.handle) for sig in self.SIGNALS}
+        if self.previous:
+            self.watch_launcher()
+
+    def watch_launcher(self) -> None:
+        """benchmark.py's local launchers give their pid in SPP_LAUNCHER_PID: the kernel then sends this run SIGTERM
+        when that process dies, even by SIGKILL (Linux's parent-death signal), and the run checkpoints and exits as
+        on any SIGTERM rather than train on with no one to report to."""
+        launcher = os.environ.get("SPP_LAUNCHER_PID", "")
+        if not launcher.isdigit() or not sys.platform.startswith("linux"):
+            return
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
+        if os.getppid() != int(launcher):  # it died before the request was made
+            self.signal = signal.SIGTERM
+
+    def handle(self, signum: int, frame) -> None:
+        if signum == signal.SIGINT and self.signal == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum)
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
