@@ -57,7 +57,9 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import contextlib
 import glob
+import io
 import os
 import re
 import shlex
@@ -502,12 +504,37 @@ class Checker:
                     self.problem(c.doc, c.line, f"{shown(list(argv))} failed (exit {code}): {why}")
 
     # ------------------------------------------------------------------ all of it
+    def check_findings(self, doc: Doc, text: str) -> None:
+        """README.md's findings table must be what `python benchmarks/claims.py --readme` prints from the committed
+        runs: a run committed since, or a hand edit, shows here."""
+        sys.path.insert(0, os.path.join(self.root, "benchmarks"))
+        import claims
+
+        block = claims.readme_block(text)
+        if block is None:
+            return
+        first, lines = block
+        with contextlib.redirect_stderr(io.StringIO()):
+            printed = claims.readme_table(claims.evaluate_family(os.path.join(self.root, "results")))
+        self.counts["findings"] = 1
+        if lines != printed:
+            at = next((i for i, (a, b) in enumerate(zip(lines, printed)) if a != b), min(len(lines), len(printed)))
+            self.problem(
+                doc.name,
+                first + at,
+                "the findings table differs from what `python benchmarks/claims.py --readme` prints: paste its output "
+                "between the two markers",
+            )
+
     def check(self, paths: list[str], commands: bool = True) -> None:
         docs = [self.read(p) for p in paths]
         found = []
-        for doc in docs:
+        for doc, path in zip(docs, paths):
             self.check_links(doc)
             self.check_paths(doc)
+            if os.path.basename(path) == "README.md" and os.path.dirname(os.path.abspath(path)) == self.root:
+                with open(path, encoding="utf-8") as f:
+                    self.check_findings(doc, f.read())
             found += self.parse_commands(doc) if commands else []
         if found:
             self.check_commands(found)

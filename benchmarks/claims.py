@@ -2,6 +2,7 @@
 
     python benchmarks/claims.py results/fig3-authors-300k results/fig4-authors-300k --at 100000 200000 300000
     python benchmarks/claims.py --family     # the map's family of tests: p, Holm's correction, and the pools
+    python benchmarks/claims.py --readme     # README.md's findings table, from the same
 
 For each env and each algorithm run in both modes (SPP-TD3 and TD3, ...), at each --at frame count: every seed's
 evaluation return at exactly that frame count (read_seeds; results/README.md, "The rules of part 3 (issue 44)"), the
@@ -1040,6 +1041,77 @@ def family_table(rows: list[dict]) -> list[str]:
     return lines
 
 
+README_BEGIN = "<!-- the findings table: printed by `python benchmarks/claims.py --readme`; docs check compares -->"
+README_END = "<!-- end of the findings table -->"
+
+
+def short(frames: int) -> str:
+    return f"{frames // 1000}k" if frames % 1000 == 0 else f"{frames:,}"
+
+
+def readme_cell(rows: list[dict]) -> tuple[str, str]:
+    """One claim's cells of README's findings table: the verdict at each frame count read (difference [95% CI], p;
+    "holds" and "does not hold" in bold) and the Holm verdicts, from the family's rows of that claim (an "on par"
+    claim's two tests give one verdict, both p's: the difference's, then the within-±20% test's)."""
+    if all(row["outcome"] is None for row in rows):  # nothing in yet: one word for the whole claim
+        return ("not computable yet" if rows[0]["test"].claim == "pool" else "not run yet"), "-"
+    verdicts, holm = [], []
+    by_frames: dict[int, list[dict]] = {}
+    for row in rows:
+        by_frames.setdefault(row["test"].frames, []).append(row)
+    for frames, tests in by_frames.items():
+        outcome, test = tests[0]["outcome"], tests[0]["test"]
+        if outcome is None:
+            state = "not computable yet" if test.claim == "pool" else "not run yet"
+            verdicts.append(f"{short(frames)}: {state}")
+            holm.append(f"{short(frames)}: -")
+            continue
+        word = outcome.verdict
+        word = f"**{word}**" if word in ("holds", "does not hold") else word
+        if np.isnan(outcome.diff):
+            interval = ""
+        else:
+            span = max(abs(outcome.low), abs(outcome.high))
+            digits = 3 if test.claim == "pool" else 2 if span < 10 else 1
+            interval = f" {outcome.diff:.{digits}f} [{outcome.low:.{digits}f}, {outcome.high:.{digits}f}]"
+        ps = [f"{r['p']:.2g}" for r in tests if r["p"] is not None]
+        verdicts.append(f"{short(frames)}: {word}{interval}{', p ' + ' / '.join(ps) if ps else ''}")
+        adjusted = " / ".join(f"{r['adjusted']:.2g}" for r in tests)
+        holm.append(f"{short(frames)}: {tests[0]['holm']} (p {adjusted})")
+    return "; ".join(verdicts), "; ".join(holm)
+
+
+def readme_table(rows: list[dict]) -> list[str]:
+    """README.md's findings table: one line per claim of the family (FAMILY_ROWS, the pools last), each seed read at
+    exactly the frames named (results/README.md, "The rules of part 3 (issue 44)")."""
+    lines = [
+        README_BEGIN,
+        "",
+        f"| fig. | env | comparison | claim | seeds | verdict at the frames read (SPP - other [95% CI], p) | "
+        f"Holm over the {len(FAMILY)} tests (adjusted p) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row, env, comparison, claim, _, seeds, root in FAMILY_ROWS:
+        mine = [
+            r
+            for r in rows
+            if (r["test"].row, r["test"].env, r["test"].comparison, r["test"].claim, r["test"].root)
+            == (row, env, comparison, claim, root)
+        ]
+        verdicts, holm = readme_cell(mine)
+        lines.append(f"| {row} | {env} | {comparison} | {claim} | {seeds[0]}-{seeds[-1]} | {verdicts} | {holm} |")
+    return [*lines, "", README_END]
+
+
+def readme_block(text: str) -> Optional[tuple[int, list[str]]]:
+    """README's findings table as it stands: (its first line's number, its lines), None where it has no markers."""
+    lines = text.splitlines()
+    if README_BEGIN not in lines or README_END not in lines:
+        return None
+    first, last = lines.index(README_BEGIN), lines.index(README_END)
+    return first + 1, lines[first : last + 1]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("roots", nargs="*")
@@ -1054,7 +1126,19 @@ def main() -> int:
         action="store_true",
         help="print the map's family of tests from every run under results/: p, Holm's correction, the pools",
     )
+    parser.add_argument(
+        "--readme",
+        action="store_true",
+        help="print README.md's findings table from every run under results/ (the docs check compares the two)",
+    )
     options = parser.parse_args()
+    if options.readme:
+        try:
+            print("\n".join(readme_table(evaluate_family(os.path.join(ROOT, "results")))))
+        except (plot.RunFileError, ValueError) as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        return 0
     if options.family:
         try:
             rows = evaluate_family(os.path.join(ROOT, "results"))

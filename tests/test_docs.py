@@ -123,3 +123,14 @@ def test_missing_doc_is_one_line_and_exit_2(tmp_path, capsys):
     code, lines = check(capsys, str(tmp_path / "none.md"))
     assert code == 2
     assert lines == [f"check_docs.py: error: no such file: {tmp_path / 'none.md'}"]
+
+
+def test_a_findings_table_that_is_not_the_printed_one_is_a_problem():
+    """README.md's findings table is printed by `python benchmarks/claims.py --readme`: a stale one is reported."""
+    import claims
+
+    checker = check_docs.Checker(ROOT)
+    text = "\n".join(["# Title", "", claims.README_BEGIN, "", "| a stale row |", "", claims.README_END, ""])
+    checker.check_findings(check_docs.Doc("README.md", "README.md", text), text)
+    assert len(checker.problems) == 1 and "findings table differs" in checker.problems[0][2], checker.problems
+    assert checker.problems[0][1] == 5  # the first line that differs: the stale row, where the header belongs
