@@ -33,7 +33,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Iterator, Literal, NamedTuple, Optional
+from typing import Literal, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -253,138 +253,6 @@ class TwinQNetwork(nn.Module):
 
 
 # ----------------------------------------------------------------------------- replay buffer
-class Batch(NamedTuple):
-    obs: torch.Tensor  # s_t
-    actions: torch.Tensor  # a_t, the executed action
-    rewards: torch.Tensor  # r_{t+1}
-    next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
-    terminations: torch.Tensor  # 1.0 where s_{t+1} is terminal (not where the episode was only truncated)
-
-    def split(self, size: int) -> list[Batch]:
-        return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
-
-
-class ReplayBuffer:
-    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
-
-    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1,
-    written as soon as it is known. Where an episode ends, row t + 1 starts the next episode, so s_{t+1}
-    (the last state, kept even at a truncation) goes to a small side table of final states instead.
-    mode "stop": once full, collection stops; "fifo": a ring (D3G's utils.py ReplayBuffer, which d3g.py uses).
-    """
-
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
-        self.capacity, self.mode, self.device = capacity, mode, device
-        self.slots = capacity + 1  # one more row than transitions: the newest s_{t+1} lives in the row after it
-        widths = [obs_dim, action_dim, 1, 1]  # s_t, a_t, r_{t+1}, terminated
-        self.rows = torch.zeros((self.slots, sum(widths)), dtype=torch.float32, device=device)
-        ends = np.cumsum(widths).tolist()
-        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
-        self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
-        # numpy views of the staging row: writing them allocates nothing
-        self.staged = [self.staging.numpy()[field] for field in self.fields]
-        self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
-        self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
-        self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
-        # final states of episodes: for each transition that ended one, its row in `finals`, else -1 (a host
-        # copy keeps the bookkeeping free of device reads)
-        self.final_of = torch.full((self.slots,), -1, dtype=torch.long, device=device)
-        self.final_host = np.full(self.slots, -1, dtype=np.int64)
-        self.finals = torch.zeros((1024, obs_dim), dtype=torch.float32, device=device)
-        self.free_finals = list(range(len(self.finals) - 1, -1, -1))  # popped from the end: row 0 first
-        self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
-
-    @property
-    def full(self) -> bool:
-        return self.mode == "stop" and self.size == self.capacity
-
-    def add(self, obs, action, reward: float, next_obs, episode_ended: bool, terminated: bool) -> None:
-        i, after = self.ptr, (self.ptr + 1) % self.slots
-        if self.final_host[i] >= 0:  # a fifo ring overwrites a transition that ended an episode: free its final
-            self.free_finals.append(int(self.final_host[i]))
-        for view, value in zip(self.staged, (obs, action, reward, float(terminated))):
-            view[:] = value
-        self.rows[i].copy_(self.staging)
-        self.next_staging.numpy()[:] = next_obs
-        final = -1
-        if episode_ended:
-            if not self.free_finals:  # more episode ends stored than ever before: double the side table
-                self.free_finals = list(range(2 * len(self.finals) - 1, len(self.finals) - 1, -1))
-                self.finals = torch.cat([self.finals, torch.zeros_like(self.finals)])
-            final = self.free_finals.pop()
-            self.finals[final].copy_(self.next_staging)
-        else:
-            self.obs[after].copy_(self.next_staging)  # s_{t+1} is the next row's s_t
-        self.final_host[i] = final
-        self.final_of[i] = final
-        self.ptr = after
-        self.size = min(self.size + 1, self.capacity)
-        self.added += 1
-
-    def get(self, age: torch.Tensor) -> Batch:
-        """The transitions `age` steps before the newest (0 = the newest), for age in [0, size)."""
-        i = (self.ptr - 1 - age) % self.slots
-        picked = self.rows[i]  # one gather; the fields are views of it
-        obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
-        final = self.final_of[i]
-        next_obs = torch.where(
-            (final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots]
-        )
-        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
-
-    def sample(self, n: int) -> Batch:
-        """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
-        return self.get(torch.randint(0, self.size, (n,), device=self.device))
-
-    def next_states(self, since: int = 0, rows: int = 16384) -> Iterator[tuple[int, torch.Tensor]]:
-        """s_{t+1} of the stored transitions t >= since, oldest first, `rows` at a time, each chunk with its first t:
-        the target normaliser reads what D gained, never a copy of D (1.5 GB for a 1M Humanoid buffer)."""
-        for first in range(max(since, self.added - self.size), self.added, rows):
-            t = torch.arange(first, min(first + rows, self.added), device=self.device)
-            yield first, self.get(self.added - 1 - t).next_obs
-
-    def rows_since(self, added: int) -> dict[str, np.ndarray]:
-        """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
-        (and the row after the newest, which holds the newest s_{t+1}), their final-state slots and states."""
-        first = max(added, self.added + 1 - self.slots)  # rows before it were overwritten since
-        ring = np.arange(first, self.added + 1) % self.slots
-        final = self.final_host[ring]
-        ended = torch.from_numpy(final[final >= 0]).to(self.device)
-        return {
-            "first": np.array(first),
-            "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
-            "final_of": final,
-            "finals": self.finals[ended].cpu().numpy(),
-        }
-
-    def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
-        """Put a checkpoint chunk of rows_since() back where it was."""
-        ring = (int(chunk["first"]) + np.arange(len(chunk["rows"]))) % self.slots
-        index = torch.from_numpy(ring).to(self.device)
-        self.rows[index] = torch.from_numpy(chunk["rows"]).to(self.device)
-        self.final_host[ring] = chunk["final_of"]
-        self.final_of[index] = torch.from_numpy(chunk["final_of"]).to(self.device)
-        ended = chunk["final_of"][chunk["final_of"] >= 0]
-        self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
-
-    def counters(self) -> dict:
-        return {
-            "ptr": self.ptr,
-            "size": self.size,
-            "added": self.added,
-            "finals_rows": len(self.finals),
-            "free_finals": list(self.free_finals),
-        }
-
-    def load_counters(self, state: dict) -> None:
-        """Counters first, then the chunks (write_rows): the side table must have its saved size."""
-        self.ptr, self.size, self.added, self.free_finals = (
-            state["ptr"],
-            state["size"],
-            state["added"],
-            state["free_finals"],
-        )
-        self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
 
 
 # ----------------------------------------------------------------------------- the agent and its updates
@@ -445,14 +313,14 @@ class D3G:
         return self.proposal(s).cpu().numpy()
 
     @torch.no_grad()
-    def td_target(self, b: Batch) -> torch.Tensor:
+    def td_target(self, b: harness.Batch) -> torch.Tensor:
         # D3G.py:164-171: s'' = s' + M_targ(s'), then the cycle through the online I and f,
         # y = r + gamma * (1 - terminal) * min_i Q_targ,i(s', s' + f(s', I(s', s'')))
         next_cycle = self.cycle(b.next_obs, self.proposal(b.next_obs, self.model_target))
         q_next = self.qf_target(b.next_obs, next_cycle).min(0).values
         return b.rewards + self.args.gamma * (1.0 - b.terminations) * q_next
 
-    def update_critics(self, b: Batch) -> dict[str, torch.Tensor]:
+    def update_critics(self, b: harness.Batch) -> dict[str, torch.Tensor]:
         y = self.td_target(b)
         # D3G.py:174-182: Q(s, s') on the transitions as they happened, both critics to y
         q1, q2 = self.qf(b.obs, b.next_obs)
@@ -466,7 +334,7 @@ class D3G:
             "losses/qf1_values": q1.detach().mean(),
         }
 
-    def update_inverse(self, b: Batch) -> dict[str, torch.Tensor]:
+    def update_inverse(self, b: harness.Batch) -> dict[str, torch.Tensor]:
         # D3G.py:184-191: I(s, s') regresses the action taken
         loss = F.mse_loss(self.inverse(b.obs, b.next_obs), b.actions)
         self.inverse_optimizer.zero_grad()
@@ -474,7 +342,7 @@ class D3G:
         self.inverse_optimizer.step()
         return {"losses/inverse_loss": loss.detach()}
 
-    def update_forward_model(self, b: Batch) -> dict[str, torch.Tensor]:
+    def update_forward_model(self, b: harness.Batch) -> dict[str, torch.Tensor]:
         # D3G.py:193-201: f(s, a) regresses the change of state s' - s
         loss = F.mse_loss(self.forward_model(b.obs, b.actions), b.next_obs - b.obs)
         self.forward_optimizer.zero_grad()
@@ -482,7 +350,7 @@ class D3G:
         self.forward_optimizer.step()
         return {"losses/forward_loss": loss.detach()}
 
-    def update_model(self, b: Batch) -> dict[str, torch.Tensor]:
+    def update_model(self, b: harness.Batch) -> dict[str, torch.Tensor]:
         # D3G.py:205-217: M climbs Q_phi1 at the cycled state, and the cycle must return to the proposal:
         # loss = -Q_phi1(s, s + f(s, I(s, s + M(s)))) + ||s + f(s, I(s, s + M(s))) - (s + M(s))||^2
         proposed = self.proposal(b.obs)
@@ -505,7 +373,7 @@ class D3G:
         return {name: getattr(self, name).state_dict() for name in names}
 
 
-def update_block(agent: D3G, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
+def update_block(agent: D3G, buffer: harness.ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
     """D3G.py:156-225, train(): one minibatch for the critic, I and f, and every policy_delay updates M and the
     targets."""
     batch = buffer.sample(args.batch_size)
@@ -531,7 +399,7 @@ class Loop:
 
 
 def env_step(
-    env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, step: int
+    env: gym.Env, buffer: harness.ReplayBuffer, obs: np.ndarray, action: np.ndarray, step: int
 ) -> tuple[np.ndarray, float, bool]:
     """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D.
 
@@ -548,22 +416,6 @@ def env_step(
     return next_obs, float(reward), terminated or truncated
 
 
-def to_floats(stats: dict) -> dict[str, float]:
-    """An update's statistics as floats with one host sync for all of them (not one per statistic).
-
-    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
-    being one number: a tensor of several elements is refused by name.
-    """
-    tensors = {}
-    for name, value in stats.items():
-        if torch.is_tensor(value):
-            if value.numel() != 1:
-                raise TypeError(f"statistic {name!r} has shape {tuple(value.shape)}: log one number (e.g. its mean)")
-            tensors[name] = value.detach().reshape(()).float()
-    synced = dict(zip(tensors, torch.stack(list(tensors.values())).tolist())) if tensors else {}
-    return {name: synced[name] if name in synced else float(value) for name, value in stats.items()}
-
-
 @dataclass
 class Learner:
     """The run's agent with what it collects on and is evaluated on (the harness's unit of a checkpoint)."""
@@ -572,7 +424,7 @@ class Learner:
     agent: D3G
     eval_env: gym.Env
     env: Optional[harness.EpisodeRecorder] = None
-    buffer: Optional[ReplayBuffer] = None
+    buffer: Optional[harness.ReplayBuffer] = None
     obs: Optional[np.ndarray] = None
     loop: Loop = dataclasses.field(default_factory=Loop)
     files: str = ""  # the suffix of its eval and model files: eval.csv and model.pt
@@ -580,31 +432,6 @@ class Learner:
     def scalars(self, run: harness.RunLog, values: dict[str, float], step: int) -> None:
         prefix = f"{self.name}/" if self.files else ""
         run.scalars({prefix + k: v for k, v in values.items()}, step)
-
-
-def evaluate_learner(
-    learner: Learner, run: harness.RunLog, args: Args, shown: int, step: int, target_dims: list[int]
-) -> None:
-    """The evaluation of the learner (10 episodes of its deterministic policy), into its eval file and scalars."""
-    try:
-        result = harness.evaluate(
-            learner.agent,
-            learner.eval_env,
-            args.eval_episodes,
-            args.save_eval_trajectories,
-            run.video_path(shown, learner.files) if args.capture_video else None,
-        )
-    except FloatingPointError as error:
-        raise FloatingPointError(f"{error} at env step {step}") from None
-    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
-    learner.loop.last_eval = float(np.mean(result.returns))
-    learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
-    if result.success_rate is not None:
-        learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
-    if args.capture_video:
-        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
-    if args.save_eval_trajectories:
-        run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
 
 
 def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list[int]]:
@@ -617,7 +444,8 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
     target_dims = list(range(obs_dim))  # M proposes the whole next state
     harness.seed_everything(args.seed, env, eval_env)
     agent = D3G(args, obs_dim, env.action_space, device)
-    buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, "fifo", device)
+    # D3G/utils.py's ReplayBuffer: a ring sampled uniformly (each state stored once, as for SPP)
+    buffer = harness.ReplayBuffer(args.buffer_size, obs_dim, action_dim, "fifo", device)
     obs, _ = env.reset(seed=args.seed)
     return [Learner("d3g", agent, eval_env, env, buffer, obs)], target_dims
 
@@ -661,48 +489,11 @@ def update(learner: Learner, run: harness.RunLog, args: Args, step: int, shown: 
     """One D3G update; every --log-every steps its statistics checked finite (one host sync) and logged."""
     stats = update_block(learner.agent, learner.buffer, args)
     if step % args.log_every == 0:
-        stats = to_floats(stats)
+        stats = harness.to_floats(stats)
         if not all(np.isfinite(v) for v in stats.values()):
             raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
         stats["charts/SPS"] = step / (time.time() - run.start)
         learner.scalars(run, stats, shown)
-
-
-def resumed(
-    args: Args, run: harness.RunLog, checkpoints: harness.Checkpoints, learners: list[Learner], offset: int
-) -> Optional[float]:
-    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
-    state = checkpoints.load(harness.buffers_of(learners), like=harness.checkpoint_state(learners, 0.0))
-    if not run.goes_on(state, args, offset):
-        return None
-    if state is None:
-        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
-    else:
-        with checkpoints.refusing():
-            harness.restore(state, learners, args.env)
-    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
-    return 0.0 if state is None else state["elapsed"]
-
-
-class Progress:
-    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
-
-    def __init__(self, args: Args, total: int, step: int, run: harness.RunLog, every: int):
-        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
-        if not args.quiet:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
-
-    def show(self, step: int, loop: Loop, finished: bool) -> None:
-        if self.bar is not None and (step % self.every == 0 or finished):
-            self.bar.update(step - self.bar.n)
-            sps = int(step / (time.time() - self.run.start))
-            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def train(args: Args) -> str:
@@ -714,18 +505,15 @@ def train(args: Args) -> str:
     obs_dim, action_dim = learner.env.observation_space.shape[0], learner.env.action_space.shape[0]
     run = harness.RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     checkpoints, schedule = harness.Checkpoints(run.dir, "d3g"), make_schedule(args)
-    elapsed = resumed(args, run, checkpoints, learners, schedule.offset) if args.resume else 0.0
+    elapsed = harness.resumed(args, run, checkpoints, learners, schedule.offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    progress, stop, stopped = (
-        None,
-        harness.StopRequests(),
-        None,
-    )  # stopped: (message, exit code) of a run that cannot go on
+    # stopped: (message, exit code) of a run that cannot go on
+    progress, stop, stopped = None, harness.StopRequests(), None
     finished, step, loop = False, learner.loop.step, learner.loop
     try:
         run.open(step, elapsed)
-        progress = Progress(args, args.total_timesteps, step, run, 100)
+        progress = harness.Progress(args, args.total_timesteps, step, run, 100)
         while not finished and stop.signal is None:
             step += 1
             # main.py:188-199: a random action for the first --random-samples steps, then I(s, s + M(s)) + noise
@@ -736,7 +524,7 @@ def train(args: Args) -> str:
                 update(learner, run, args, step, step)
             evaluating, finished = schedule.end_of_step(loop, step)
             if evaluating:  # main.py:224
-                evaluate_learner(learner, run, args, step, step, target_dims)
+                harness.evaluate_learner(learner, run, args, step, step, target_dims)
             progress.show(step, loop, finished)
             loop.step = step
             run.timing(step, step, last=finished)

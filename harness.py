@@ -1111,6 +1111,261 @@ def restore(state: dict, learners: list, env_id: str) -> None:
     set_rng_states(state["rng"], [learner.env for learner in collectors], [learner.eval_env for learner in learners])
 
 
+# ----------------------------------------------------------------------------- the replay buffer's storage
+class Batch(NamedTuple):
+    obs: torch.Tensor  # s_t
+    actions: torch.Tensor  # a_t, the executed action
+    rewards: torch.Tensor  # r_{t+1}
+    next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
+    terminations: torch.Tensor  # 1.0 where s_{t+1} is terminal (not where the episode was only truncated)
+
+    def split(self, size: int) -> list[Batch]:
+        return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
+
+
+class ReplayBuffer:
+    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
+
+    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1,
+    written as soon as it is known. Where an episode ends, row t + 1 starts the next episode, so s_{t+1}
+    (the last state, kept even at a truncation) goes to a small side table of final states instead.
+    Algorithms 1-3 also store the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
+    CM and eq. 1b take s_{t+1}), so it is left out. mode "stop": once full, collection stops (Algs. 1-3, "if
+    buffer D is not full"); "fifo": a ring (Table 5; D3G's utils.py ReplayBuffer).
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
+        self.capacity, self.mode, self.device = capacity, mode, device
+        self.slots = capacity + 1  # one more row than transitions: the newest s_{t+1} lives in the row after it
+        widths = [obs_dim, action_dim, 1, 1]  # s_t, a_t, r_{t+1}, terminated
+        self.rows = torch.zeros((self.slots, sum(widths)), dtype=torch.float32, device=device)
+        ends = np.cumsum(widths).tolist()
+        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
+        self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
+        # numpy views of the staging row: writing them allocates nothing
+        self.staged = [self.staging.numpy()[field] for field in self.fields]
+        self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
+        self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
+        self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
+        # final states of episodes: for each transition that ended one, its row in `finals`, else -1 (a host
+        # copy keeps the bookkeeping free of device reads)
+        self.final_of = torch.full((self.slots,), -1, dtype=torch.long, device=device)
+        self.final_host = np.full(self.slots, -1, dtype=np.int64)
+        self.finals = torch.zeros((1024, obs_dim), dtype=torch.float32, device=device)
+        self.free_finals = list(range(len(self.finals) - 1, -1, -1))  # popped from the end: row 0 first
+        self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
+
+    @property
+    def full(self) -> bool:
+        return self.mode == "stop" and self.size == self.capacity
+
+    def add(self, obs, action, reward: float, next_obs, episode_ended: bool, terminated: bool) -> None:
+        i, after = self.ptr, (self.ptr + 1) % self.slots
+        if self.final_host[i] >= 0:  # a fifo ring overwrites a transition that ended an episode: free its final
+            self.free_finals.append(int(self.final_host[i]))
+        for view, value in zip(self.staged, (obs, action, reward, float(terminated))):
+            view[:] = value
+        self.rows[i].copy_(self.staging)
+        self.next_staging.numpy()[:] = next_obs
+        final = -1
+        if episode_ended:
+            if not self.free_finals:  # more episode ends stored than ever before: double the side table
+                self.free_finals = list(range(2 * len(self.finals) - 1, len(self.finals) - 1, -1))
+                self.finals = torch.cat([self.finals, torch.zeros_like(self.finals)])
+            final = self.free_finals.pop()
+            self.finals[final].copy_(self.next_staging)
+        else:
+            self.obs[after].copy_(self.next_staging)  # s_{t+1} is the next row's s_t
+        self.final_host[i] = final
+        self.final_of[i] = final
+        self.ptr = after
+        self.size = min(self.size + 1, self.capacity)
+        self.added += 1
+
+    def get(self, age: torch.Tensor) -> Batch:
+        """The transitions `age` steps before the newest (0 = the newest), for age in [0, size)."""
+        i = (self.ptr - 1 - age) % self.slots
+        picked = self.rows[i]  # one gather; the fields are views of it
+        obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
+        final = self.final_of[i]
+        next_obs = torch.where(
+            (final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots]
+        )
+        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
+
+    def sample(self, n: int) -> Batch:
+        """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
+        return self.get(torch.randint(0, self.size, (n,), device=self.device))
+
+    def next_states(self, since: int = 0, rows: int = 16384) -> Iterator[tuple[int, torch.Tensor]]:
+        """s_{t+1} of the stored transitions t >= since, oldest first, `rows` at a time, each chunk with its first t:
+        the target normaliser reads what D gained, never a copy of D (1.5 GB for a 1M Humanoid buffer)."""
+        for first in range(max(since, self.added - self.size), self.added, rows):
+            t = torch.arange(first, min(first + rows, self.added), device=self.device)
+            yield first, self.get(self.added - 1 - t).next_obs
+
+    def rows_since(self, added: int) -> dict[str, np.ndarray]:
+        """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
+        (and the row after the newest, which holds the newest s_{t+1}), their final-state slots and states."""
+        first = max(added, self.added + 1 - self.slots)  # rows before it were overwritten since
+        ring = np.arange(first, self.added + 1) % self.slots
+        final = self.final_host[ring]
+        ended = torch.from_numpy(final[final >= 0]).to(self.device)
+        return {
+            "first": np.array(first),
+            "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
+            "final_of": final,
+            "finals": self.finals[ended].cpu().numpy(),
+        }
+
+    def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
+        """Put a checkpoint chunk of rows_since() back where it was."""
+        ring = (int(chunk["first"]) + np.arange(len(chunk["rows"]))) % self.slots
+        index = torch.from_numpy(ring).to(self.device)
+        self.rows[index] = torch.from_numpy(chunk["rows"]).to(self.device)
+        self.final_host[ring] = chunk["final_of"]
+        self.final_of[index] = torch.from_numpy(chunk["final_of"]).to(self.device)
+        ended = chunk["final_of"][chunk["final_of"] >= 0]
+        self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
+
+    def counters(self) -> dict:
+        return {
+            "ptr": self.ptr,
+            "size": self.size,
+            "added": self.added,
+            "finals_rows": len(self.finals),
+            "free_finals": list(self.free_finals),
+        }
+
+    def load_counters(self, state: dict) -> None:
+        """Counters first, then the chunks (write_rows): the side table must have its saved size."""
+        self.ptr, self.size, self.added, self.free_finals = (
+            state["ptr"],
+            state["size"],
+            state["added"],
+            state["free_finals"],
+        )
+        self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
+
+
+# ----------------------------------------------------------------------------- the optimiser's step
+class FusedAdam(torch.optim.Adam):
+    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself.
+
+    The same kernel with the same arguments and the same state (checkpoints are torch.optim.Adam's), but
+    without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
+    at these network sizes costs about as much as the kernel. Why not the plain form: one update block's
+    optimiser steps (50 critic, 25 actor, 200 CM) take 84 ms with it and 105 ms with Adam(fused=True) here, the
+    parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it).
+    """
+
+    def __init__(self, params, lr: float):
+        super().__init__(params, lr=lr, fused=True)
+
+    @torch.no_grad()
+    def step(self) -> None:
+        groups = [[p for p in group["params"] if p.grad is not None] for group in self.param_groups]
+        if any(not self.state[p] for params in groups for p in params):
+            return super().step()  # the first step creates the moments
+        for group, params in zip(self.param_groups, groups):
+            if not params:
+                continue
+            states = [self.state[p] for p in params]
+            steps = [state["step"] for state in states]
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(
+                params,
+                [p.grad for p in params],
+                [state["exp_avg"] for state in states],
+                [state["exp_avg_sq"] for state in states],
+                [],
+                steps,
+                amsgrad=False,
+                lr=group["lr"],
+                beta1=group["betas"][0],
+                beta2=group["betas"][1],
+                weight_decay=group["weight_decay"],
+                eps=group["eps"],
+                maximize=False,
+            )
+
+
+# ----------------------------------------------------------------------------- the loop's bookkeeping
+def to_floats(stats: dict) -> dict[str, float]:
+    """An update block's statistics as floats with one host sync for all of them (not one per statistic).
+
+    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
+    being one number: a tensor of several elements is refused by name.
+    """
+    tensors = {}
+    for name, value in stats.items():
+        if torch.is_tensor(value):
+            if value.numel() != 1:
+                raise TypeError(f"statistic {name!r} has shape {tuple(value.shape)}: log one number (e.g. its mean)")
+            tensors[name] = value.detach().reshape(()).float()
+    synced = dict(zip(tensors, torch.stack(list(tensors.values())).tolist())) if tensors else {}
+    return {name: synced[name] if name in synced else float(value) for name, value in stats.items()}
+
+
+def evaluate_learner(learner: Any, run: RunLog, args: Any, shown: int, step: int, target_dims: list[int]) -> None:
+    """One learner's evaluation (--eval-episodes episodes of its deterministic policy): its eval file, scalars, video
+    and trajectories."""
+    try:
+        result = evaluate(
+            learner.agent,
+            learner.eval_env,
+            args.eval_episodes,
+            args.save_eval_trajectories,
+            run.video_path(shown, learner.files) if args.capture_video else None,
+        )
+    except FloatingPointError as error:
+        raise FloatingPointError(f"{error} at env step {step}") from None
+    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
+    learner.loop.last_eval = float(np.mean(result.returns))
+    learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
+    if result.success_rate is not None:
+        learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
+    if args.capture_video:
+        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
+    if args.save_eval_trajectories:
+        run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
+
+
+def resumed(args: Any, run: RunLog, checkpoints: Checkpoints, learners: list, offset: int) -> Optional[float]:
+    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
+    state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
+    if not run.goes_on(state, args, offset):
+        return None
+    if state is None:
+        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
+    else:
+        with checkpoints.refusing():
+            restore(state, learners, args.env)
+    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
+    return 0.0 if state is None else state["elapsed"]
+
+
+class Progress:
+    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
+
+    def __init__(self, args: Any, total: int, step: int, run: RunLog, every: int):
+        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
+        if not args.quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
+
+    def show(self, step: int, loop: Any, finished: bool) -> None:
+        if self.bar is not None and (step % self.every == 0 or finished):
+            self.bar.update(step - self.bar.n)
+            sps = int(step / (time.time() - self.run.start))
+            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 # ----------------------------------------------------------------------------- signals
 class StopRequests:
     """SIGTERM, SIGUSR1 (what SLURM sends before it preempts a job) and Ctrl-C ask the run to stop after the

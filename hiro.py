@@ -458,43 +458,6 @@ class ReplayBuffer:
 
 
 # ----------------------------------------------------------------------------- the agent and its updates
-class FusedAdam(torch.optim.Adam):
-    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself.
-
-    spp_td3.py's: the same kernel with the same arguments and state (checkpoints are torch.optim.Adam's), without
-    Optimizer.step's per-call bookkeeping. Their code's Adam (hiro.py:194-205) is torch's default: the same update,
-    computed by a Python loop over the tensors, which took a fifth of a HIRO step's time here (cProfile).
-    """
-
-    def __init__(self, params, lr: float):
-        super().__init__(params, lr=lr, fused=True)
-
-    @torch.no_grad()
-    def step(self) -> None:
-        groups = [[p for p in group["params"] if p.grad is not None] for group in self.param_groups]
-        if any(not self.state[p] for params in groups for p in params):
-            return super().step()  # the first step creates the moments
-        for group, params in zip(self.param_groups, groups):
-            if not params:
-                continue
-            states = [self.state[p] for p in params]
-            steps = [state["step"] for state in states]
-            torch._foreach_add_(steps, 1)
-            torch._fused_adam_(
-                params,
-                [p.grad for p in params],
-                [state["exp_avg"] for state in states],
-                [state["exp_avg_sq"] for state in states],
-                [],
-                steps,
-                amsgrad=False,
-                lr=group["lr"],
-                beta1=group["betas"][0],
-                beta2=group["betas"][1],
-                weight_decay=group["weight_decay"],
-                eps=group["eps"],
-                maximize=False,
-            )
 
 
 class HIRO:
@@ -522,10 +485,11 @@ class HIRO:
         for name in ["actor_low", "critic_low", "actor_high", "critic_high"]:
             getattr(self, f"{name}_target").load_state_dict(getattr(self, name).state_dict())
         lr_actor, lr_critic = args.actor_learning_rate, args.critic_learning_rate
-        self.actor_low_optimizer = FusedAdam(self.actor_low.parameters(), lr_actor)
-        self.critic_low_optimizer = FusedAdam(self.critic_low.parameters(), lr_critic)
-        self.actor_high_optimizer = FusedAdam(self.actor_high.parameters(), lr_actor)
-        self.critic_high_optimizer = FusedAdam(self.critic_high.parameters(), lr_critic)
+        # their Adam (hiro.py:194-205) is torch's default; FusedAdam is the same update in one fused kernel
+        self.actor_low_optimizer = harness.FusedAdam(self.actor_low.parameters(), lr_actor)
+        self.critic_low_optimizer = harness.FusedAdam(self.critic_low.parameters(), lr_critic)
+        self.actor_high_optimizer = harness.FusedAdam(self.actor_high.parameters(), lr_actor)
+        self.critic_high_optimizer = harness.FusedAdam(self.critic_high.parameters(), lr_critic)
         self.low_params = [*self.actor_low.parameters(), *self.critic_low.parameters()]
         self.low_target_params = [*self.actor_low_target.parameters(), *self.critic_low_target.parameters()]
         self.high_params = [*self.actor_high.parameters(), *self.critic_high.parameters()]
@@ -700,22 +664,6 @@ class Loop:
     segment_reward: float = 0.0  # the env's rewards summed over them
 
 
-def to_floats(stats: dict) -> dict[str, float]:
-    """An update's statistics as floats with one host sync for all of them (not one per statistic).
-
-    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
-    being one number: a tensor of several elements is refused by name.
-    """
-    tensors = {}
-    for name, value in stats.items():
-        if torch.is_tensor(value):
-            if value.numel() != 1:
-                raise TypeError(f"statistic {name!r} has shape {tuple(value.shape)}: log one number (e.g. its mean)")
-            tensors[name] = value.detach().reshape(()).float()
-    synced = dict(zip(tensors, torch.stack(list(tensors.values())).tolist())) if tensors else {}
-    return {name: synced[name] if name in synced else float(value) for name, value in stats.items()}
-
-
 class EpisodeStarts(gym.Wrapper):
     """The evaluation env tells the agent where an episode starts (the harness's evaluate() only calls act(obs)), so
     that the high level sets a goal at every episode's first state."""
@@ -745,31 +693,6 @@ class Learner:
     def scalars(self, run: harness.RunLog, values: dict[str, float], step: int) -> None:
         prefix = f"{self.name}/" if self.files else ""
         run.scalars({prefix + k: v for k, v in values.items()}, step)
-
-
-def evaluate_learner(
-    learner: Learner, run: harness.RunLog, args: Args, shown: int, step: int, target_dims: list[int]
-) -> None:
-    """The evaluation of the learner (10 episodes of its deterministic hierarchy), into its eval file and scalars."""
-    try:
-        result = harness.evaluate(
-            learner.agent,
-            learner.eval_env,
-            args.eval_episodes,
-            args.save_eval_trajectories,
-            run.video_path(shown, learner.files) if args.capture_video else None,
-        )
-    except FloatingPointError as error:
-        raise FloatingPointError(f"{error} at env step {step}") from None
-    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
-    learner.loop.last_eval = float(np.mean(result.returns))
-    learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
-    if result.success_rate is not None:
-        learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
-    if args.capture_video:
-        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
-    if args.save_eval_trajectories:
-        run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
 
 
 def next_goal(agent: HIRO, obs: np.ndarray, random_phase: bool) -> np.ndarray:
@@ -888,48 +811,11 @@ def update(learner: Learner, run: harness.RunLog, args: Args, step: int, shown: 
     if segment_ended:
         stats.update(agent.update_high(buffer.sample_high(args.batch_size)))
     if step % args.log_every == 0:
-        stats = to_floats(stats)
+        stats = harness.to_floats(stats)
         if not all(np.isfinite(v) for v in stats.values()):
             raise FloatingPointError(f"non-finite loss at env step {step}: {stats}")
         stats["charts/SPS"] = step / (time.time() - run.start)
         learner.scalars(run, stats, shown)
-
-
-def resumed(
-    args: Args, run: harness.RunLog, checkpoints: harness.Checkpoints, learners: list[Learner], offset: int
-) -> Optional[float]:
-    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
-    state = checkpoints.load(harness.buffers_of(learners), like=harness.checkpoint_state(learners, 0.0))
-    if not run.goes_on(state, args, offset):
-        return None
-    if state is None:
-        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
-    else:
-        with checkpoints.refusing():
-            harness.restore(state, learners, args.env)
-    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
-    return 0.0 if state is None else state["elapsed"]
-
-
-class Progress:
-    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
-
-    def __init__(self, args: Args, total: int, step: int, run: harness.RunLog, every: int):
-        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
-        if not args.quiet:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
-
-    def show(self, step: int, loop: Loop, finished: bool) -> None:
-        if self.bar is not None and (step % self.every == 0 or finished):
-            self.bar.update(step - self.bar.n)
-            sps = int(step / (time.time() - self.run.start))
-            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def train(args: Args) -> str:
@@ -943,18 +829,15 @@ def train(args: Args) -> str:
     run = harness.RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     checkpoints, schedule = harness.Checkpoints(run.dir, "hiro"), make_schedule(args)
     offset = schedule.offset  # --frame-budget after-pretraining: the random phase's steps are no frames
-    elapsed = resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
+    elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    progress, stop, stopped = (
-        None,
-        harness.StopRequests(),
-        None,
-    )  # stopped: (message, exit code) of a run that cannot go on
+    # stopped: (message, exit code) of a run that cannot go on
+    progress, stop, stopped = None, harness.StopRequests(), None
     finished, step, loop, agent = False, learner.loop.step, learner.loop, learner.agent
     try:
         run.open(max(step - offset, 0), elapsed, env_step=step)
-        progress = Progress(args, offset + args.total_timesteps, step, run, 100)
+        progress = harness.Progress(args, offset + args.total_timesteps, step, run, 100)
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the random phase at 0)
@@ -966,7 +849,7 @@ def train(args: Args) -> str:
                 update(learner, run, args, step, shown, segment_ended)
             evaluating, finished = schedule.end_of_step(loop, frame)
             if evaluating:
-                evaluate_learner(learner, run, args, shown, step, target_dims)
+                harness.evaluate_learner(learner, run, args, shown, step, target_dims)
             progress.show(step, loop, finished)
             loop.step = step
             run.timing(step, frame, last=finished)

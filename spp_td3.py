@@ -35,7 +35,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Annotated, Iterable, Iterator, Literal, NamedTuple, Optional
+from typing import Annotated, Iterable, Literal, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -524,140 +524,6 @@ class ControlModel(nn.Module):
 
 
 # ----------------------------------------------------------------------------- replay buffer
-class Batch(NamedTuple):
-    obs: torch.Tensor  # s_t
-    actions: torch.Tensor  # a_t, the executed action
-    rewards: torch.Tensor  # r_{t+1}
-    next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
-    terminations: torch.Tensor  # 1.0 where s_{t+1} is terminal (not where the episode was only truncated)
-
-    def split(self, size: int) -> list[Batch]:
-        return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
-
-
-class ReplayBuffer:
-    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
-
-    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1,
-    written as soon as it is known. Where an episode ends, row t + 1 starts the next episode, so s_{t+1}
-    (the last state, kept even at a truncation) goes to a small side table of final states instead.
-    Alg. 3 also stores the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
-    CM and eq. 1b take s_{t+1}), so it is left out.
-    mode "stop": once full, collection stops (Alg. 3, "if buffer D is not full"); "fifo": a ring (Table 5).
-    """
-
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
-        self.capacity, self.mode, self.device = capacity, mode, device
-        self.slots = capacity + 1  # one more row than transitions: the newest s_{t+1} lives in the row after it
-        widths = [obs_dim, action_dim, 1, 1]  # s_t, a_t, r_{t+1}, terminated
-        self.rows = torch.zeros((self.slots, sum(widths)), dtype=torch.float32, device=device)
-        ends = np.cumsum(widths).tolist()
-        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
-        self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
-        # numpy views of the staging row: writing them allocates nothing
-        self.staged = [self.staging.numpy()[field] for field in self.fields]
-        self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
-        self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
-        self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
-        # final states of episodes: for each transition that ended one, its row in `finals`, else -1 (a host
-        # copy keeps the bookkeeping free of device reads)
-        self.final_of = torch.full((self.slots,), -1, dtype=torch.long, device=device)
-        self.final_host = np.full(self.slots, -1, dtype=np.int64)
-        self.finals = torch.zeros((1024, obs_dim), dtype=torch.float32, device=device)
-        self.free_finals = list(range(len(self.finals) - 1, -1, -1))  # popped from the end: row 0 first
-        self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
-
-    @property
-    def full(self) -> bool:
-        return self.mode == "stop" and self.size == self.capacity
-
-    def add(self, obs, action, reward: float, next_obs, episode_ended: bool, terminated: bool) -> None:
-        i, after = self.ptr, (self.ptr + 1) % self.slots
-        if self.final_host[i] >= 0:  # a fifo ring overwrites a transition that ended an episode: free its final
-            self.free_finals.append(int(self.final_host[i]))
-        for view, value in zip(self.staged, (obs, action, reward, float(terminated))):
-            view[:] = value
-        self.rows[i].copy_(self.staging)
-        self.next_staging.numpy()[:] = next_obs
-        final = -1
-        if episode_ended:
-            if not self.free_finals:  # more episode ends stored than ever before: double the side table
-                self.free_finals = list(range(2 * len(self.finals) - 1, len(self.finals) - 1, -1))
-                self.finals = torch.cat([self.finals, torch.zeros_like(self.finals)])
-            final = self.free_finals.pop()
-            self.finals[final].copy_(self.next_staging)
-        else:
-            self.obs[after].copy_(self.next_staging)  # s_{t+1} is the next row's s_t
-        self.final_host[i] = final
-        self.final_of[i] = final
-        self.ptr = after
-        self.size = min(self.size + 1, self.capacity)
-        self.added += 1
-
-    def get(self, age: torch.Tensor) -> Batch:
-        """The transitions `age` steps before the newest (0 = the newest), for age in [0, size)."""
-        i = (self.ptr - 1 - age) % self.slots
-        picked = self.rows[i]  # one gather; the fields are views of it
-        obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
-        final = self.final_of[i]
-        next_obs = torch.where(
-            (final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots]
-        )
-        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
-
-    def sample(self, n: int) -> Batch:
-        """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
-        return self.get(torch.randint(0, self.size, (n,), device=self.device))
-
-    def next_states(self, since: int = 0, rows: int = 16384) -> Iterator[tuple[int, torch.Tensor]]:
-        """s_{t+1} of the stored transitions t >= since, oldest first, `rows` at a time, each chunk with its first t:
-        the target normaliser reads what D gained, never a copy of D (1.5 GB for a 1M Humanoid buffer)."""
-        for first in range(max(since, self.added - self.size), self.added, rows):
-            t = torch.arange(first, min(first + rows, self.added), device=self.device)
-            yield first, self.get(self.added - 1 - t).next_obs
-
-    def rows_since(self, added: int) -> dict[str, np.ndarray]:
-        """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
-        (and the row after the newest, which holds the newest s_{t+1}), their final-state slots and states."""
-        first = max(added, self.added + 1 - self.slots)  # rows before it were overwritten since
-        ring = np.arange(first, self.added + 1) % self.slots
-        final = self.final_host[ring]
-        ended = torch.from_numpy(final[final >= 0]).to(self.device)
-        return {
-            "first": np.array(first),
-            "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
-            "final_of": final,
-            "finals": self.finals[ended].cpu().numpy(),
-        }
-
-    def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
-        """Put a checkpoint chunk of rows_since() back where it was."""
-        ring = (int(chunk["first"]) + np.arange(len(chunk["rows"]))) % self.slots
-        index = torch.from_numpy(ring).to(self.device)
-        self.rows[index] = torch.from_numpy(chunk["rows"]).to(self.device)
-        self.final_host[ring] = chunk["final_of"]
-        self.final_of[index] = torch.from_numpy(chunk["final_of"]).to(self.device)
-        ended = chunk["final_of"][chunk["final_of"] >= 0]
-        self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
-
-    def counters(self) -> dict:
-        return {
-            "ptr": self.ptr,
-            "size": self.size,
-            "added": self.added,
-            "finals_rows": len(self.finals),
-            "free_finals": list(self.free_finals),
-        }
-
-    def load_counters(self, state: dict) -> None:
-        """Counters first, then the chunks (write_rows): the side table must have its saved size."""
-        self.ptr, self.size, self.added, self.free_finals = (
-            state["ptr"],
-            state["size"],
-            state["added"],
-            state["free_finals"],
-        )
-        self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
 
 
 # ------------------------------------------------------------------- the planned dims and their normalisation (Sec. 4)
@@ -791,45 +657,6 @@ class TargetNormalizer:
 
 
 # ----------------------------------------------------------------------------- the agent and its updates
-class FusedAdam(torch.optim.Adam):
-    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself.
-
-    The same kernel with the same arguments and the same state (checkpoints are torch.optim.Adam's), but
-    without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
-    at these network sizes costs about as much as the kernel. Why not the plain form: one update block's
-    optimiser steps (50 critic, 25 actor, 200 CM) take 84 ms with it and 105 ms with Adam(fused=True) here, the
-    parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it).
-    """
-
-    def __init__(self, params, lr: float):
-        super().__init__(params, lr=lr, fused=True)
-
-    @torch.no_grad()
-    def step(self) -> None:
-        groups = [[p for p in group["params"] if p.grad is not None] for group in self.param_groups]
-        if any(not self.state[p] for params in groups for p in params):
-            return super().step()  # the first step creates the moments
-        for group, params in zip(self.param_groups, groups):
-            if not params:
-                continue
-            states = [self.state[p] for p in params]
-            steps = [state["step"] for state in states]
-            torch._foreach_add_(steps, 1)
-            torch._fused_adam_(
-                params,
-                [p.grad for p in params],
-                [state["exp_avg"] for state in states],
-                [state["exp_avg_sq"] for state in states],
-                [],
-                steps,
-                amsgrad=False,
-                lr=group["lr"],
-                beta1=group["betas"][0],
-                beta2=group["betas"][1],
-                weight_decay=group["weight_decay"],
-                eps=group["eps"],
-                maximize=False,
-            )
 
 
 class SPPTD3:
@@ -861,14 +688,14 @@ class SPPTD3:
             target.load_state_dict(online.state_dict())
         self.online_params = [*self.actor.parameters(), *self.qf.parameters()]
         self.target_params = [*self.actor_target.parameters(), *self.qf_target.parameters()]
-        self.q_optimizer = FusedAdam(self.qf.parameters(), args.learning_rate)
+        self.q_optimizer = harness.FusedAdam(self.qf.parameters(), args.learning_rate)
         self.actor_params = list(self.actor.parameters())
         actor_groups = [{"params": self.actor_params, "lr": args.learning_rate}]
 
         self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
             self.cm = ControlModel(obs_dim, len(target_dims), low, high, args.cm_arch).to(device)
-            self.cm_optimizer = FusedAdam(self.cm.parameters(), args.cm_learning_rate)
+            self.cm_optimizer = harness.FusedAdam(self.cm.parameters(), args.cm_learning_rate)
             self.normalizer = TargetNormalizer(
                 len(target_dims), device, identity=args.no_target_normalization, all_dims=args.consistency_dims == "all"
             )
@@ -881,7 +708,7 @@ class SPPTD3:
             if self.fixed_lambda is None:
                 actor_groups.append({"params": [self.lambda_param], "lr": args.lambda_learning_rate})
         # theta and p step in one Adam call, one group per learning rate: see update_actor_and_lambda
-        self.actor_optimizer = FusedAdam(actor_groups, args.learning_rate)
+        self.actor_optimizer = harness.FusedAdam(actor_groups, args.learning_rate)
         self.actor_and_lambda_params = [p for group in actor_groups for p in group["params"]]
         self.critic_steps = 0  # for the policy delay
         self.zero = torch.zeros((), device=device)
@@ -912,7 +739,7 @@ class SPPTD3:
         ablation the planned state z itself, with no CM in between."""
         return self.normalizer.to_state(u) if self.args.state_critic else self.to_action(obs, u)
 
-    def stored_critic_input(self, b: Batch) -> torch.Tensor:
+    def stored_critic_input(self, b: harness.Batch) -> torch.Tensor:
         """The executed a_t (eq. 3), or for the Q(s, s') ablation the reached s_{t+1}'s planned dims."""
         return self.targets_of(b.next_obs) if self.args.state_critic else b.actions
 
@@ -942,7 +769,7 @@ class SPPTD3:
         return self.normalizer.to_state(self.actor(s)).cpu().numpy()
 
     @torch.no_grad()
-    def td_target(self, b: Batch) -> torch.Tensor:
+    def td_target(self, b: harness.Batch) -> torch.Tensor:
         args = self.args
         # Alg. 3: z~_{t+1} = clip(pi_targ(s_{t+1}) + clip(eps, -c, c), z_low, z_high), eps ~ N(0, sigma)
         u_next = self.actor_target(b.next_obs)
@@ -959,7 +786,7 @@ class SPPTD3:
         q_next = self.qf_target(b.next_obs, a_next).min(0).values
         return b.rewards + args.gamma * (1.0 - b.terminations) * q_next
 
-    def update_critics(self, b: Batch) -> dict[str, torch.Tensor]:
+    def update_critics(self, b: harness.Batch) -> dict[str, torch.Tensor]:
         y = self.td_target(b)
         # Alg. 3: phi_i -= l_phi * grad (1/|B|) sum (y - Q_phi_i(s_t, a_t))^2, on the executed actions (eq. 3)
         q1, q2 = self.qf(b.obs, self.stored_critic_input(b))
@@ -973,7 +800,7 @@ class SPPTD3:
             "losses/qf1_values": q1.detach().mean(),
         }
 
-    def update_actor_and_lambda(self, b: Batch) -> dict[str, torch.Tensor]:
+    def update_actor_and_lambda(self, b: harness.Batch) -> dict[str, torch.Tensor]:
         args = self.args
         u = self.actor(b.obs)
         q = self.qf.q1(b.obs, self.critic_input(b.obs, u))
@@ -1002,7 +829,7 @@ class SPPTD3:
         # Alg. 3: phi_targ,i = (1 - tau) phi_targ,i + tau phi_i;  theta_targ = (1 - tau) theta_targ + tau theta
         torch._foreach_lerp_(self.target_params, self.online_params, self.args.tau)
 
-    def update_cm(self, b: Batch) -> torch.Tensor:
+    def update_cm(self, b: harness.Batch) -> torch.Tensor:
         """Alg. 3: "SGD train CM using the batches and MSE loss": CM(s_t, s_{t+1}) should give a_t."""
         loss = F.mse_loss(self.cm(b.obs, self.targets_of(b.next_obs)), b.actions)
         self.cm_optimizer.zero_grad()
@@ -1021,7 +848,7 @@ class SPPTD3:
 
 
 def update_block(
-    agent: SPPTD3, buffer: ReplayBuffer, args: Args, frame: Optional[int] = None
+    agent: SPPTD3, buffer: harness.ReplayBuffer, args: Args, frame: Optional[int] = None
 ) -> dict[str, torch.Tensor]:
     """Alg. 3, "for update steps do": gradient_steps critic steps, the actor, lambda and targets every policy_delay.
 
@@ -1046,7 +873,7 @@ def update_block(
     return stats
 
 
-def train_cm(agent: SPPTD3, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
+def train_cm(agent: SPPTD3, buffer: harness.ReplayBuffer, args: Args) -> torch.Tensor:
     """Alg. 3, "if it's time to update CM": cm_update_batches random batches from the whole buffer, cm_update_epochs
     times."""
     loss = agent.zero
@@ -1056,13 +883,13 @@ def train_cm(agent: SPPTD3, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
     return loss
 
 
-def update_normalizer(agent: SPPTD3, buffer: ReplayBuffer) -> None:
+def update_normalizer(agent: SPPTD3, buffer: harness.ReplayBuffer) -> None:
     """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time."""
     new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
     agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
 
 
-def pretrain_cm(agent: SPPTD3, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
+def pretrain_cm(agent: SPPTD3, buffer: harness.ReplayBuffer, args: Args) -> torch.Tensor:
     """CM pre-training: cm_pretrain_epochs shuffled passes over the random-phase samples."""
     loss = agent.zero
     for _ in range(args.cm_pretrain_epochs):
@@ -1088,7 +915,7 @@ class Loop:
 
 
 def env_step(
-    env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, step: int
+    env: gym.Env, buffer: harness.ReplayBuffer, obs: np.ndarray, action: np.ndarray, step: int
 ) -> tuple[np.ndarray, float, bool]:
     """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D (Alg. 3).
 
@@ -1104,30 +931,14 @@ def env_step(
     return next_obs, float(reward), terminated or truncated
 
 
-def to_floats(stats: dict) -> dict[str, float]:
-    """An update block's statistics as floats with one host sync for all of them (not one per statistic).
-
-    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
-    being one number: a tensor of several elements is refused by name.
-    """
-    tensors = {}
-    for name, value in stats.items():
-        if torch.is_tensor(value):
-            if value.numel() != 1:
-                raise TypeError(f"statistic {name!r} has shape {tuple(value.shape)}: log one number (e.g. its mean)")
-            tensors[name] = value.detach().reshape(()).float()
-    synced = dict(zip(tensors, torch.stack(list(tensors.values())).tolist())) if tensors else {}
-    return {name: synced[name] if name in synced else float(value) for name, value in stats.items()}
-
-
-def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> ReplayBuffer:
+def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> harness.ReplayBuffer:
     """D for the run's schedule. --schedule episodes: the authors' ring, which their loop stops filling only at an
     episode start, so it is --buffer-size + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET) and a last episode that
     runs past the stop overwrites the oldest transitions, as there."""
     if args.schedule == "episodes":
         extra = 100 if args.buffer_mode == "stop" and not args.vanilla else 0
-        return ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
-    return ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
+        return harness.ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
+    return harness.ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
 
 
 @dataclass
@@ -1138,7 +949,7 @@ class Learner:
     agent: SPPTD3
     eval_env: gym.Env
     env: Optional[harness.EpisodeRecorder] = None  # None: the shadow collects nothing
-    buffer: Optional[ReplayBuffer] = None
+    buffer: Optional[harness.ReplayBuffer] = None
     obs: Optional[np.ndarray] = None
     loop: Loop = dataclasses.field(default_factory=Loop)
     files: str = ""  # the suffix of its eval and model files: eval.csv and model.pt for the first, eval_td3.csv, ...
@@ -1146,31 +957,6 @@ class Learner:
     def scalars(self, run: harness.RunLog, values: dict[str, float], step: int) -> None:
         prefix = f"{self.name}/" if self.files else ""
         run.scalars({prefix + k: v for k, v in values.items()}, step)
-
-
-def evaluate_learner(
-    learner: Learner, run: harness.RunLog, args: Args, shown: int, step: int, target_dims: list[int]
-) -> None:
-    """The evaluation of one learner (10 episodes of its deterministic policy), into its eval file and scalars."""
-    try:
-        result = harness.evaluate(
-            learner.agent,
-            learner.eval_env,
-            args.eval_episodes,
-            args.save_eval_trajectories,
-            run.video_path(shown, learner.files) if args.capture_video else None,
-        )
-    except FloatingPointError as error:
-        raise FloatingPointError(f"{error} at env step {step}") from None
-    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
-    learner.loop.last_eval = float(np.mean(result.returns))
-    learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
-    if result.success_rate is not None:
-        learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
-    if args.capture_video:
-        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
-    if args.save_eval_trajectories:
-        run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
 
 
 class StepSchedule:
@@ -1281,7 +1067,7 @@ def pretrain(learner: Learner, run: harness.RunLog, args: Args, shown: int) -> N
 
 def update(learner: Learner, run: harness.RunLog, args: Args, step: int, frame: int, shown: int) -> None:
     """One update block, its statistics checked finite (one host sync) and logged."""
-    stats = to_floats(update_block(learner.agent, learner.buffer, args, frame))
+    stats = harness.to_floats(update_block(learner.agent, learner.buffer, args, frame))
     if not all(np.isfinite(v) for v in stats.values()):
         of = f" of {learner.name}" if learner.files else ""
         raise FloatingPointError(f"non-finite loss{of} at env step {step}: {stats}")
@@ -1289,43 +1075,6 @@ def update(learner: Learner, run: harness.RunLog, args: Args, step: int, frame: 
         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
     stats["charts/SPS"] = step / (time.time() - run.start)
     learner.scalars(run, stats, shown)
-
-
-def resumed(
-    args: Args, run: harness.RunLog, checkpoints: harness.Checkpoints, learners: list[Learner], offset: int
-) -> Optional[float]:
-    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
-    state = checkpoints.load(harness.buffers_of(learners), like=harness.checkpoint_state(learners, 0.0))
-    if not run.goes_on(state, args, offset):
-        return None
-    if state is None:
-        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
-    else:
-        with checkpoints.refusing():
-            harness.restore(state, learners, args.env)
-    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
-    return 0.0 if state is None else state["elapsed"]
-
-
-class Progress:
-    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
-
-    def __init__(self, args: Args, total: int, step: int, run: harness.RunLog, every: int):
-        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
-        if not args.quiet:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
-
-    def show(self, step: int, loop: Loop, finished: bool) -> None:
-        if self.bar is not None and (step % self.every == 0 or finished):
-            self.bar.update(step - self.bar.n)
-            sps = int(step / (time.time() - self.run.start))
-            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def train(args: Args) -> str:
@@ -1338,18 +1087,15 @@ def train(args: Args) -> str:
     run = harness.RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     checkpoints, schedule = harness.Checkpoints(run.dir, "spp_td3"), make_schedule(args)
     offset = schedule.offset  # --frame-budget after-pretraining: the CM pre-training steps are no frames
-    elapsed = resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
+    elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    progress, stop, stopped = (
-        None,
-        harness.StopRequests(),
-        None,
-    )  # stopped: (message, exit code) of a run that cannot go on
+    # stopped: (message, exit code) of a run that cannot go on
+    progress, stop, stopped = None, harness.StopRequests(), None
     finished, step = False, first.loop.step
     try:
         run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{x.files}" for x in learners), env_step=step)
-        progress = Progress(args, offset + args.total_timesteps, step, run, args.update_every)
+        progress = harness.Progress(args, offset + args.total_timesteps, step, run, args.update_every)
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
@@ -1384,7 +1130,7 @@ def train(args: Args) -> str:
                 if schedule.renormalizes(learner, step, epoch_end):  # Sec. 4: the bounds once per epoch
                     renormalize(learner)
             for learner in learners if evaluating else []:
-                evaluate_learner(learner, run, args, shown, step, target_dims)
+                harness.evaluate_learner(learner, run, args, shown, step, target_dims)
             progress.show(step, first.loop, finished)
             for learner in learners:
                 learner.loop.step = step
@@ -1430,17 +1176,17 @@ def train(args: Args) -> str:
 class HalfAndHalf:
     """The shadow's replay: every minibatch half from the SPP-TD3 agent's buffer, half from TD3's (Sec. 5.4)."""
 
-    def __init__(self, first: ReplayBuffer, second: ReplayBuffer):
+    def __init__(self, first: harness.ReplayBuffer, second: harness.ReplayBuffer):
         self.first, self.second = first, second
 
     @property
     def size(self) -> int:
         return min(self.first.size, self.second.size)
 
-    def sample(self, n: int) -> Batch:
+    def sample(self, n: int) -> harness.Batch:
         a, b = self.first.sample(n // 2), self.second.sample(n // 2)
         # rows alternate between the two, so each even-sized minibatch split off the front holds as many of each
-        return Batch(*(torch.stack([x, y], 1).flatten(0, 1) for x, y in zip(a, b)))
+        return harness.Batch(*(torch.stack([x, y], 1).flatten(0, 1) for x, y in zip(a, b)))
 
 
 def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list[int]]:
@@ -1486,15 +1232,14 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
     obs_dim, action_dim = learners[0].env.observation_space.shape[0], learners[0].env.action_space.shape[0]
     for learner in learners:
         if learner.env is not None:
-            harness.seed_everything(
-                args.seed, learner.env, learner.eval_env
-            )  # the same episodes and random phase for both
+            # the same episodes and random phase for both
+            harness.seed_everything(args.seed, learner.env, learner.eval_env)
         else:
             learner.eval_env.reset(seed=args.seed + 1)
     for learner, agent_args in zip(learners, [args, plain, plain]):
         learner.agent = SPPTD3(agent_args, obs_dim, learners[0].eval_env.action_space, target_dims, device)
         if learner.env is not None:
-            learner.buffer = ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
+            learner.buffer = harness.ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
             learner.obs, _ = learner.env.reset(seed=args.seed)
     learners[2].buffer = HalfAndHalf(learners[0].buffer, learners[1].buffer)
     return learners, target_dims

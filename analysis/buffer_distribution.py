@@ -151,7 +151,7 @@ def script_of(config: dict):
 def load_buffer(run_dir: str, config: dict, name: str):
     """The replay buffer `name` of the run's last checkpoint, on the CPU."""
     script, args = script_of(config), config["args"]
-    buffer = script.ReplayBuffer(
+    buffer = script.harness.ReplayBuffer(
         args["buffer_size"], config["obs_dim"], config["action_dim"], args["buffer_mode"], torch.device("cpu")
     )
     captured = io.StringIO()

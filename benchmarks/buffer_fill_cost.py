@@ -62,7 +62,7 @@ def main(args: Args) -> None:
                 if frame % run_args.cm_update_every == 0:
                     spp_td3.train_cm(agent, buffer, run_args)
                 if frame % run_args.update_every == 0:
-                    spp_td3.to_floats(spp_td3.update_block(agent, buffer, run_args, frame))
+                    spp_td3.harness.to_floats(spp_td3.update_block(agent, buffer, run_args, frame))
             cells[fill] = 1000 * (time.process_time() - start) / args.frames
         print(f"| {round_ + 1} | " + " | ".join(f"{cells[fill]:.2f}" for fill in args.fills) + " |", flush=True)
     print("(ms of CPU per frame, the updates only)")

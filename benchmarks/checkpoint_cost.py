@@ -54,7 +54,7 @@ def main(args: Args) -> None:
     run_args = spp.resolve_args(spp.Args(env=args.env, total_timesteps=args.capacity))
     agent = spp.SPPTD3 if hasattr(spp, "SPPTD3") else spp.SPPDDPG if hasattr(spp, "SPPDDPG") else spp.SPPSAC
     agent = agent(run_args, obs_dim, env.action_space, list(range(obs_dim)), torch.device("cpu"))
-    buffer = spp.ReplayBuffer(args.capacity, obs_dim, action_dim, "stop", torch.device("cpu"))
+    buffer = spp.harness.ReplayBuffer(args.capacity, obs_dim, action_dim, "stop", torch.device("cpu"))
     out = args.out or tempfile.mkdtemp(prefix="spp-checkpoint-cost-")
     checkpoints = spp.harness.Checkpoints(out, spp.__name__)
     rng = np.random.default_rng(0)
@@ -86,7 +86,7 @@ def main(args: Args) -> None:
                 flush=True,
             )
     began = time.perf_counter()
-    rebuilt = spp.ReplayBuffer(args.capacity, obs_dim, action_dim, "stop", torch.device("cpu"))
+    rebuilt = spp.harness.ReplayBuffer(args.capacity, obs_dim, action_dim, "stop", torch.device("cpu"))
     spp.harness.Checkpoints(out, spp.__name__).load({"replay": rebuilt})
     print(
         f"loading it all back (a resume, once): {time.perf_counter() - began:.2f} s; "

@@ -44,7 +44,7 @@ def networks(obs_dim: int = 27, action_dim: int = 8) -> list[list[torch.nn.Param
 def optimisers(kind, groups):
     lr = [1e-4, 1e-4, 1e-3]
     if kind == "FusedAdam":
-        return [spp_td3.FusedAdam(params, rate) for params, rate in zip(groups, lr)]
+        return [spp_td3.harness.FusedAdam(params, rate) for params, rate in zip(groups, lr)]
     return [torch.optim.Adam(params, lr=rate, fused=True) for params, rate in zip(groups, lr)]
 
 

@@ -173,7 +173,7 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
     device = torch.device("cpu")
     buffers = []
     for fill in fills:
-        buffer = mod.ReplayBuffer(fill, obs_dim, action_dim, "stop", device)
+        buffer = mod.harness.ReplayBuffer(fill, obs_dim, action_dim, "stop", device)
         # Random transitions written straight into the preallocated rows (every page of them touched), as
         # if `fill` steps of one endless episode had been stored.
         buffer.rows.normal_(generator=torch.Generator().manual_seed(0))
@@ -314,7 +314,7 @@ def buffer_megabytes(env_id: str, capacity: int) -> float:
 
     mod = load_script("td3")
     env = mod.harness.make_env(env_id)
-    buffer = mod.ReplayBuffer(
+    buffer = mod.harness.ReplayBuffer(
         capacity, env.observation_space.shape[0], env.action_space.shape[0], "stop", torch.device("cpu")
     )
     return (

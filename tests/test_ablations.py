@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+import harness
 import spp_td3
 from test_resume import assert_same_run, run
 from test_units import SCRIPTS, batch_of, make_agent, make_args
@@ -127,7 +128,7 @@ def test_ablation_flags_that_contradict_are_refused(flags, message):
 
 # ----------------------------------------------------------------------------- the shadow agent (Sec. 5.4)
 def test_the_shadow_draws_half_of_every_minibatch_from_each_buffer():
-    buffers = [spp_td3.ReplayBuffer(500, 1, 1, "stop", torch.device("cpu")) for _ in range(2)]
+    buffers = [harness.ReplayBuffer(500, 1, 1, "stop", torch.device("cpu")) for _ in range(2)]
     for reward, buffer in [(1.0, buffers[0]), (2.0, buffers[1])]:
         for k in range(300):
             buffer.add([k], [0.0], reward, [k + 1], False, False)

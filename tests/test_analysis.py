@@ -18,7 +18,6 @@ import torch
 
 import envs  # noqa: F401
 import harness
-import spp_td3
 from analysis import buffer_distribution as bd
 from analysis import paths
 
@@ -149,7 +148,7 @@ def write_run(run_dir, buffer, env="ToyPoint-v0", random_samples=0, **args):
 
 def counting_buffer(capacity, mode, transitions, episode_every=7):
     """A buffer whose transition k has s_t = (k, -k): collection order can be read off the states."""
-    buffer = spp_td3.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
+    buffer = harness.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
     for k in range(transitions):
         buffer.add(np.array([k, -k]), np.zeros(1), 0.0, np.array([k + 1, -k - 1]), (k + 1) % episode_every == 0, False)
     return buffer

@@ -473,10 +473,9 @@ def counting_run(run_dir, transitions, offset, seed):
     import torch
 
     import harness
-    import spp_td3
     from analysis import buffer_distribution as bd
 
-    buffer = spp_td3.ReplayBuffer(transitions, 2, 1, "stop", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(transitions, 2, 1, "stop", torch.device("cpu"))
     for k in range(transitions):
         buffer.add(np.array([k + offset, -k]) / 1000, np.zeros(1), 0.0, np.zeros(2), False, False)
     os.makedirs(run_dir)

@@ -12,6 +12,7 @@ import pytest
 import torch
 
 import d3g
+import harness
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = [
@@ -52,7 +53,7 @@ def make_agent(env_id="Pendulum-v1", **overrides):
 
 def batch(obs_dim, action_dim, n=16):
     g = torch.Generator().manual_seed(1)
-    return d3g.Batch(
+    return harness.Batch(
         torch.randn(n, obs_dim, generator=g),
         torch.rand(n, action_dim, generator=g) * 4 - 2,
         torch.randn(n, generator=g),
@@ -87,7 +88,7 @@ def test_the_model_update_moves_only_m_and_the_others_move_on_their_own_losses()
 
 def test_a_block_updates_m_and_the_targets_every_policy_delay_updates():
     agent, env = make_agent(policy_delay=2, batch_size=8)
-    buffer = d3g.ReplayBuffer(100, 3, 1, "fifo", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(100, 3, 1, "fifo", torch.device("cpu"))
     obs, _ = env.reset(seed=0)
     for t in range(40):
         obs, _, _ = d3g.env_step(env, buffer, obs, env.action_space.sample(), t)

@@ -217,7 +217,7 @@ def test_an_extension_whose_restore_is_refused_leaves_the_finished_run_as_it_was
     def refused(*_):
         raise RuntimeError("a checkpoint this version does not restore")
 
-    monkeypatch.setattr(spp_td3, "restore", refused)
+    monkeypatch.setattr(harness, "restore", refused)
     with pytest.raises(SystemExit) as stopped:
         spp_td3.train(spp_td3.parse_args(["--resume", str(d), "--total-timesteps", "1200"]))
     err = capsys.readouterr().err

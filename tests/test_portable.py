@@ -197,7 +197,7 @@ def test_portable_in_process_is_refused_where_the_settings_in_force_are_not_the_
     """The pins are set only where the script runs as __main__: an importer's train() computes with the settings it
     loaded torch under, so --portable, and a resume of a run recorded under other settings, are refused there."""
     pins, unpinned = harness.PORTABLE_SETTINGS, dict.fromkeys(harness.PORTABLE_SETTINGS)
-    monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", unpinned)  # as a plain shell has them
+    monkeypatch.setattr(harness, "KERNEL_SETTINGS", unpinned)  # as a plain shell has them
     for argv, said in [
         ([*TINY, "--portable"], "--portable: this process computes with the kernel settings"),
         (["--resume", str(tmp_path)], "the run computed with the kernel settings"),
@@ -209,14 +209,14 @@ def test_portable_in_process_is_refused_where_the_settings_in_force_are_not_the_
             spp_td3.parse_args(argv)
         err = capsys.readouterr().err
         assert refused.value.code == 2 and err.count("\n") == 1 and said in err, err
-        monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", dict(pins))  # the settings the mode pins, set by hand
+        monkeypatch.setattr(harness, "KERNEL_SETTINGS", dict(pins))  # the settings the mode pins, set by hand
         assert spp_td3.parse_args(argv).portable
-        monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", unpinned)
+        monkeypatch.setattr(harness, "KERNEL_SETTINGS", unpinned)
     # an unpinned run resumed by a pinned process would part from its bytes as well
     config["args"]["portable"] = False
     (tmp_path / "config.json").write_text(json.dumps({**config, "machine": {"kernel_settings": unpinned}}))
     assert not spp_td3.parse_args(["--resume", str(tmp_path)]).portable
-    monkeypatch.setattr(spp_td3, "KERNEL_SETTINGS", dict(pins))
+    monkeypatch.setattr(harness, "KERNEL_SETTINGS", dict(pins))
     with pytest.raises(SystemExit):
         spp_td3.parse_args(["--resume", str(tmp_path)])
     assert "the run computed with the kernel settings" in capsys.readouterr().err

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 
+import harness
 import spp_ddpg
 import spp_sac
 import spp_td3
@@ -56,7 +57,7 @@ TINY = [
 def run(tree, script, run_dir, *flags, kill_at=None, expect=0):
     # Both trees under the same kernels: the pinned commit predates the portable mode, so the environment pins them
     # (what --portable sets) for both, and they compare like with like whatever CPU runs the test.
-    env = dict(os.environ, OMP_NUM_THREADS="1", **spp_td3.PORTABLE_SETTINGS)
+    env = dict(os.environ, OMP_NUM_THREADS="1", **harness.PORTABLE_SETTINGS)
     env.pop("SPP_KILL_AT_STEP", None)
     if kill_at is not None:
         env["SPP_KILL_AT_STEP"] = str(kill_at)  # conftest.SelfKilling: SIGKILL inside that env step
@@ -289,7 +290,7 @@ def td3_agent(**overrides):
 
 
 def filled_buffer(args, n=300):
-    buffer = spp_td3.ReplayBuffer(1000, 3, 1, "stop", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(1000, 3, 1, "stop", torch.device("cpu"))
     rng = np.random.default_rng(0)
     for t in range(n):
         buffer.add(
@@ -327,7 +328,7 @@ def test_td3_actor_and_polyak_updates_per_block(monkeypatch, unit, delay, update
 def test_td3_smoothing_noise_per_sample_or_one_for_the_batch(mode):
     args, agent, _ = td3_agent(smoothing_noise=mode, vanilla=True, random_samples=0)
     s = torch.zeros(64, 3)
-    b = spp_td3.Batch(s, torch.zeros(64, 1), torch.zeros(64), s, torch.zeros(64))
+    b = harness.Batch(s, torch.zeros(64, 1), torch.zeros(64), s, torch.zeros(64))
     y = agent.td_target(b)
     # identical rows give identical targets up to the matmul's rounding, which may differ by row position
     assert (y.std() < 1e-6) == (mode == "per-batch") and (y.std() > 1e-3) == (mode == "per-sample")

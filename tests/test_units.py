@@ -43,7 +43,7 @@ def critics(agent):
 
 def batch_of(spp, n: int, obs_dim: int, action_dim: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
-    return spp.Batch(
+    return harness.Batch(
         torch.randn(n, obs_dim, generator=g),
         torch.rand(n, action_dim, generator=g) * 4 - 2,
         torch.randn(n, generator=g),
@@ -94,7 +94,7 @@ def widened_sorted_percentiles(buffer, lo, hi):
 def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_would(spp):
     """Seven recomputations while a fifo buffer fills, wraps and drifts, each reading only the transitions stored
     since the one before, 500 at a time; and each what a normaliser holding only the bounds gets from all of D."""
-    buffer = spp.ReplayBuffer(3000, 4, 1, "fifo", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(3000, 4, 1, "fifo", torch.device("cpu"))
     norm = spp.TargetNormalizer(4, torch.device("cpu"))
     rng = np.random.default_rng(0)
     obs, lo, hi, moved = rng.standard_normal(4), None, None, []
@@ -124,7 +124,7 @@ def test_normalizer_reading_a_buffer_in_chunks_gives_the_bounds_a_full_sort_woul
 def test_normalizer_with_many_ties_matches_the_sort_update_after_update(spp):
     """Values from a handful of levels (a contact force: mostly 0), read 64 rows at a time into a fifo ring:
     ties at the percentile and at a pruned dim's limit give the bounds the sort gives."""
-    buffer = spp.ReplayBuffer(900, 3, 1, "fifo", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(900, 3, 1, "fifo", torch.device("cpu"))
     norm = spp.TargetNormalizer(3, torch.device("cpu"))
     rng = np.random.default_rng(1)
     lo = hi = None
@@ -202,7 +202,7 @@ def test_fused_adam_steps_exactly_as_torch_fused_adam_and_shares_its_checkpoints
     def groups(p):
         return [{"params": p[:3], "lr": 1e-3}, {"params": p[3:], "lr": 0.1}]
 
-    ours_opt = spp.FusedAdam(groups(ours), 1e-3)
+    ours_opt = harness.FusedAdam(groups(ours), 1e-3)
     theirs_opt = torch.optim.Adam(groups(theirs), lr=1e-3, fused=True)
     for step in range(6):
         grads = [torch.randn(s, generator=g) for s in shapes]
@@ -236,7 +236,7 @@ def test_control_model_learns_a_known_inverse_model(spp):
         a = torch.rand(n, 1) * 4 - 2
         s_next = s.clone()
         s_next[:, :2] += 0.3 * a
-        return spp.Batch(s, a, torch.zeros(n), s_next, torch.zeros(n))
+        return harness.Batch(s, a, torch.zeros(n), s_next, torch.zeros(n))
 
     test = sample(1000)
     before = torch.nn.functional.mse_loss(agent.cm(test.obs, test.next_obs[:, :2]), test.actions).item()
@@ -287,7 +287,7 @@ class LastStepObs(gym.Wrapper):
 @pytest.mark.parametrize("env_id, terminal", [("ToyPoint-v0", False), ("ToyPointTerminating-v0", True)])
 def test_env_step_stores_the_real_last_state_and_marks_only_termination(spp, env_id, terminal):
     env = LastStepObs(gym.make(env_id))
-    buffer = spp.ReplayBuffer(100, 3, 1, "stop", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(100, 3, 1, "stop", torch.device("cpu"))
     obs, _ = env.reset(seed=0)
     action = np.array([2.0], dtype=np.float32)
     for step in range(1, 100):
@@ -305,7 +305,7 @@ def test_env_step_stores_the_real_last_state_and_marks_only_termination(spp, env
 # ----------------------------------------------------------------------------- replay buffer
 def test_buffer_stop_mode_fills_then_reports_full_and_fifo_overwrites_oldest(spp):
     for mode in ["stop", "fifo"]:
-        buffer = spp.ReplayBuffer(3, 1, 1, mode, torch.device("cpu"))
+        buffer = harness.ReplayBuffer(3, 1, 1, mode, torch.device("cpu"))
         for i in range(5 if mode == "fifo" else 3):
             buffer.add([i], [0.0], float(i), [i + 1], False, False)
         assert buffer.size == 3
@@ -314,7 +314,7 @@ def test_buffer_stop_mode_fills_then_reports_full_and_fifo_overwrites_oldest(spp
 
 
 def test_buffer_samples_only_stored_transitions(spp):
-    buffer = spp.ReplayBuffer(1000, 1, 1, "stop", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(1000, 1, 1, "stop", torch.device("cpu"))
     for i in range(10):
         buffer.add([i], [0.0], float(i + 1), [i + 1], False, False)  # rewards 1..10; empty slots hold 0
     assert set(buffer.sample(5000).rewards.tolist()) == {float(r) for r in range(1, 11)}
@@ -334,7 +334,7 @@ def fill_episodes(buffer, n: int, episode_length: int) -> None:
 def test_buffer_stores_each_state_once_and_gives_every_transition_its_own_next_state(
     spp, mode, capacity, n, episode_length
 ):
-    buffer = spp.ReplayBuffer(capacity, 1, 1, mode, torch.device("cpu"))
+    buffer = harness.ReplayBuffer(capacity, 1, 1, mode, torch.device("cpu"))
     fill_episodes(buffer, n, episode_length)  # 2500 one-step episodes: the side table of final states grows
     stored = buffer.get(torch.arange(buffer.size))
     k = stored.rewards
@@ -353,7 +353,7 @@ def test_buffer_stores_each_state_once_and_gives_every_transition_its_own_next_s
 
 
 def test_buffer_newest_next_state_is_there_before_the_next_step(spp):
-    buffer = spp.ReplayBuffer(5, 2, 1, "fifo", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(5, 2, 1, "fifo", torch.device("cpu"))
     for k in range(7):
         buffer.add([k, 0], [0.0], 0.0, [k + 1, 0], False, False)
         assert buffer.get(torch.tensor([0])).next_obs[0, 0].item() == k + 1  # an update may run right now
@@ -364,7 +364,7 @@ def test_buffer_newest_next_state_is_there_before_the_next_step(spp):
 def test_checkpointed_buffer_comes_back_exactly_from_its_chunks(spp, tmp_path, mode, capacity, episode_length):
     """Checkpoints at irregular intervals while a ring wraps (side table grown, slots freed and reused); each
     rebuilt buffer equals the live one, row for row and in its bookkeeping, and old chunks are dropped."""
-    buffer = spp.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
+    buffer = harness.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
     checkpoints = harness.Checkpoints(str(tmp_path), spp.__name__)
     rng = np.random.default_rng(0)
     k = 0
@@ -376,7 +376,7 @@ def test_checkpointed_buffer_comes_back_exactly_from_its_chunks(spp, tmp_path, m
             buffer.add([k, -k], [rng.normal()], float(k), [k + 0.5 if ended else k + 1, 0.0], ended, False)
             k += 1
         checkpoints.save({"step": k}, {"replay": buffer})
-        rebuilt = spp.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
+        rebuilt = harness.ReplayBuffer(capacity, 2, 1, mode, torch.device("cpu"))
         assert harness.Checkpoints(str(tmp_path), spp.__name__).load({"replay": rebuilt})["step"] == k
         assert rebuilt.counters() == buffer.counters()
         assert torch.equal(rebuilt.rows, buffer.rows) and np.array_equal(rebuilt.final_host, buffer.final_host)
@@ -391,7 +391,7 @@ def test_checkpointed_buffer_comes_back_exactly_from_its_chunks(spp, tmp_path, m
 
 def test_episode_recorder_replays_an_episode_to_the_same_state(spp):
     """MuJoCo's warm start and the time limit's counter come back with the replay, so the steps after it agree."""
-    envs = [spp.EpisodeRecorder(gym.make("Hopper-v4")) for _ in range(2)]
+    envs = [harness.EpisodeRecorder(gym.make("Hopper-v4")) for _ in range(2)]
     envs[0].reset(seed=4)
     envs[0].action_space.seed(0)
     for _ in range(2):  # the second episode starts from the env's own RNG stream, not a seed
@@ -591,7 +591,7 @@ def test_actor_steps_per_block_td3_delays_ddpg_and_sac_do_not(name, actor_steps)
     args = make_args(spp, gradient_steps=4, batch_size=8)
     agent, _ = make_agent(spp, args)
     agent.normalizer.update(torch.randn(500, 2))
-    buffer = spp.ReplayBuffer(100, 3, 1, "stop", torch.device("cpu"))
+    buffer = harness.ReplayBuffer(100, 3, 1, "stop", torch.device("cpu"))
     for i in range(50):
         buffer.add([i, 0.0, 0.5], [0.1], 1.0, [i + 1, 0.0, 0.5], False, False)
     stats = spp.update_block(agent, buffer, args)
@@ -753,7 +753,7 @@ def test_main_loop_schedule(spp, monkeypatch, tmp_path, mode):
     """Pre-training, CM updates, update blocks, bound refreshes and evaluations happen at the steps of the schedule."""
     calls = {"pretrain": [], "cm": [], "update": [], "bounds": [], "eval": []}
     buffers = []
-    original_buffer = spp.ReplayBuffer
+    original_buffer = harness.ReplayBuffer
 
     def recording_buffer(*a, **k):
         buffers.append(original_buffer(*a, **k))
@@ -766,14 +766,14 @@ def test_main_loop_schedule(spp, monkeypatch, tmp_path, mode):
 
         return wrapped
 
-    monkeypatch.setattr(spp, "ReplayBuffer", recording_buffer)
+    monkeypatch.setattr(harness, "ReplayBuffer", recording_buffer)
     for name, attr in [
         ("pretrain", "pretrain_cm"),
         ("cm", "train_cm"),
         ("update", "update_block"),
-        ("eval", "evaluate"),
     ]:
         monkeypatch.setattr(spp, attr, record(name, getattr(spp, attr)))
+    monkeypatch.setattr(harness, "evaluate", record("eval", harness.evaluate))
     monkeypatch.setattr(spp.TargetNormalizer, "update", record("bounds", spp.TargetNormalizer.update))
     buffer_size = 1200 if mode == "stop" else 400
     args = make_args(
@@ -802,8 +802,9 @@ def test_main_loop_schedule(spp, monkeypatch, tmp_path, mode):
 
 def test_a_full_stop_buffer_stops_collecting_but_training_goes_on(spp, monkeypatch, tmp_path):
     updates, buffers = [], []
-    original_buffer, original_update = spp.ReplayBuffer, spp.update_block
-    monkeypatch.setattr(spp, "ReplayBuffer", lambda *a, **k: buffers.append(original_buffer(*a, **k)) or buffers[-1])
+    original_buffer, original_update = harness.ReplayBuffer, spp.update_block
+    recording = lambda *a, **k: buffers.append(original_buffer(*a, **k)) or buffers[-1]  # noqa: E731
+    monkeypatch.setattr(harness, "ReplayBuffer", recording)
     monkeypatch.setattr(spp, "update_block", lambda *a: updates.append(buffers[0].added) or original_update(*a))
     args = make_args(
         spp,
@@ -837,7 +838,7 @@ def test_seed_fixes_the_action_space_and_the_evaluation_env(spp):
 
 def test_to_floats_takes_any_one_number_per_statistic_and_refuses_a_vector_by_name(spp):
     stats = {"a": torch.tensor(1.5), "b": 2, "c": torch.tensor([3.25], dtype=torch.float64), "d": torch.tensor(4)}
-    assert spp.to_floats(stats) == {"a": 1.5, "b": 2.0, "c": 3.25, "d": 4.0}
-    assert list(spp.to_floats(stats)) == ["a", "b", "c", "d"]  # the log's column order
+    assert harness.to_floats(stats) == {"a": 1.5, "b": 2.0, "c": 3.25, "d": 4.0}
+    assert list(harness.to_floats(stats)) == ["a", "b", "c", "d"]  # the log's column order
     with pytest.raises(TypeError, match=r"statistic 'q' has shape \(3,\)"):
-        spp.to_floats({"a": torch.tensor(1.0), "q": torch.zeros(3)})
+        harness.to_floats({"a": torch.tensor(1.0), "q": torch.zeros(3)})
