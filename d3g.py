@@ -29,11 +29,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -65,7 +64,7 @@ class Args:
     or, on Ant-v4, '{"use_contact_forces": true}' (recorded in config.json, kept by --resume)"""
     seed: int = 1
     """seed of torch, numpy, python, the envs and the action space"""
-    total_timesteps: int = 1_000_000
+    total_timesteps: Annotated[int, harness.POSITIVE] = 1_000_000
     """env steps in all, the random phase included (D3G/main.py --max_timesteps 1e6)"""
     exp_name: str = "d3g"
     """name of the run, in its directory name and config"""
@@ -76,7 +75,7 @@ class Args:
     given must match its config.json"""
     overwrite: bool = False
     """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
-    checkpoint_every: int = 10_000
+    checkpoint_every: Annotated[int, harness.POSITIVE] = 10_000
     """env steps between checkpoints (networks, optimisers, buffer, RNGs, env state) in run_dir/checkpoint/"""
     quiet: bool = False
     """no progress bar"""
@@ -93,7 +92,7 @@ class Args:
     """the wandb team or user of --track (default: your wandb default entity)"""
     dry_run: bool = False
     """print the resolved config as JSON and exit"""
-    torch_threads: int = 1
+    torch_threads: Annotated[int, harness.POSITIVE] = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
@@ -106,11 +105,11 @@ class Args:
     """discount (main.py --discount 0.99)"""
     tau: float = 0.005
     """Polyak coefficient of the critic's and the model M's targets (main.py --tau 0.005)"""
-    learning_rate: float = 3e-4
+    learning_rate: Annotated[float, harness.POSITIVE] = 3e-4
     """Adam learning rate of Q, M, I and f (D3G.py:114-126, lr=3e-4 each)"""
-    batch_size: int = 256
+    batch_size: Annotated[int, harness.POSITIVE] = 256
     """minibatch size of every update (main.py --batch_size 256)"""
-    policy_delay: int = 2
+    policy_delay: Annotated[int, harness.POSITIVE] = 2
     """M and the targets move every policy_delay updates (main.py --policy_freq 2; D3G.py:204)"""
     exploration_noise: float = 0.1
     """std of the Gaussian noise on the executed action, in units of the half action range (main.py --expl_noise
@@ -118,13 +117,13 @@ class Args:
     random_samples: int = 10_000
     """random-action steps that start the run; updates begin after them (main.py --start_timesteps 1e4, also in
     mujoco_experiments/run_D3G_experiments.sh)"""
-    buffer_size: int = 1_000_000
+    buffer_size: Annotated[int, harness.POSITIVE] = 1_000_000
     """replay buffer capacity, a ring (utils.py ReplayBuffer max_size=1e6)"""
-    eval_every: int = 5000
+    eval_every: Annotated[int, harness.POSITIVE] = 5000
     """env steps between evaluations (main.py --eval_freq 5e3)"""
-    eval_episodes: int = 10
+    eval_episodes: Annotated[int, harness.POSITIVE] = 10
     """episodes of the deterministic policy per evaluation (main.py eval_policy, eval_episodes=10)"""
-    log_every: int = 1000
+    log_every: Annotated[int, harness.POSITIVE] = 1000
     """env steps between two logged updates' losses (one host sync each; D3G/main.py logs none)"""
 
 
@@ -136,21 +135,7 @@ def resolve_args(args: Args) -> Args:
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
     harness.parse_env_kwargs(args.env_kwargs)
-    positive = [
-        "total_timesteps",
-        "checkpoint_every",
-        "torch_threads",
-        "learning_rate",
-        "batch_size",
-        "policy_delay",
-        "buffer_size",
-        "eval_every",
-        "eval_episodes",
-        "log_every",
-    ]
-    for name in positive:
-        if getattr(args, name) <= 0:
-            harness.fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
     if not 0 < args.gamma <= 1 or not 0 < args.tau <= 1:
         harness.fail(f"--gamma and --tau must lie in (0, 1], got {args.gamma} and {args.tau}")
     if args.exploration_noise < 0:
@@ -508,12 +493,13 @@ def train(args: Args) -> str:
     elapsed = harness.resumed(args, run, checkpoints, learners, schedule.offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    # stopped: (message, exit code) of a run that cannot go on
-    progress, stop, stopped = None, harness.StopRequests(), None
+    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
+    session = harness.Session(run, checkpoints, learners, __file__)
+    stop = session.stop
     finished, step, loop = False, learner.loop.step, learner.loop
-    try:
+    with session:
         run.open(step, elapsed)
-        progress = harness.Progress(args, args.total_timesteps, step, run, 100)
+        progress = session.progress = harness.Progress(args, args.total_timesteps, step, run, 100)
         while not finished and stop.signal is None:
             step += 1
             # main.py:188-199: a random action for the first --random-samples steps, then I(s, s + M(s)) + noise
@@ -533,32 +519,6 @@ def train(args: Args) -> str:
         if finished:
             run.save_model(learner.agent.state_dict(), "model.pt")
             harness.save_checkpoint(checkpoints, learners, run, finished=True)
-    except FloatingPointError as error:
-        stopped = (f"{error}; stopped", 1)
-    except KeyboardInterrupt:
-        stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
-    except OSError as error:  # a full or read-only disk: what was written before stays
-        stopped = (
-            f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
-            f"step {checkpoints.step}",
-            1,
-        )
-    finally:
-        stop.restore()
-        if progress is not None:
-            progress.close()
-        learner.eval_env.close()
-        learner.env.close()
-        run.close()
-    if stopped:
-        harness.fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
-    if stop.signal is not None:
-        print(
-            f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
-            f"python {os.path.basename(__file__)} --resume {run.dir}",
-            file=sys.stderr,
-        )
-        sys.exit(128 + stop.signal.value)
     return run.dir
 
 

@@ -46,6 +46,7 @@ import signal
 import subprocess
 import sys
 import time
+import typing
 import warnings
 import weakref
 import zipfile
@@ -235,6 +236,41 @@ def load_run_args(run_dir: str, args_type: type) -> Any:
             return args_type(**{"portable": False, **json.load(f)["args"]})
     except (OSError, ValueError, KeyError, TypeError) as error:
         fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
+
+
+# ----------------------------------------------------------------------------- a flag's declaration
+class Declared:
+    """What an Args field's annotation declares beside its type, e.g. `Annotated[int, harness.POSITIVE] = 50`: a range
+    that check_declared refuses values outside of in one line, or a mark (SPP_ONLY) that the script's checks and its
+    shadow agent read. Declared once, with the flag: a flag added with one is checked without being named again."""
+
+    def __init__(self, says: str, test: Optional[Callable[[Any], bool]] = None):
+        self.says, self.test = says, test
+
+    def __repr__(self) -> str:
+        return f"Declared({self.says!r})"
+
+
+POSITIVE = Declared("must be positive", lambda v: v > 0)  # `not v > 0` also refuses NaN
+ABOVE_ZERO = Declared("must be > 0", lambda v: v > 0)
+AT_LEAST_ZERO = Declared("must be >= 0", lambda v: v >= 0)
+SPP_ONLY = Declared("ablates SPP: refused with --vanilla, off in the shadow's plain agent")
+
+
+def declared(args_type: type, mark: Declared) -> list[str]:
+    """The names of the Args fields whose annotation declares `mark`, in their order."""
+    hints = typing.get_type_hints(args_type, include_extras=True)
+    return [f.name for f in dataclasses.fields(args_type) if mark in getattr(hints[f.name], "__metadata__", ())]
+
+
+def check_declared(args: Any) -> None:
+    """Every range declared in the Args annotations (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO), refused in one line; a
+    field left None (a preset not filled, an off switch) is not checked."""
+    for mark in (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO):
+        for name in declared(type(args), mark):
+            value = getattr(args, name)
+            if value is not None and not mark.test(value):
+                fail(f"--{name.replace('_', '-')} {mark.says}, got {value}")
 
 
 # ----------------------------------------------------------------------------- environment and episode replay
@@ -1400,3 +1436,52 @@ class StopRequests:
     def restore(self) -> None:
         for sig, handler in self.previous.items():
             signal.signal(sig, handler)
+
+
+class Session:
+    """A run's end, however it comes, around the script's loop (`with harness.Session(...) as session:`): a stop
+    request (SIGTERM, SIGUSR1, Ctrl-C; the loop checkpoints and leaves) exits 128 + the signal with the command that
+    resumes it; a non-finite loss or observation (FloatingPointError), a second Ctrl-C and a disk that cannot be
+    written exit in one line, what the run wrote so far kept. The signal handlers, the progress bar, every learner's
+    envs and the run's logs and lock are closed first, in that order. Other exceptions propagate."""
+
+    def __init__(self, run: RunLog, checkpoints: Checkpoints, learners: list, script: str):
+        self.run, self.checkpoints, self.learners = run, checkpoints, learners
+        self.script = os.path.basename(script)
+        self.stop = StopRequests()
+        self.progress: Optional[Progress] = None
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, kind, error, traceback) -> bool:
+        run, step = self.run, self.learners[0].loop.step
+        stopped = None  # (message, exit code) of a run that cannot go on
+        if isinstance(error, FloatingPointError):
+            stopped = (f"{error}; stopped", 1)
+        elif isinstance(error, KeyboardInterrupt):
+            stopped = (f"interrupted; the last checkpoint is at env step {self.checkpoints.step}", 130)
+        elif isinstance(error, OSError):  # a full or read-only disk: what was written before stays
+            stopped = (
+                f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
+                f"step {self.checkpoints.step}",
+                1,
+            )
+        self.stop.restore()
+        if self.progress is not None:
+            self.progress.close()
+        for learner in self.learners:
+            learner.eval_env.close()
+            if learner.env is not None:
+                learner.env.close()
+        run.close()
+        if stopped:
+            fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
+        if error is None and self.stop.signal is not None:
+            print(
+                f"stopped by {self.stop.signal.name} at env step {step} with a checkpoint; continue with: "
+                f"python {self.script} --resume {run.dir}",
+                file=sys.stderr,
+            )
+            sys.exit(128 + self.stop.signal.value)
+        return False

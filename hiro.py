@@ -60,11 +60,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Literal, NamedTuple, Optional
+from typing import Annotated, Literal, NamedTuple, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -96,7 +95,7 @@ class Args:
     (recorded in config.json, kept by --resume)"""
     seed: int = 1
     """seed of torch, numpy, python, the envs and the action space"""
-    total_timesteps: int = 3_000_000
+    total_timesteps: Annotated[int, harness.POSITIVE] = 3_000_000
     """env steps in all, the random phase included (max_timestep 3e6; the loop of hiro.py:415); with --frame-budget
     after-pretraining the frames after it"""
     frame_budget: Literal["all", "after-pretraining"] = "all"
@@ -112,7 +111,7 @@ class Args:
     given must match its config.json"""
     overwrite: bool = False
     """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
-    checkpoint_every: int = 10_000
+    checkpoint_every: Annotated[int, harness.POSITIVE] = 10_000
     """env steps between checkpoints (networks, optimisers, buffer, RNGs, env state) in run_dir/checkpoint/"""
     quiet: bool = False
     """no progress bar"""
@@ -130,7 +129,7 @@ class Args:
     """the wandb team or user of --track (default: your wandb default entity)"""
     dry_run: bool = False
     """print the resolved config as JSON and exit"""
-    torch_threads: int = 1
+    torch_threads: Annotated[int, harness.POSITIVE] = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
@@ -139,7 +138,7 @@ class Args:
     """where the networks and the replay buffer live"""
 
     # --- the hierarchy (the SPP-RL paper gives none: the HIRO code's AntPush row)
-    c: int = 10
+    c: Annotated[int, harness.POSITIVE] = 10
     """env steps between two goals of the high level, a segment (c 10; hiro.py:443)"""
     goal_dims: tuple[int, ...] = (0, 1, 2)
     """observation dims the goals live in: AntPush's torso x, y, z (their state[:goal_dim], hiro.py:215, goal_dim 3,
@@ -150,7 +149,7 @@ class Args:
     """the low level's transition counts as done where ||g|| <= this (done_judge_low, hiro.py:235-240)"""
     correction_samples: int = 8
     """goals drawn around s_{t+c} - s_t for the off-policy correction (hiro.py:258)"""
-    correction_std: float = 0.5
+    correction_std: Annotated[float, harness.AT_LEAST_ZERO] = 0.5
     """their std, in units of max_goal (std = 0.5 * max_goal, hiro.py:257)"""
 
     # --- both levels' TD3 (one setting for both, as theirs)
@@ -158,25 +157,25 @@ class Args:
     """discount of both levels (discount 0.99; hiro.py:285, 323)"""
     tau: float = 0.005
     """Polyak coefficient of every target (tau 5e-3; hiro.py:301-304, 339-342)"""
-    actor_learning_rate: float = 1e-4
+    actor_learning_rate: Annotated[float, harness.POSITIVE] = 1e-4
     """Adam learning rate of both actors (actor_lr 1e-4; hiro.py:194, 202)"""
-    critic_learning_rate: float = 1e-3
+    critic_learning_rate: Annotated[float, harness.POSITIVE] = 1e-3
     """Adam learning rate of both twin critics (critic_lr 1e-3; hiro.py:197, 205)"""
-    batch_size: int = 100
+    batch_size: Annotated[int, harness.POSITIVE] = 100
     """minibatch of every update (batch_size 100; hiro.py:276, 314)"""
-    policy_delay: int = 1
+    policy_delay: Annotated[int, harness.POSITIVE] = 1
     """the low actor and the low targets move every policy_delay low-level updates (hiro.py:294); the high actor and
     the high targets at a high update where int(low updates / c) % policy_delay == 0 (hiro.py:332), the high level
     updating once a segment (policy_freq 1)"""
-    policy_noise: float = 0.2
+    policy_noise: Annotated[float, harness.AT_LEAST_ZERO] = 0.2
     """std of the target smoothing noise, one vector for a whole minibatch, in action and goal units (policy_noise_std
     1 * policy_noise_scale 0.2; hiro.py:279, 317)"""
-    noise_clip: float = 0.5
+    noise_clip: Annotated[float, harness.AT_LEAST_ZERO] = 0.5
     """clip of that noise (policy_noise_clip 0.5; hiro.py:280, 318)"""
-    exploration_noise_low: float = 1.0
+    exploration_noise_low: Annotated[float, harness.AT_LEAST_ZERO] = 1.0
     """std of the Gaussian noise on the low level's action, in action units (expl_noise_std_l 1; hiro.py:420; the
     ant's actions are +-30 in theirs, environments/assets/ant.xml:72-79, and ours)"""
-    exploration_noise_high: float = 1.0
+    exploration_noise_high: Annotated[float, harness.AT_LEAST_ZERO] = 1.0
     """std of the Gaussian noise on the high level's goal, in goal units (expl_noise_std_h 1; hiro.py:449)"""
     reward_scale_low: float = 1.0
     """the intrinsic reward's factor in the low level's TD target (reward_scal_l 1; hiro.py:285)"""
@@ -185,14 +184,14 @@ class Args:
     random_samples: int = 100_000
     """env steps of uniform random actions and random goals that start the run; updates begin after them
     (start_timestep 1e5; hiro.py:417-418, 445-447, 468)"""
-    buffer_size: Optional[int] = None
+    buffer_size: Annotated[Optional[int], harness.POSITIVE] = None
     """replay capacity in env steps, a ring once full; default: every env step of the run, as theirs (max_timestep,
     hiro.py:198, 206)"""
-    eval_every: int = 5000
+    eval_every: Annotated[int, harness.POSITIVE] = 5000
     """frames between evaluations: the harness's, as SPP-TD3's on AntPush (Table 5; theirs evaluation_interval 1e4)"""
-    eval_episodes: int = 10
+    eval_episodes: Annotated[int, harness.POSITIVE] = 10
     """episodes of the deterministic hierarchy per evaluation (Table 5, as SPP-TD3's; theirs 50, hiro.py:353-355)"""
-    log_every: int = 1000
+    log_every: Annotated[int, harness.POSITIVE] = 1000
     """env steps between two logged updates' losses (one host sync each)"""
 
 
@@ -207,23 +206,7 @@ def resolve_args(args: Args) -> Args:
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
     harness.parse_env_kwargs(args.env_kwargs)
-    positive = [
-        "total_timesteps",
-        "checkpoint_every",
-        "torch_threads",
-        "c",
-        "actor_learning_rate",
-        "critic_learning_rate",
-        "batch_size",
-        "policy_delay",
-        "buffer_size",
-        "eval_every",
-        "eval_episodes",
-        "log_every",
-    ]
-    for name in positive:
-        if getattr(args, name) <= 0:
-            harness.fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
     if not 0 < args.gamma <= 1 or not 0 < args.tau <= 1:
         harness.fail(f"--gamma and --tau must lie in (0, 1], got {args.gamma} and {args.tau}")
     if not args.goal_dims or len(args.max_goal) != len(args.goal_dims):
@@ -235,9 +218,6 @@ def validate(args: Args) -> None:
         harness.fail(f"--goal-dims must be distinct dims >= 0, got {list(args.goal_dims)}")
     if not all(bound > 0 and math.isfinite(bound) for bound in args.max_goal):
         harness.fail(f"--max-goal must be positive and finite, got {list(args.max_goal)}")
-    for name in ["exploration_noise_low", "exploration_noise_high", "policy_noise", "noise_clip", "correction_std"]:
-        if getattr(args, name) < 0:
-            harness.fail(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     if args.correction_samples < 0:
         harness.fail(f"--correction-samples must be >= 0, got {args.correction_samples}")
     if args.random_samples < 0:
@@ -832,12 +812,13 @@ def train(args: Args) -> str:
     elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    # stopped: (message, exit code) of a run that cannot go on
-    progress, stop, stopped = None, harness.StopRequests(), None
+    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
+    session = harness.Session(run, checkpoints, learners, __file__)
+    stop = session.stop
     finished, step, loop, agent = False, learner.loop.step, learner.loop, learner.agent
-    try:
+    with session:
         run.open(max(step - offset, 0), elapsed, env_step=step)
-        progress = harness.Progress(args, offset + args.total_timesteps, step, run, 100)
+        progress = session.progress = harness.Progress(args, offset + args.total_timesteps, step, run, 100)
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the random phase at 0)
@@ -858,32 +839,6 @@ def train(args: Args) -> str:
         if finished:
             run.save_model(agent.state_dict(), "model.pt")
             harness.save_checkpoint(checkpoints, learners, run, finished=True)
-    except FloatingPointError as error:
-        stopped = (f"{error}; stopped", 1)
-    except KeyboardInterrupt:
-        stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
-    except OSError as error:  # a full or read-only disk: what was written before stays
-        stopped = (
-            f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
-            f"step {checkpoints.step}",
-            1,
-        )
-    finally:
-        stop.restore()
-        if progress is not None:
-            progress.close()
-        learner.eval_env.close()
-        learner.env.close()
-        run.close()
-    if stopped:
-        harness.fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
-    if stop.signal is not None:
-        print(
-            f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
-            f"python {os.path.basename(__file__)} --resume {run.dir}",
-            file=sys.stderr,
-        )
-        sys.exit(128 + stop.signal.value)
     return run.dir
 
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -71,7 +70,7 @@ class Args:
     or, on Ant-v4, '{"use_contact_forces": true}' (recorded in config.json, kept by --resume)"""
     seed: int = 1
     """seed of torch, numpy, python, the envs and the action space"""
-    total_timesteps: int = 1_000_000
+    total_timesteps: Annotated[int, harness.POSITIVE] = 1_000_000
     """env steps in all, the random phase included (the paper: 1M to 3M)"""
     vanilla: bool = False
     """run plain DDPG instead of SPP-DDPG (Table 2: "DDPG used the same hyperparameters, except exploration noise")"""
@@ -90,7 +89,7 @@ class Args:
     given must match its config.json"""
     overwrite: bool = False
     """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
-    checkpoint_every: int = 10_000
+    checkpoint_every: Annotated[int, harness.POSITIVE] = 10_000
     """env steps between checkpoints (networks, optimisers, lambda, normaliser, buffer, RNGs, env state) in
     run_dir/checkpoint/; a paper run loses at most about two minutes"""
     quiet: bool = False
@@ -109,7 +108,7 @@ class Args:
     """the wandb team or user of --track (default: your wandb default entity)"""
     dry_run: bool = False
     """print the resolved config (the presets and the protocol's switches filled in) as JSON and exit"""
-    torch_threads: int = 1
+    torch_threads: Annotated[int, harness.POSITIVE] = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
@@ -120,68 +119,68 @@ class Args:
     # --- common DDPG hyperparameters (Table 2)
     gamma: float = 0.99
     """discount gamma (Table 2: 0.99)"""
-    tau: float = 0.005
+    tau: Annotated[float, harness.ABOVE_ZERO] = 0.005
     """Polyak coefficient tau of the target networks (Table 2: 0.005)"""
-    learning_rate: Annotated[Optional[float], preset_help("learning_rate")] = None
+    learning_rate: Annotated[Optional[float], preset_help("learning_rate"), harness.ABOVE_ZERO] = None
     """actor and critic learning rate l_theta = l_phi, Adam. preset: Table 2 5e-4"""
-    lambda_learning_rate: float = 1e-4
+    lambda_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 1e-4
     """learning rate l_lambda of the Lagrange multiplier's parameter p (Table 2: 1e-4)"""
-    eval_every: int = 5000
+    eval_every: Annotated[int, harness.POSITIVE] = 5000
     """env steps between evaluations, and the normaliser's epoch (Table 2 "episode length 5000", the Spinning Up
     epoch)"""
-    eval_episodes: int = 10
+    eval_episodes: Annotated[int, harness.POSITIVE] = 10
     """episodes per evaluation, deterministic actor (Table 2 "test episodes": 10)"""
-    batch_size: int = 100
+    batch_size: Annotated[int, harness.POSITIVE] = 100
     """minibatch size of actor and critic updates (Table 2: 100)"""
-    update_every: int = 50
+    update_every: Annotated[int, harness.POSITIVE] = 50
     """env steps between update blocks (Table 2 "update freq.": 50)"""
-    gradient_steps: int = 50
+    gradient_steps: Annotated[int, harness.POSITIVE] = 50
     """gradient steps per update block (Table 2 "grad. steps": 50)"""
-    exploration_noise: Annotated[Optional[float], preset_help("exploration_noise")] = None
+    exploration_noise: Annotated[Optional[float], preset_help("exploration_noise"), harness.AT_LEAST_ZERO] = None
     """std of the Gaussian exploration noise, in normalised target space u (vanilla: in [-1, 1] action units). preset:
     Table 2 0.05, vanilla DDPG 0.1"""
-    buffer_size: Annotated[Optional[int], preset_help("buffer_size")] = None
+    buffer_size: Annotated[Optional[int], preset_help("buffer_size"), harness.POSITIVE] = None
     """replay buffer capacity. preset: Table 2 "same as number of env. interacts" (= total-timesteps)"""
     buffer_mode: Annotated[Optional[Literal["stop", "fifo"]], preset_help("buffer_mode")] = None
     """when full: stop collecting and only train (Alg. 1, "if buffer D is not full") or overwrite the oldest. preset:
     Table 2 stop"""
 
     # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
-    consistency_threshold: Annotated[Optional[float], preset_help("consistency_threshold")] = None
+    consistency_threshold: Annotated[Optional[float], preset_help("consistency_threshold"), harness.ABOVE_ZERO] = None
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 2: 0.2)"""
-    lambda_init: float = 0.01
+    lambda_init: Annotated[float, harness.ABOVE_ZERO] = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
     exploration_clip: Annotated[Optional[float], preset_help("exploration_clip")] = None
     """clip of the noisy plan u: inf, no clip, as Alg. 1 has it (z_t = pi(s_t) + eps); --protocol authors: 1.1, their
     ddpg_acm.py noise_action"""
-    normalize_every: Annotated[Optional[int], preset_help("normalize_every")] = None
+    normalize_every: Annotated[Optional[int], preset_help("normalize_every"), harness.POSITIVE] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
 
     # --- SPP: control model CM (the "CM hyper-parameters" of Table 2)
     random_samples: Annotated[Optional[int], preset_help("random_samples")] = None
     """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 2
     20000"""
-    cm_learning_rate: float = 5e-3
+    cm_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 5e-3
     """CM learning rate, Adam (Table 2: 0.005)"""
-    cm_batch_size: int = 128
+    cm_batch_size: Annotated[int, harness.POSITIVE] = 128
     """CM minibatch size (Table 2: 128)"""
-    cm_update_every: int = 500
+    cm_update_every: Annotated[int, harness.POSITIVE] = 500
     """env steps between CM updates (Table 2 "update frequency": 500 steps)"""
-    cm_update_epochs: int = 1
+    cm_update_epochs: Annotated[int, harness.AT_LEAST_ZERO] = 1
     """repeats of the CM update's batches (Table 2 "update epochs": 1)"""
-    cm_update_batches: Annotated[Optional[int], preset_help("cm_update_batches")] = None
+    cm_update_batches: Annotated[Optional[int], preset_help("cm_update_batches"), harness.POSITIVE] = None
     """minibatches per CM update, drawn from the whole buffer (Table 2 "update batches": 100; --protocol authors: 200,
     their spp_ddpg_optimal_mujoco.yaml)"""
-    cm_pretrain_epochs: int = 5
+    cm_pretrain_epochs: Annotated[int, harness.AT_LEAST_ZERO] = 5
     """epochs over the random-phase samples before the actor starts (the authors' code: 5)"""
 
     # --- ablations of App. E.1 (Fig. 7); "less init. sampl." is --random-samples
-    no_consistency: bool = False
+    no_consistency: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0
     throughout"""
-    fixed_lambda: Optional[float] = None
+    fixed_lambda: Annotated[Optional[float], harness.SPP_ONLY] = None
     """App. E.1 "const. lambda": this lambda (the paper: 1, 0.5, 0.1) in the actor's loss, no dual ascent on it"""
-    no_target_normalization: bool = False
+    no_target_normalization: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's
     bounds"""
 
@@ -243,7 +242,7 @@ AUTHORS_PRESETS = {
 PRESETS = {
     "mujoco": dict(
         learning_rate=5e-4, exploration_noise=0.05, random_samples=20_000, buffer_size=None, buffer_mode="stop"
-    ),
+    )
 }
 
 
@@ -309,37 +308,9 @@ def resolve_args(args: Args) -> Args:
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
     harness.parse_env_kwargs(args.env_kwargs)
-    positive = [
-        "total_timesteps",
-        "eval_every",
-        "eval_episodes",
-        "batch_size",
-        "update_every",
-        "gradient_steps",
-        "buffer_size",
-        "cm_batch_size",
-        "cm_update_every",
-        "cm_update_batches",
-        "normalize_every",
-        "torch_threads",
-        "checkpoint_every",
-    ] + ([] if args.vanilla else ["random_samples"])
-    for name in positive:
-        if getattr(args, name) <= 0:
-            harness.fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
-    for name in [
-        "learning_rate",
-        "lambda_learning_rate",
-        "cm_learning_rate",
-        "tau",
-        "consistency_threshold",
-        "lambda_init",
-    ]:
-        if not getattr(args, name) > 0:
-            harness.fail(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
-    for name in ["exploration_noise", "cm_update_epochs", "cm_pretrain_epochs"]:
-        if not getattr(args, name) >= 0:
-            harness.fail(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
+    if not args.vanilla and not args.random_samples > 0:  # SPP pre-trains its CM on them
+        harness.fail(f"--random-samples must be positive, got {args.random_samples}")
     if not 0 <= args.gamma <= 1 or not args.tau <= 1:
         harness.fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
     if not args.exploration_clip >= 1:
@@ -366,7 +337,7 @@ def validate(args: Args) -> None:
         )
     ablations = [
         f"--{n.replace('_', '-')}"
-        for n in ["no_consistency", "fixed_lambda", "no_target_normalization"]
+        for n in harness.declared(Args, harness.SPP_ONLY)  # each flag declared SPP_ONLY in Args
         if getattr(args, n) not in (None, False)
     ]
     if args.vanilla and ablations:
@@ -992,12 +963,15 @@ def train(args: Args) -> str:
     elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    # stopped: (message, exit code) of a run that cannot go on
-    progress, stop, stopped = None, harness.StopRequests(), None
+    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
+    session = harness.Session(run, checkpoints, learners, __file__)
+    stop = session.stop
     finished, step = False, first.loop.step
-    try:
+    with session:
         run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{x.files}" for x in learners), env_step=step)
-        progress = harness.Progress(args, offset + args.total_timesteps, step, run, args.update_every)
+        progress = session.progress = harness.Progress(
+            args, offset + args.total_timesteps, step, run, args.update_every
+        )
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
@@ -1043,34 +1017,6 @@ def train(args: Args) -> str:
             for learner in learners:
                 run.save_model(learner.agent.state_dict(), f"model{learner.files}.pt")
             harness.save_checkpoint(checkpoints, learners, run, finished=True)
-    except FloatingPointError as error:
-        stopped = (f"{error}; stopped", 1)
-    except KeyboardInterrupt:
-        stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
-    except OSError as error:  # a full or read-only disk: what was written before stays
-        stopped = (
-            f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
-            f"step {checkpoints.step}",
-            1,
-        )
-    finally:
-        stop.restore()
-        if progress is not None:
-            progress.close()
-        for learner in learners:
-            learner.eval_env.close()
-            if learner.env is not None:
-                learner.env.close()
-        run.close()
-    if stopped:
-        harness.fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
-    if stop.signal is not None:
-        print(
-            f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
-            f"python {os.path.basename(__file__)} --resume {run.dir}",
-            file=sys.stderr,
-        )
-        sys.exit(128 + stop.signal.value)
     return run.dir
 
 

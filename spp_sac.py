@@ -32,7 +32,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -72,7 +71,7 @@ class Args:
     or, on Ant-v4, '{"use_contact_forces": true}' (recorded in config.json, kept by --resume)"""
     seed: int = 1
     """seed of torch, numpy, python, the envs and the action space"""
-    total_timesteps: int = 1_000_000
+    total_timesteps: Annotated[int, harness.POSITIVE] = 1_000_000
     """env steps in all, the random phase included (the paper: 1M to 3M)"""
     vanilla: bool = False
     """run plain SAC instead of SPP-SAC, with the same common hyperparameters (Table 6)"""
@@ -92,7 +91,7 @@ class Args:
     given must match its config.json"""
     overwrite: bool = False
     """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
-    checkpoint_every: int = 10_000
+    checkpoint_every: Annotated[int, harness.POSITIVE] = 10_000
     """env steps between checkpoints (networks, optimisers, lambda, normaliser, buffer, RNGs, env state) in
     run_dir/checkpoint/; a paper run loses at most about two minutes"""
     quiet: bool = False
@@ -111,7 +110,7 @@ class Args:
     """the wandb team or user of --track (default: your wandb default entity)"""
     dry_run: bool = False
     """print the resolved config (the presets and the protocol's switches filled in) as JSON and exit"""
-    torch_threads: int = 1
+    torch_threads: Annotated[int, harness.POSITIVE] = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
@@ -122,30 +121,30 @@ class Args:
     # --- common SAC hyperparameters (Table 6)
     gamma: float = 0.99
     """discount gamma (Table 6: 0.99)"""
-    tau: float = 0.005
+    tau: Annotated[float, harness.ABOVE_ZERO] = 0.005
     """Polyak coefficient tau of the target critics (Table 6: 0.005)"""
-    learning_rate: Annotated[Optional[float], preset_help("learning_rate")] = None
+    learning_rate: Annotated[Optional[float], preset_help("learning_rate"), harness.ABOVE_ZERO] = None
     """actor and critic learning rate l_theta = l_phi, Adam. preset: Table 6 1e-3"""
-    critic_learning_rate: Annotated[Optional[float], preset_help("critic_learning_rate")] = None
+    critic_learning_rate: Annotated[Optional[float], preset_help("critic_learning_rate"), harness.ABOVE_ZERO] = None
     """critic learning rate where it should differ from --learning-rate (Table 6: the same; the authors' code: 5e-4)"""
-    lambda_learning_rate: float = 1e-4
+    lambda_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 1e-4
     """learning rate l_lambda of the Lagrange multiplier's parameter p (Table 6: 1e-4)"""
-    eval_every: Annotated[Optional[int], preset_help("eval_every")] = None
+    eval_every: Annotated[Optional[int], preset_help("eval_every"), harness.POSITIVE] = None
     """env steps between evaluations, and the normaliser's epoch (Table 6 "test episodes 10 each 1000 frames";
     --protocol authors: 5000, their stats_freq 5 epochs of 1000)"""
-    eval_episodes: Annotated[Optional[int], preset_help("eval_episodes")] = None
+    eval_episodes: Annotated[Optional[int], preset_help("eval_episodes"), harness.POSITIVE] = None
     """episodes per evaluation, mean (deterministic) target (Table 6 "test episodes": 10; --protocol authors, SPP: 3)"""
-    batch_size: int = 100
+    batch_size: Annotated[int, harness.POSITIVE] = 100
     """minibatch size of actor and critic updates (Table 6: 100)"""
-    update_every: int = 50
+    update_every: Annotated[int, harness.POSITIVE] = 50
     """env steps between update blocks (Table 6 "update freq.": 50)"""
-    gradient_steps: int = 50
+    gradient_steps: Annotated[int, harness.POSITIVE] = 50
     """gradient steps per update block (Table 6 "grad. steps": 50)"""
-    alpha: float = 0.2
+    alpha: Annotated[float, harness.ABOVE_ZERO] = 0.2
     """entropy temperature alpha, its start value with --autotune (Table 6: 0.2)"""
     autotune: bool = True
     """tune alpha to the target entropy (Table 6 "alpha learning rate"; --no-autotune keeps alpha fixed)"""
-    alpha_learning_rate: float = 1e-3
+    alpha_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 1e-3
     """learning rate of log alpha, Adam (Table 6: 0.001)"""
     target_entropy: Optional[float] = None
     """entropy the tuned alpha aims at; default -dim(A), the authors' choice (their sac.py: -ac_dim, the env's action
@@ -153,18 +152,18 @@ class Args:
     soft_target: bool = True
     """subtract alpha * log pi(z'|s') in the critic target, as SAC (Haarnoja et al.) defines it. Alg. 2 as printed omits
     the term while its actor step keeps alpha log pi, which reads as a typo; --no-soft-target follows the printed y"""
-    buffer_size: Annotated[Optional[int], preset_help("buffer_size")] = None
+    buffer_size: Annotated[Optional[int], preset_help("buffer_size"), harness.POSITIVE] = None
     """replay buffer capacity. preset: Table 6 1e6"""
     buffer_mode: Annotated[Optional[Literal["stop", "fifo"]], preset_help("buffer_mode")] = None
     """when full: stop collecting and only train (Alg. 2, "if buffer D is not full") or overwrite the oldest. preset:
     Table 6 stop"""
 
     # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
-    consistency_threshold: Annotated[Optional[float], preset_help("consistency_threshold")] = None
+    consistency_threshold: Annotated[Optional[float], preset_help("consistency_threshold"), harness.ABOVE_ZERO] = None
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 6: 0.2)"""
-    lambda_init: float = 0.01
+    lambda_init: Annotated[float, harness.ABOVE_ZERO] = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
-    normalize_every: Annotated[Optional[int], preset_help("normalize_every")] = None
+    normalize_every: Annotated[Optional[int], preset_help("normalize_every"), harness.POSITIVE] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch; --protocol
     authors: 1000, their steps_per_epoch)"""
 
@@ -172,26 +171,26 @@ class Args:
     random_samples: Annotated[Optional[int], preset_help("random_samples")] = None
     """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 6
     10000 (the authors' code: 50000)"""
-    cm_learning_rate: float = 1e-3
+    cm_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 1e-3
     """CM learning rate, Adam (Table 6: 0.001)"""
-    cm_batch_size: int = 100
+    cm_batch_size: Annotated[int, harness.POSITIVE] = 100
     """CM minibatch size (Table 6: 100)"""
-    cm_update_every: Annotated[Optional[int], preset_help("cm_update_every")] = None
+    cm_update_every: Annotated[Optional[int], preset_help("cm_update_every"), harness.POSITIVE] = None
     """env steps between CM updates (Table 6 "update frequency": 1000 steps; --protocol authors: 10000)"""
-    cm_update_epochs: int = 1
+    cm_update_epochs: Annotated[int, harness.AT_LEAST_ZERO] = 1
     """repeats of the CM update's batches (not in Table 6; 1 as in Tables 2-5)"""
-    cm_update_batches: int = 100
+    cm_update_batches: Annotated[int, harness.POSITIVE] = 100
     """minibatches per CM update, drawn from the whole buffer (Table 6 "update batches": 100)"""
-    cm_pretrain_epochs: int = 10
+    cm_pretrain_epochs: Annotated[int, harness.AT_LEAST_ZERO] = 10
     """epochs over the random-phase samples before the actor starts (the authors' code: 10)"""
 
     # --- ablations of App. E.1 (Fig. 7); "less init. sampl." is --random-samples
-    no_consistency: bool = False
+    no_consistency: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0
     throughout"""
-    fixed_lambda: Optional[float] = None
+    fixed_lambda: Annotated[Optional[float], harness.SPP_ONLY] = None
     """App. E.1 "const. lambda": this lambda (the paper: 1, 0.5, 0.1) in the actor's loss, no dual ascent on it"""
-    no_target_normalization: bool = False
+    no_target_normalization: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's
     bounds"""
 
@@ -204,7 +203,7 @@ class Args:
     """the CM network: paper (App. D: 100 tanh, 50 tanh, tanh onto the action bounds) or authors (basic_acm.py: the
     50-unit layer also fed the input through a learnable gain, a learnable per-dim output scale, not bounded to the
     action range)"""
-    exploration_noise: Annotated[Optional[float], preset_help("exploration_noise")] = None
+    exploration_noise: Annotated[Optional[float], preset_help("exploration_noise"), harness.AT_LEAST_ZERO] = None
     """std of Gaussian noise added to the policy's sample u before it acts (paper, Alg. 2: 0, the sample alone; authors:
     0.1, their SAC_AcM inherits ddpg.py's act_noise default and noise_action)"""
     exploration_clip: Annotated[Optional[float], preset_help("exploration_clip")] = None
@@ -268,9 +267,7 @@ for vanilla in (False, True):
 
 
 # Table 6; None would mean "same as total-timesteps".
-PRESETS = {
-    "mujoco": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop"),
-}
+PRESETS = {"mujoco": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop")}
 PRESETS["safety"] = PRESETS["mujoco"]  # the paper gives Table 6 for every env
 
 
@@ -336,40 +333,9 @@ def resolve_args(args: Args) -> Args:
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
     harness.parse_env_kwargs(args.env_kwargs)
-    positive = [
-        "total_timesteps",
-        "eval_every",
-        "eval_episodes",
-        "batch_size",
-        "update_every",
-        "gradient_steps",
-        "buffer_size",
-        "cm_batch_size",
-        "cm_update_every",
-        "cm_update_batches",
-        "normalize_every",
-        "torch_threads",
-        "checkpoint_every",
-    ] + ([] if args.vanilla else ["random_samples"])
-    for name in positive:
-        if getattr(args, name) <= 0:
-            harness.fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
-    for name in [
-        "learning_rate",
-        "critic_learning_rate",
-        "lambda_learning_rate",
-        "cm_learning_rate",
-        "alpha",
-        "alpha_learning_rate",
-        "tau",
-        "consistency_threshold",
-        "lambda_init",
-    ]:
-        if not getattr(args, name) > 0:
-            harness.fail(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
-    for name in ["cm_update_epochs", "cm_pretrain_epochs", "exploration_noise"]:
-        if not getattr(args, name) >= 0:
-            harness.fail(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
+    if not args.vanilla and not args.random_samples > 0:  # SPP pre-trains its CM on them
+        harness.fail(f"--random-samples must be positive, got {args.random_samples}")
     if not 0 <= args.gamma <= 1 or not args.tau <= 1:
         harness.fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
     if not args.exploration_clip >= 1:
@@ -396,7 +362,7 @@ def validate(args: Args) -> None:
         )
     ablations = [
         f"--{n.replace('_', '-')}"
-        for n in ["no_consistency", "fixed_lambda", "no_target_normalization"]
+        for n in harness.declared(Args, harness.SPP_ONLY)  # each flag declared SPP_ONLY in Args
         if getattr(args, n) not in (None, False)
     ]
     if args.vanilla and ablations:
@@ -1087,12 +1053,15 @@ def train(args: Args) -> str:
     elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    # stopped: (message, exit code) of a run that cannot go on
-    progress, stop, stopped = None, harness.StopRequests(), None
+    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
+    session = harness.Session(run, checkpoints, learners, __file__)
+    stop = session.stop
     finished, step = False, first.loop.step
-    try:
+    with session:
         run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{x.files}" for x in learners), env_step=step)
-        progress = harness.Progress(args, offset + args.total_timesteps, step, run, args.update_every)
+        progress = session.progress = harness.Progress(
+            args, offset + args.total_timesteps, step, run, args.update_every
+        )
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
@@ -1138,34 +1107,6 @@ def train(args: Args) -> str:
             for learner in learners:
                 run.save_model(learner.agent.state_dict(), f"model{learner.files}.pt")
             harness.save_checkpoint(checkpoints, learners, run, finished=True)
-    except FloatingPointError as error:
-        stopped = (f"{error}; stopped", 1)
-    except KeyboardInterrupt:
-        stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
-    except OSError as error:  # a full or read-only disk: what was written before stays
-        stopped = (
-            f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
-            f"step {checkpoints.step}",
-            1,
-        )
-    finally:
-        stop.restore()
-        if progress is not None:
-            progress.close()
-        for learner in learners:
-            learner.eval_env.close()
-            if learner.env is not None:
-                learner.env.close()
-        run.close()
-    if stopped:
-        harness.fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
-    if stop.signal is not None:
-        print(
-            f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
-            f"python {os.path.basename(__file__)} --resume {run.dir}",
-            file=sys.stderr,
-        )
-        sys.exit(128 + stop.signal.value)
     return run.dir
 
 
