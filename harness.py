@@ -254,7 +254,9 @@ class Declared:
 POSITIVE = Declared("must be positive", lambda v: v > 0)  # `not v > 0` also refuses NaN
 ABOVE_ZERO = Declared("must be > 0", lambda v: v > 0)
 AT_LEAST_ZERO = Declared("must be >= 0", lambda v: v >= 0)
-SPP_ONLY = Declared("ablates SPP: refused with --vanilla, off in the shadow's plain agent")
+SPP_ONLY = Declared(
+    "changes SPP only (an ablation, a variant): refused with --vanilla, off in the shadow's plain agent"
+)
 
 
 def declared(args_type: type, mark: Declared) -> list[str]:
@@ -271,6 +273,20 @@ def check_declared(args: Any) -> None:
             value = getattr(args, name)
             if value is not None and not mark.test(value):
                 fail(f"--{name.replace('_', '-')} {mark.says}, got {value}")
+
+
+def parse_dims(flag: str, text: str) -> list[int]:
+    """Indices like "0,1,2" or "0-12, 15" (spaces ignored), in their order: distinct, at least one, >= 0; one line
+    saying what is wrong otherwise."""
+    dims = []
+    for part in text.replace(" ", "").split(","):
+        ends = part.split("-") if re.fullmatch(r"\d+-\d+", part) else [part, part]
+        if not all(end.isdigit() for end in ends) or int(ends[0]) > int(ends[1]):
+            fail(f"{flag} {text!r}: {part!r} is not an index or a range like 0-12 (comma-separated, e.g. '0,1,2')")
+        dims += range(int(ends[0]), int(ends[1]) + 1)
+    if len(set(dims)) != len(dims):
+        fail(f"{flag} {text!r} names a dim twice")
+    return dims
 
 
 # ----------------------------------------------------------------------------- environment and episode replay

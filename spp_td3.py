@@ -181,6 +181,10 @@ class Args:
     """minibatches per CM update, drawn from the whole buffer (Tables 3-5 "update batches": 200)"""
     cm_pretrain_epochs: Annotated[int, harness.AT_LEAST_ZERO] = 5
     """epochs over the random-phase samples before the actor starts (the authors' code: 5)"""
+    target_dims: Optional[str] = None
+    """the observation dims the actor plans (Sec. 4: z is a target for part of s), comma-separated indices or ranges in
+    their order, e.g. "0,1,2" or "0-12,15"; default the env's own `spp_target_dims` (the safety tasks, AntPush,
+    CarPush-v1's 47), else every dim. --dry-run shows the dims used; kept by --resume"""
 
     # --- ablations of App. E.1 (Fig. 7); "less init. sampl." is --random-samples
     no_consistency: Annotated[bool, harness.SPP_ONLY] = False
@@ -342,6 +346,10 @@ def resolve_args(args: Args) -> Args:
         args = dataclasses.replace(args, normalize_every=args.eval_every)
     if args.exp_name is None:
         args = dataclasses.replace(args, exp_name="td3" if args.vanilla else "spp_td3")
+    if args.target_dims is not None:  # one spelling, so that a resume compares it as the run recorded it
+        args = dataclasses.replace(
+            args, target_dims=",".join(map(str, harness.parse_dims("--target-dims", args.target_dims)))
+        )
     return args
 
 
@@ -380,8 +388,10 @@ def validate(args: Args) -> None:
         for n in harness.declared(Args, harness.SPP_ONLY)  # each flag declared SPP_ONLY in Args
         if getattr(args, n) not in (None, False)
     ]
+    if args.vanilla and args.target_dims is not None:
+        harness.fail("--target-dims chooses what SPP plans; plain TD3 plans nothing: drop it or --vanilla")
     if args.vanilla and ablations:
-        harness.fail(f"{', '.join(ablations)} ablate SPP (App. E.1) and cannot go with --vanilla")
+        harness.fail(f"{', '.join(ablations)}: SPP only (App. E.1's ablations and the like), not with --vanilla")
     if args.shadow and args.vanilla:
         harness.fail("--shadow trains SPP-TD3 and TD3 side by side itself; drop --vanilla")
     if args.schedule == "episodes" and args.eval_every % args.normalize_every:
@@ -497,9 +507,17 @@ class ControlModel(nn.Module):
 
 
 # ------------------------------------------------------------------- the planned dims and their normalisation (Sec. 4)
-def planning_target_dims(env: gym.Env) -> list[int]:
-    """Observation dims the planner targets: the env's `spp_target_dims` if it declares them, else all."""
+def planning_target_dims(env: gym.Env, given: Optional[str] = None) -> list[int]:
+    """Observation dims the planner targets: --target-dims where given, else the env's `spp_target_dims` if it
+    declares them, else all."""
     obs_dim = env.observation_space.shape[0]
+    if given is not None:
+        dims = harness.parse_dims("--target-dims", given)
+        if max(dims) >= obs_dim:
+            harness.fail(
+                f"--target-dims names dim {max(dims)}; {env.spec.id} has {obs_dim} observation dims, 0 to {obs_dim - 1}"
+            )
+        return dims
     dims = getattr(env.unwrapped, "spp_target_dims", None)
     if dims is None:
         return list(range(obs_dim))
@@ -1145,7 +1163,7 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
         )
         if args.capture_video:
             harness.check_rendering(eval_env, args.env)
-        target_dims = planning_target_dims(env)
+        target_dims = planning_target_dims(env, args.target_dims)
         obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
         harness.seed_everything(args.seed, env, eval_env)
         agent = SPPTD3(args, obs_dim, env.action_space, target_dims, device)
@@ -1175,7 +1193,7 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
         )
     if args.capture_video:
         harness.check_rendering(learners[0].eval_env, args.env)
-    target_dims = planning_target_dims(learners[0].env)
+    target_dims = planning_target_dims(learners[0].env, args.target_dims)
     obs_dim, action_dim = learners[0].env.observation_space.shape[0], learners[0].env.action_space.shape[0]
     for learner in learners:
         if learner.env is not None:
@@ -1201,8 +1219,10 @@ if __name__ == "__main__":
     harness.portable_mode(sys.argv[1:])  # --portable: the kernels pinned before numpy and torch compute
     args = parse_args(sys.argv[1:])
     validate(args)
-    if args.dry_run:
-        print(json.dumps(dataclasses.asdict(args), indent=2))
+    if args.dry_run:  # the resolved config, and the dims the actor would plan (--target-dims, or the env's)
+        env = harness.make_env(args.env, env_kwargs=args.env_kwargs)
+        planned = None if args.vanilla else planning_target_dims(env, args.target_dims)
+        print(json.dumps({**dataclasses.asdict(args), "planned_dims": planned}, indent=2))
         sys.exit(0)
     run_dir = train(args)
     if not args.quiet:

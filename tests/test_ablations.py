@@ -114,7 +114,10 @@ def test_each_ablation_runs_end_to_end_and_records_its_flag(tmp_path, flags):
 @pytest.mark.parametrize(
     "flags, message",
     [
-        (["--vanilla", "--fixed-lambda", "1"], "--fixed-lambda ablate SPP (App. E.1) and cannot go with --vanilla"),
+        (
+            ["--vanilla", "--fixed-lambda", "1"],
+            "--fixed-lambda: SPP only (App. E.1's ablations and the like), not with --vanilla",
+        ),
         (["--no-consistency", "--fixed-lambda", "1"], "--no-consistency already fixes lambda at 0"),
         (["--fixed-lambda", "-1"], "--fixed-lambda must be >= 0"),
         (["--shadow", "--vanilla"], "--shadow trains SPP-TD3 and TD3 side by side itself"),
