@@ -73,6 +73,8 @@ TIMEOUT_S = 180
 
 LIST_ITEM = re.compile(r"^(\s*)([-*+]|\d{1,9}[.)])(\s+)")
 FENCE = re.compile(r"^(\s*)(`{3,}|~{3,})")
+# fenced blocks shown, not checked: a patch (its a/ and b/ paths), commands run outside the repository (a copy)
+SHOWN_ONLY = ("diff", "console")
 CODE_SPAN = re.compile(r"(?<!`)(`+)(?!`)(.+?)(?<!`)\1(?!`)", re.S)
 LINK = re.compile(r"!?\[(?:[^\[\]]|\[[^\[\]]*\])*\]\(\s*<?([^\s)<>]*)>?(?:\s+\"[^\"]*\"|\s+'[^']*')?\s*\)")
 REF_DEF = re.compile(r"^ {0,3}\[[^\]]+\]:\s*<?(\S+?)>?(?:\s|$)", re.M)
@@ -139,6 +141,7 @@ class Checker:
         doc = Doc(path, os.path.relpath(absolute, self.root) if inside else path, text)
         prose, code = [], []
         fence, fence_indent, indented, base, prev_blank, block = None, 0, None, 0, True, []
+        shown_only = False
 
         def flush():
             joined, start = "", None
@@ -161,7 +164,7 @@ class Checker:
                 if re.match(rf"^\s*{re.escape(fence[0])}{{{len(fence)},}}\s*$", line):
                     fence = None
                     flush()
-                else:
+                elif not shown_only:
                     block.append((number, line[min(indent, fence_indent) :].rstrip()))
                 prose.append("")
                 continue
@@ -175,6 +178,7 @@ class Checker:
             m = FENCE.match(line)
             if m and len(m.group(1)) < base + 4:
                 fence, fence_indent = m.group(2), len(m.group(1))
+                shown_only = line[m.end() :].strip() in SHOWN_ONLY
                 prose.append("")
                 continue
             if not blank and prev_blank and indent >= base + 4:
