@@ -4,25 +4,29 @@ bookkeeping around it, inside its own loop (as CleanRL's scripts import their bu
 
 What a script uses, in the order a run meets it:
 
-    harness.portable_mode(sys.argv[1:])           # first in `if __name__ == "__main__"`: pin the kernels, or re-exec
+    harness.portable_mode(sys.argv[1:])            # first in `if __name__ == "__main__"`: --portable's pins (re-exec)
     args = harness.parse_args(argv, Args, resolve_args)   # tyro, one-line errors, --resume's checks
+    harness.check_declared(args)                   # in validate: the ranges Args declares (harness.POSITIVE, ...)
+    harness.declared(Args, harness.SPP_ONLY)       # the flags Args marks SPP only: --vanilla refuses them
     env = harness.EpisodeRecorder(harness.make_env(args.env, env_kwargs=args.env_kwargs))
     harness.seed_everything(args.seed, env, eval_env)
-    run = harness.RunLog(args, extra)             # run dir, config.json, the lock; .open() starts eval.csv, timing.csv,
-                                                  # TensorBoard, wandb; .eval_row(), .scalars(), .save_model()
+    buffer = harness.ReplayBuffer(size, obs_dim, action_dim, "stop", device)   # D, preallocated; .add(), .sample()
+    optimizer = harness.FusedAdam(params, lr)      # torch's Adam, one fused kernel call a step
+    run = harness.RunLog(args, extra)              # run dir, config.json, the lock; .open() starts eval.csv,
+                                                   # timing.csv, TensorBoard, wandb; .scalars(), .save_model()
     checkpoints = harness.Checkpoints(run.dir, "spp_td3")   # checkpoint/: state.pt and the buffer's chunks
-    state = checkpoints.load(harness.buffers_of(learners), like=harness.checkpoint_state(learners, 0.0))
-    harness.restore(state, learners, args.env)    # the agents (found by type), the envs' episodes, every RNG
-    stop = harness.StopRequests()                 # SIGTERM, SIGUSR1, Ctrl-C: stop after this env step, checkpointed
-    harness.evaluate(agent, eval_env, episodes)   # the deterministic actor's returns (and success, trajectory, video)
-    harness.save_checkpoint(checkpoints, learners, run, finished=True)
-    harness.fail("one line")                      # bad input: one line on stderr, exit 2, never a traceback
+    elapsed = harness.resumed(args, run, checkpoints, learners, offset)   # --resume: agents, envs, RNGs back
+    with harness.Session(run, checkpoints, learners, __file__) as session:   # how the run ends: signals, errors
+        ... the script's loop, until session.stop.signal ...
+        harness.evaluate_learner(learner, run, args, shown, step, target_dims)   # eval.csv's row, video
+        harness.save_checkpoint(checkpoints, learners, run)
+    harness.fail("one line")                       # bad input: one line on stderr, exit 2, never a traceback
 
 A "learner" is what a script's loop keeps per agent: attributes name, agent, loop (a dataclass of counters), env
-(an EpisodeRecorder, or None for an agent that collects nothing), eval_env, obs and buffer. A checkpoint holds
-every agent's state found by type (`agent_state`), so a script adds a network or an optimiser without naming it
-here. The bytes a run writes (eval.csv, model.pt) depend on the script's algorithm and seed only: nothing here
-draws a random number or changes the order the script draws them in.
+(an EpisodeRecorder, or None for an agent that collects nothing), eval_env, obs, buffer and files (its eval and
+model files' suffix). A checkpoint holds every agent's state found by type (`agent_state`), so a script adds a
+network or an optimiser without naming it here. The bytes a run writes (eval.csv, model.pt) depend on the script's
+algorithm and seed only: nothing here draws a random number or changes the order the script draws them in.
 """
 
 from __future__ import annotations
