@@ -4,25 +4,29 @@ bookkeeping around it, inside its own loop (as CleanRL's scripts import their bu
 
 What a script uses, in the order a run meets it:
 
-    harness.portable_mode(sys.argv[1:])           # first in `if __name__ == "__main__"`: pin the kernels, or re-exec
+    harness.portable_mode(sys.argv[1:])            # first in `if __name__ == "__main__"`: --portable's pins (re-exec)
     args = harness.parse_args(argv, Args, resolve_args)   # tyro, one-line errors, --resume's checks
+    harness.check_declared(args)                   # in validate: the ranges Args declares (harness.POSITIVE, ...)
+    harness.declared(Args, harness.SPP_ONLY)       # the flags Args marks SPP only: --vanilla refuses them
     env = harness.EpisodeRecorder(harness.make_env(args.env, env_kwargs=args.env_kwargs))
     harness.seed_everything(args.seed, env, eval_env)
-    run = harness.RunLog(args, extra)             # run dir, config.json, the lock; .open() starts eval.csv, timing.csv,
-                                                  # TensorBoard, wandb; .eval_row(), .scalars(), .save_model()
+    buffer = harness.ReplayBuffer(size, obs_dim, action_dim, "stop", device)   # D, preallocated; .add(), .sample()
+    optimizer = harness.FusedAdam(params, lr)      # torch's Adam, one fused kernel call a step
+    run = harness.RunLog(args, extra)              # run dir, config.json, the lock; .open() starts eval.csv,
+                                                   # timing.csv, TensorBoard, wandb; .scalars(), .save_model()
     checkpoints = harness.Checkpoints(run.dir, "spp_td3")   # checkpoint/: state.pt and the buffer's chunks
-    state = checkpoints.load(harness.buffers_of(learners), like=harness.checkpoint_state(learners, 0.0))
-    harness.restore(state, learners, args.env)    # the agents (found by type), the envs' episodes, every RNG
-    stop = harness.StopRequests()                 # SIGTERM, SIGUSR1, Ctrl-C: stop after this env step, checkpointed
-    harness.evaluate(agent, eval_env, episodes)   # the deterministic actor's returns (and success, trajectory, video)
-    harness.save_checkpoint(checkpoints, learners, run, finished=True)
-    harness.fail("one line")                      # bad input: one line on stderr, exit 2, never a traceback
+    elapsed = harness.resumed(args, run, checkpoints, learners, offset)   # --resume: agents, envs, RNGs back
+    with harness.Session(run, checkpoints, learners, __file__) as session:   # how the run ends: signals, errors
+        ... the script's loop, until session.stop.signal ...
+        harness.evaluate_learner(learner, run, args, shown, step, target_dims)   # eval.csv's row, video
+        harness.save_checkpoint(checkpoints, learners, run)
+    harness.fail("one line")                       # bad input: one line on stderr, exit 2, never a traceback
 
 A "learner" is what a script's loop keeps per agent: attributes name, agent, loop (a dataclass of counters), env
-(an EpisodeRecorder, or None for an agent that collects nothing), eval_env, obs and buffer. A checkpoint holds
-every agent's state found by type (`agent_state`), so a script adds a network or an optimiser without naming it
-here. The bytes a run writes (eval.csv, model.pt) depend on the script's algorithm and seed only: nothing here
-draws a random number or changes the order the script draws them in.
+(an EpisodeRecorder, or None for an agent that collects nothing), eval_env, obs, buffer and files (its eval and
+model files' suffix). A checkpoint holds every agent's state found by type (`agent_state`), so a script adds a
+network or an optimiser without naming it here. The bytes a run writes (eval.csv, model.pt) depend on the script's
+algorithm and seed only: nothing here draws a random number or changes the order the script draws them in.
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ import signal
 import subprocess
 import sys
 import time
+import typing
 import warnings
 import weakref
 import zipfile
@@ -235,6 +240,57 @@ def load_run_args(run_dir: str, args_type: type) -> Any:
             return args_type(**{"portable": False, **json.load(f)["args"]})
     except (OSError, ValueError, KeyError, TypeError) as error:
         fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
+
+
+# ----------------------------------------------------------------------------- a flag's declaration
+class Declared:
+    """What an Args field's annotation declares beside its type, e.g. `Annotated[int, harness.POSITIVE] = 50`: a range
+    that check_declared refuses values outside of in one line, or a mark (SPP_ONLY) that the script's checks and its
+    shadow agent read. Declared once, with the flag: a flag added with one is checked without being named again."""
+
+    def __init__(self, says: str, test: Optional[Callable[[Any], bool]] = None):
+        self.says, self.test = says, test
+
+    def __repr__(self) -> str:
+        return f"Declared({self.says!r})"
+
+
+POSITIVE = Declared("must be positive", lambda v: v > 0)  # `not v > 0` also refuses NaN
+ABOVE_ZERO = Declared("must be > 0", lambda v: v > 0)
+AT_LEAST_ZERO = Declared("must be >= 0", lambda v: v >= 0)
+SPP_ONLY = Declared(
+    "changes SPP only (an ablation, a variant): refused with --vanilla, off in the shadow's plain agent"
+)
+
+
+def declared(args_type: type, mark: Declared) -> list[str]:
+    """The names of the Args fields whose annotation declares `mark`, in their order."""
+    hints = typing.get_type_hints(args_type, include_extras=True)
+    return [f.name for f in dataclasses.fields(args_type) if mark in getattr(hints[f.name], "__metadata__", ())]
+
+
+def check_declared(args: Any) -> None:
+    """Every range declared in the Args annotations (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO), refused in one line; a
+    field left None (a preset not filled, an off switch) is not checked."""
+    for mark in (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO):
+        for name in declared(type(args), mark):
+            value = getattr(args, name)
+            if value is not None and not mark.test(value):
+                fail(f"--{name.replace('_', '-')} {mark.says}, got {value}")
+
+
+def parse_dims(flag: str, text: str) -> list[int]:
+    """Indices like "0,1,2" or "0-12, 15" (spaces ignored), in their order: distinct, at least one, >= 0; one line
+    saying what is wrong otherwise."""
+    dims = []
+    for part in text.replace(" ", "").split(","):
+        ends = part.split("-") if re.fullmatch(r"\d+-\d+", part) else [part, part]
+        if not all(end.isdigit() for end in ends) or int(ends[0]) > int(ends[1]):
+            fail(f"{flag} {text!r}: {part!r} is not an index or a range like 0-12 (comma-separated, e.g. '0,1,2')")
+        dims += range(int(ends[0]), int(ends[1]) + 1)
+    if len(set(dims)) != len(dims):
+        fail(f"{flag} {text!r} names a dim twice")
+    return dims
 
 
 # ----------------------------------------------------------------------------- environment and episode replay
@@ -1111,6 +1167,261 @@ def restore(state: dict, learners: list, env_id: str) -> None:
     set_rng_states(state["rng"], [learner.env for learner in collectors], [learner.eval_env for learner in learners])
 
 
+# ----------------------------------------------------------------------------- the replay buffer's storage
+class Batch(NamedTuple):
+    obs: torch.Tensor  # s_t
+    actions: torch.Tensor  # a_t, the executed action
+    rewards: torch.Tensor  # r_{t+1}
+    next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
+    terminations: torch.Tensor  # 1.0 where s_{t+1} is terminal (not where the episode was only truncated)
+
+    def split(self, size: int) -> list[Batch]:
+        return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
+
+
+class ReplayBuffer:
+    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
+
+    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1,
+    written as soon as it is known. Where an episode ends, row t + 1 starts the next episode, so s_{t+1}
+    (the last state, kept even at a truncation) goes to a small side table of final states instead.
+    Algorithms 1-3 also store the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
+    CM and eq. 1b take s_{t+1}), so it is left out. mode "stop": once full, collection stops (Algs. 1-3, "if
+    buffer D is not full"); "fifo": a ring (Table 5; D3G's utils.py ReplayBuffer).
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
+        self.capacity, self.mode, self.device = capacity, mode, device
+        self.slots = capacity + 1  # one more row than transitions: the newest s_{t+1} lives in the row after it
+        widths = [obs_dim, action_dim, 1, 1]  # s_t, a_t, r_{t+1}, terminated
+        self.rows = torch.zeros((self.slots, sum(widths)), dtype=torch.float32, device=device)
+        ends = np.cumsum(widths).tolist()
+        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
+        self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
+        # numpy views of the staging row: writing them allocates nothing
+        self.staged = [self.staging.numpy()[field] for field in self.fields]
+        self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
+        self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
+        self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
+        # final states of episodes: for each transition that ended one, its row in `finals`, else -1 (a host
+        # copy keeps the bookkeeping free of device reads)
+        self.final_of = torch.full((self.slots,), -1, dtype=torch.long, device=device)
+        self.final_host = np.full(self.slots, -1, dtype=np.int64)
+        self.finals = torch.zeros((1024, obs_dim), dtype=torch.float32, device=device)
+        self.free_finals = list(range(len(self.finals) - 1, -1, -1))  # popped from the end: row 0 first
+        self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
+
+    @property
+    def full(self) -> bool:
+        return self.mode == "stop" and self.size == self.capacity
+
+    def add(self, obs, action, reward: float, next_obs, episode_ended: bool, terminated: bool) -> None:
+        i, after = self.ptr, (self.ptr + 1) % self.slots
+        if self.final_host[i] >= 0:  # a fifo ring overwrites a transition that ended an episode: free its final
+            self.free_finals.append(int(self.final_host[i]))
+        for view, value in zip(self.staged, (obs, action, reward, float(terminated))):
+            view[:] = value
+        self.rows[i].copy_(self.staging)
+        self.next_staging.numpy()[:] = next_obs
+        final = -1
+        if episode_ended:
+            if not self.free_finals:  # more episode ends stored than ever before: double the side table
+                self.free_finals = list(range(2 * len(self.finals) - 1, len(self.finals) - 1, -1))
+                self.finals = torch.cat([self.finals, torch.zeros_like(self.finals)])
+            final = self.free_finals.pop()
+            self.finals[final].copy_(self.next_staging)
+        else:
+            self.obs[after].copy_(self.next_staging)  # s_{t+1} is the next row's s_t
+        self.final_host[i] = final
+        self.final_of[i] = final
+        self.ptr = after
+        self.size = min(self.size + 1, self.capacity)
+        self.added += 1
+
+    def get(self, age: torch.Tensor) -> Batch:
+        """The transitions `age` steps before the newest (0 = the newest), for age in [0, size)."""
+        i = (self.ptr - 1 - age) % self.slots
+        picked = self.rows[i]  # one gather; the fields are views of it
+        obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
+        final = self.final_of[i]
+        next_obs = torch.where(
+            (final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots]
+        )
+        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
+
+    def sample(self, n: int) -> Batch:
+        """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
+        return self.get(torch.randint(0, self.size, (n,), device=self.device))
+
+    def next_states(self, since: int = 0, rows: int = 16384) -> Iterator[tuple[int, torch.Tensor]]:
+        """s_{t+1} of the stored transitions t >= since, oldest first, `rows` at a time, each chunk with its first t:
+        the target normaliser reads what D gained, never a copy of D (1.5 GB for a 1M Humanoid buffer)."""
+        for first in range(max(since, self.added - self.size), self.added, rows):
+            t = torch.arange(first, min(first + rows, self.added), device=self.device)
+            yield first, self.get(self.added - 1 - t).next_obs
+
+    def rows_since(self, added: int) -> dict[str, np.ndarray]:
+        """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
+        (and the row after the newest, which holds the newest s_{t+1}), their final-state slots and states."""
+        first = max(added, self.added + 1 - self.slots)  # rows before it were overwritten since
+        ring = np.arange(first, self.added + 1) % self.slots
+        final = self.final_host[ring]
+        ended = torch.from_numpy(final[final >= 0]).to(self.device)
+        return {
+            "first": np.array(first),
+            "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
+            "final_of": final,
+            "finals": self.finals[ended].cpu().numpy(),
+        }
+
+    def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
+        """Put a checkpoint chunk of rows_since() back where it was."""
+        ring = (int(chunk["first"]) + np.arange(len(chunk["rows"]))) % self.slots
+        index = torch.from_numpy(ring).to(self.device)
+        self.rows[index] = torch.from_numpy(chunk["rows"]).to(self.device)
+        self.final_host[ring] = chunk["final_of"]
+        self.final_of[index] = torch.from_numpy(chunk["final_of"]).to(self.device)
+        ended = chunk["final_of"][chunk["final_of"] >= 0]
+        self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
+
+    def counters(self) -> dict:
+        return {
+            "ptr": self.ptr,
+            "size": self.size,
+            "added": self.added,
+            "finals_rows": len(self.finals),
+            "free_finals": list(self.free_finals),
+        }
+
+    def load_counters(self, state: dict) -> None:
+        """Counters first, then the chunks (write_rows): the side table must have its saved size."""
+        self.ptr, self.size, self.added, self.free_finals = (
+            state["ptr"],
+            state["size"],
+            state["added"],
+            state["free_finals"],
+        )
+        self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
+
+
+# ----------------------------------------------------------------------------- the optimiser's step
+class FusedAdam(torch.optim.Adam):
+    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself.
+
+    The same kernel with the same arguments and the same state (checkpoints are torch.optim.Adam's), but
+    without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
+    at these network sizes costs about as much as the kernel. Why not the plain form: one update block's
+    optimiser steps (50 critic, 25 actor, 200 CM) take 84 ms with it and 105 ms with Adam(fused=True) here, the
+    parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it).
+    """
+
+    def __init__(self, params, lr: float):
+        super().__init__(params, lr=lr, fused=True)
+
+    @torch.no_grad()
+    def step(self) -> None:
+        groups = [[p for p in group["params"] if p.grad is not None] for group in self.param_groups]
+        if any(not self.state[p] for params in groups for p in params):
+            return super().step()  # the first step creates the moments
+        for group, params in zip(self.param_groups, groups):
+            if not params:
+                continue
+            states = [self.state[p] for p in params]
+            steps = [state["step"] for state in states]
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(
+                params,
+                [p.grad for p in params],
+                [state["exp_avg"] for state in states],
+                [state["exp_avg_sq"] for state in states],
+                [],
+                steps,
+                amsgrad=False,
+                lr=group["lr"],
+                beta1=group["betas"][0],
+                beta2=group["betas"][1],
+                weight_decay=group["weight_decay"],
+                eps=group["eps"],
+                maximize=False,
+            )
+
+
+# ----------------------------------------------------------------------------- the loop's bookkeeping
+def to_floats(stats: dict) -> dict[str, float]:
+    """An update block's statistics as floats with one host sync for all of them (not one per statistic).
+
+    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
+    being one number: a tensor of several elements is refused by name.
+    """
+    tensors = {}
+    for name, value in stats.items():
+        if torch.is_tensor(value):
+            if value.numel() != 1:
+                raise TypeError(f"statistic {name!r} has shape {tuple(value.shape)}: log one number (e.g. its mean)")
+            tensors[name] = value.detach().reshape(()).float()
+    synced = dict(zip(tensors, torch.stack(list(tensors.values())).tolist())) if tensors else {}
+    return {name: synced[name] if name in synced else float(value) for name, value in stats.items()}
+
+
+def evaluate_learner(learner: Any, run: RunLog, args: Any, shown: int, step: int, target_dims: list[int]) -> None:
+    """One learner's evaluation (--eval-episodes episodes of its deterministic policy): its eval file, scalars, video
+    and trajectories."""
+    try:
+        result = evaluate(
+            learner.agent,
+            learner.eval_env,
+            args.eval_episodes,
+            args.save_eval_trajectories,
+            run.video_path(shown, learner.files) if args.capture_video else None,
+        )
+    except FloatingPointError as error:
+        raise FloatingPointError(f"{error} at env step {step}") from None
+    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
+    learner.loop.last_eval = float(np.mean(result.returns))
+    learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
+    if result.success_rate is not None:
+        learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
+    if args.capture_video:
+        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
+    if args.save_eval_trajectories:
+        run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
+
+
+def resumed(args: Any, run: RunLog, checkpoints: Checkpoints, learners: list, offset: int) -> Optional[float]:
+    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
+    state = checkpoints.load(buffers_of(learners), like=checkpoint_state(learners, 0.0))
+    if not run.goes_on(state, args, offset):
+        return None
+    if state is None:
+        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
+    else:
+        with checkpoints.refusing():
+            restore(state, learners, args.env)
+    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
+    return 0.0 if state is None else state["elapsed"]
+
+
+class Progress:
+    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
+
+    def __init__(self, args: Any, total: int, step: int, run: RunLog, every: int):
+        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
+        if not args.quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
+
+    def show(self, step: int, loop: Any, finished: bool) -> None:
+        if self.bar is not None and (step % self.every == 0 or finished):
+            self.bar.update(step - self.bar.n)
+            sps = int(step / (time.time() - self.run.start))
+            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 # ----------------------------------------------------------------------------- signals
 class StopRequests:
     """SIGTERM, SIGUSR1 (what SLURM sends before it preempts a job) and Ctrl-C ask the run to stop after the
@@ -1145,3 +1456,52 @@ class StopRequests:
     def restore(self) -> None:
         for sig, handler in self.previous.items():
             signal.signal(sig, handler)
+
+
+class Session:
+    """A run's end, however it comes, around the script's loop (`with harness.Session(...) as session:`): a stop
+    request (SIGTERM, SIGUSR1, Ctrl-C; the loop checkpoints and leaves) exits 128 + the signal with the command that
+    resumes it; a non-finite loss or observation (FloatingPointError), a second Ctrl-C and a disk that cannot be
+    written exit in one line, what the run wrote so far kept. The signal handlers, the progress bar, every learner's
+    envs and the run's logs and lock are closed first, in that order. Other exceptions propagate."""
+
+    def __init__(self, run: RunLog, checkpoints: Checkpoints, learners: list, script: str):
+        self.run, self.checkpoints, self.learners = run, checkpoints, learners
+        self.script = os.path.basename(script)
+        self.stop = StopRequests()
+        self.progress: Optional[Progress] = None
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, kind, error, traceback) -> bool:
+        run, step = self.run, self.learners[0].loop.step
+        stopped = None  # (message, exit code) of a run that cannot go on
+        if isinstance(error, FloatingPointError):
+            stopped = (f"{error}; stopped", 1)
+        elif isinstance(error, KeyboardInterrupt):
+            stopped = (f"interrupted; the last checkpoint is at env step {self.checkpoints.step}", 130)
+        elif isinstance(error, OSError):  # a full or read-only disk: what was written before stays
+            stopped = (
+                f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
+                f"step {self.checkpoints.step}",
+                1,
+            )
+        self.stop.restore()
+        if self.progress is not None:
+            self.progress.close()
+        for learner in self.learners:
+            learner.eval_env.close()
+            if learner.env is not None:
+                learner.env.close()
+        run.close()
+        if stopped:
+            fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
+        if error is None and self.stop.signal is not None:
+            print(
+                f"stopped by {self.stop.signal.name} at env step {step} with a checkpoint; continue with: "
+                f"python {self.script} --resume {run.dir}",
+                file=sys.stderr,
+            )
+            sys.exit(128 + self.stop.signal.value)
+        return False

@@ -30,11 +30,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Annotated, Iterable, Iterator, Literal, NamedTuple, Optional
+from typing import Annotated, Iterable, Literal, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -71,7 +70,7 @@ class Args:
     or, on Ant-v4, '{"use_contact_forces": true}' (recorded in config.json, kept by --resume)"""
     seed: int = 1
     """seed of torch, numpy, python, the envs and the action space"""
-    total_timesteps: int = 1_000_000
+    total_timesteps: Annotated[int, harness.POSITIVE] = 1_000_000
     """env steps in all, the random phase included (the paper: 1M to 3M)"""
     vanilla: bool = False
     """run plain DDPG instead of SPP-DDPG (Table 2: "DDPG used the same hyperparameters, except exploration noise")"""
@@ -90,7 +89,7 @@ class Args:
     given must match its config.json"""
     overwrite: bool = False
     """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
-    checkpoint_every: int = 10_000
+    checkpoint_every: Annotated[int, harness.POSITIVE] = 10_000
     """env steps between checkpoints (networks, optimisers, lambda, normaliser, buffer, RNGs, env state) in
     run_dir/checkpoint/; a paper run loses at most about two minutes"""
     quiet: bool = False
@@ -109,7 +108,7 @@ class Args:
     """the wandb team or user of --track (default: your wandb default entity)"""
     dry_run: bool = False
     """print the resolved config (the presets and the protocol's switches filled in) as JSON and exit"""
-    torch_threads: int = 1
+    torch_threads: Annotated[int, harness.POSITIVE] = 1
     """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
     portable: bool = False
     """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
@@ -120,68 +119,72 @@ class Args:
     # --- common DDPG hyperparameters (Table 2)
     gamma: float = 0.99
     """discount gamma (Table 2: 0.99)"""
-    tau: float = 0.005
+    tau: Annotated[float, harness.ABOVE_ZERO] = 0.005
     """Polyak coefficient tau of the target networks (Table 2: 0.005)"""
-    learning_rate: Annotated[Optional[float], preset_help("learning_rate")] = None
+    learning_rate: Annotated[Optional[float], preset_help("learning_rate"), harness.ABOVE_ZERO] = None
     """actor and critic learning rate l_theta = l_phi, Adam. preset: Table 2 5e-4"""
-    lambda_learning_rate: float = 1e-4
+    lambda_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 1e-4
     """learning rate l_lambda of the Lagrange multiplier's parameter p (Table 2: 1e-4)"""
-    eval_every: int = 5000
+    eval_every: Annotated[int, harness.POSITIVE] = 5000
     """env steps between evaluations, and the normaliser's epoch (Table 2 "episode length 5000", the Spinning Up
     epoch)"""
-    eval_episodes: int = 10
+    eval_episodes: Annotated[int, harness.POSITIVE] = 10
     """episodes per evaluation, deterministic actor (Table 2 "test episodes": 10)"""
-    batch_size: int = 100
+    batch_size: Annotated[int, harness.POSITIVE] = 100
     """minibatch size of actor and critic updates (Table 2: 100)"""
-    update_every: int = 50
+    update_every: Annotated[int, harness.POSITIVE] = 50
     """env steps between update blocks (Table 2 "update freq.": 50)"""
-    gradient_steps: int = 50
+    gradient_steps: Annotated[int, harness.POSITIVE] = 50
     """gradient steps per update block (Table 2 "grad. steps": 50)"""
-    exploration_noise: Annotated[Optional[float], preset_help("exploration_noise")] = None
+    exploration_noise: Annotated[Optional[float], preset_help("exploration_noise"), harness.AT_LEAST_ZERO] = None
     """std of the Gaussian exploration noise, in normalised target space u (vanilla: in [-1, 1] action units). preset:
     Table 2 0.05, vanilla DDPG 0.1"""
-    buffer_size: Annotated[Optional[int], preset_help("buffer_size")] = None
+    buffer_size: Annotated[Optional[int], preset_help("buffer_size"), harness.POSITIVE] = None
     """replay buffer capacity. preset: Table 2 "same as number of env. interacts" (= total-timesteps)"""
     buffer_mode: Annotated[Optional[Literal["stop", "fifo"]], preset_help("buffer_mode")] = None
     """when full: stop collecting and only train (Alg. 1, "if buffer D is not full") or overwrite the oldest. preset:
     Table 2 stop"""
 
     # --- SPP: state consistency (eq. 1b) and the Lagrangian (eq. 6)
-    consistency_threshold: Annotated[Optional[float], preset_help("consistency_threshold")] = None
+    consistency_threshold: Annotated[Optional[float], preset_help("consistency_threshold"), harness.ABOVE_ZERO] = None
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 2: 0.2)"""
-    lambda_init: float = 0.01
+    lambda_init: Annotated[float, harness.ABOVE_ZERO] = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
     exploration_clip: Annotated[Optional[float], preset_help("exploration_clip")] = None
     """clip of the noisy plan u: inf, no clip, as Alg. 1 has it (z_t = pi(s_t) + eps); --protocol authors: 1.1, their
     ddpg_acm.py noise_action"""
-    normalize_every: Annotated[Optional[int], preset_help("normalize_every")] = None
+    normalize_every: Annotated[Optional[int], preset_help("normalize_every"), harness.POSITIVE] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
 
     # --- SPP: control model CM (the "CM hyper-parameters" of Table 2)
     random_samples: Annotated[Optional[int], preset_help("random_samples")] = None
     """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 2
     20000"""
-    cm_learning_rate: float = 5e-3
+    cm_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 5e-3
     """CM learning rate, Adam (Table 2: 0.005)"""
-    cm_batch_size: int = 128
+    cm_batch_size: Annotated[int, harness.POSITIVE] = 128
     """CM minibatch size (Table 2: 128)"""
-    cm_update_every: int = 500
+    cm_update_every: Annotated[int, harness.POSITIVE] = 500
     """env steps between CM updates (Table 2 "update frequency": 500 steps)"""
-    cm_update_epochs: int = 1
+    cm_update_epochs: Annotated[int, harness.AT_LEAST_ZERO] = 1
     """repeats of the CM update's batches (Table 2 "update epochs": 1)"""
-    cm_update_batches: Annotated[Optional[int], preset_help("cm_update_batches")] = None
+    cm_update_batches: Annotated[Optional[int], preset_help("cm_update_batches"), harness.POSITIVE] = None
     """minibatches per CM update, drawn from the whole buffer (Table 2 "update batches": 100; --protocol authors: 200,
     their spp_ddpg_optimal_mujoco.yaml)"""
-    cm_pretrain_epochs: int = 5
+    cm_pretrain_epochs: Annotated[int, harness.AT_LEAST_ZERO] = 5
     """epochs over the random-phase samples before the actor starts (the authors' code: 5)"""
+    target_dims: Optional[str] = None
+    """the observation dims the actor plans (Sec. 4: z is a target for part of s), comma-separated indices or ranges in
+    their order, e.g. "0,1,2" or "0-12,15"; default the env's own `spp_target_dims` (the safety tasks, AntPush,
+    CarPush-v1's 47), else every dim. --dry-run shows the dims used; kept by --resume"""
 
     # --- ablations of App. E.1 (Fig. 7); "less init. sampl." is --random-samples
-    no_consistency: bool = False
+    no_consistency: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0
     throughout"""
-    fixed_lambda: Optional[float] = None
+    fixed_lambda: Annotated[Optional[float], harness.SPP_ONLY] = None
     """App. E.1 "const. lambda": this lambda (the paper: 1, 0.5, 0.1) in the actor's loss, no dual ascent on it"""
-    no_target_normalization: bool = False
+    no_target_normalization: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's
     bounds"""
 
@@ -243,7 +246,7 @@ AUTHORS_PRESETS = {
 PRESETS = {
     "mujoco": dict(
         learning_rate=5e-4, exploration_noise=0.05, random_samples=20_000, buffer_size=None, buffer_mode="stop"
-    ),
+    )
 }
 
 
@@ -303,43 +306,19 @@ def resolve_args(args: Args) -> Args:
         args = dataclasses.replace(args, normalize_every=args.eval_every)
     if args.exp_name is None:
         args = dataclasses.replace(args, exp_name="ddpg" if args.vanilla else "spp_ddpg")
+    if args.target_dims is not None:  # one spelling, so that a resume compares it as the run recorded it
+        args = dataclasses.replace(
+            args, target_dims=",".join(map(str, harness.parse_dims("--target-dims", args.target_dims)))
+        )
     return args
 
 
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
     harness.parse_env_kwargs(args.env_kwargs)
-    positive = [
-        "total_timesteps",
-        "eval_every",
-        "eval_episodes",
-        "batch_size",
-        "update_every",
-        "gradient_steps",
-        "buffer_size",
-        "cm_batch_size",
-        "cm_update_every",
-        "cm_update_batches",
-        "normalize_every",
-        "torch_threads",
-        "checkpoint_every",
-    ] + ([] if args.vanilla else ["random_samples"])
-    for name in positive:
-        if getattr(args, name) <= 0:
-            harness.fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
-    for name in [
-        "learning_rate",
-        "lambda_learning_rate",
-        "cm_learning_rate",
-        "tau",
-        "consistency_threshold",
-        "lambda_init",
-    ]:
-        if not getattr(args, name) > 0:
-            harness.fail(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
-    for name in ["exploration_noise", "cm_update_epochs", "cm_pretrain_epochs"]:
-        if not getattr(args, name) >= 0:
-            harness.fail(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
+    if not args.vanilla and not args.random_samples > 0:  # SPP pre-trains its CM on them
+        harness.fail(f"--random-samples must be positive, got {args.random_samples}")
     if not 0 <= args.gamma <= 1 or not args.tau <= 1:
         harness.fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
     if not args.exploration_clip >= 1:
@@ -366,11 +345,13 @@ def validate(args: Args) -> None:
         )
     ablations = [
         f"--{n.replace('_', '-')}"
-        for n in ["no_consistency", "fixed_lambda", "no_target_normalization"]
+        for n in harness.declared(Args, harness.SPP_ONLY)  # each flag declared SPP_ONLY in Args
         if getattr(args, n) not in (None, False)
     ]
+    if args.vanilla and args.target_dims is not None:
+        harness.fail("--target-dims chooses what SPP plans; plain DDPG plans nothing: drop it or --vanilla")
     if args.vanilla and ablations:
-        harness.fail(f"{', '.join(ablations)} ablate SPP (App. E.1) and cannot go with --vanilla")
+        harness.fail(f"{', '.join(ablations)}: SPP only (App. E.1's ablations and the like), not with --vanilla")
     if args.no_consistency and args.fixed_lambda is not None:
         harness.fail("--no-consistency already fixes lambda at 0; drop --fixed-lambda")
     if args.fixed_lambda is not None and not args.fixed_lambda >= 0:
@@ -451,146 +432,20 @@ class ControlModel(nn.Module):
 
 
 # ----------------------------------------------------------------------------- replay buffer
-class Batch(NamedTuple):
-    obs: torch.Tensor  # s_t
-    actions: torch.Tensor  # a_t, the executed action
-    rewards: torch.Tensor  # r_{t+1}
-    next_obs: torch.Tensor  # s_{t+1}, the true final observation at a truncation
-    terminations: torch.Tensor  # 1.0 where s_{t+1} is terminal (not where the episode was only truncated)
-
-    def split(self, size: int) -> list[Batch]:
-        return [Batch(*parts) for parts in zip(*(field.split(size) for field in self))]
-
-
-class ReplayBuffer:
-    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
-
-    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1,
-    written as soon as it is known. Where an episode ends, row t + 1 starts the next episode, so s_{t+1}
-    (the last state, kept even at a truncation) goes to a small side table of final states instead.
-    Alg. 1 also stores the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
-    CM and eq. 1b take s_{t+1}), so it is left out.
-    mode "stop": once full, collection stops (Alg. 1, "if buffer D is not full"); "fifo": a ring (Table 5).
-    """
-
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
-        self.capacity, self.mode, self.device = capacity, mode, device
-        self.slots = capacity + 1  # one more row than transitions: the newest s_{t+1} lives in the row after it
-        widths = [obs_dim, action_dim, 1, 1]  # s_t, a_t, r_{t+1}, terminated
-        self.rows = torch.zeros((self.slots, sum(widths)), dtype=torch.float32, device=device)
-        ends = np.cumsum(widths).tolist()
-        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
-        self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
-        # numpy views of the staging row: writing them allocates nothing
-        self.staged = [self.staging.numpy()[field] for field in self.fields]
-        self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
-        self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
-        self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
-        # final states of episodes: for each transition that ended one, its row in `finals`, else -1 (a host
-        # copy keeps the bookkeeping free of device reads)
-        self.final_of = torch.full((self.slots,), -1, dtype=torch.long, device=device)
-        self.final_host = np.full(self.slots, -1, dtype=np.int64)
-        self.finals = torch.zeros((1024, obs_dim), dtype=torch.float32, device=device)
-        self.free_finals = list(range(len(self.finals) - 1, -1, -1))  # popped from the end: row 0 first
-        self.ptr, self.size, self.added = 0, 0, 0  # added: transitions ever stored
-
-    @property
-    def full(self) -> bool:
-        return self.mode == "stop" and self.size == self.capacity
-
-    def add(self, obs, action, reward: float, next_obs, episode_ended: bool, terminated: bool) -> None:
-        i, after = self.ptr, (self.ptr + 1) % self.slots
-        if self.final_host[i] >= 0:  # a fifo ring overwrites a transition that ended an episode: free its final
-            self.free_finals.append(int(self.final_host[i]))
-        for view, value in zip(self.staged, (obs, action, reward, float(terminated))):
-            view[:] = value
-        self.rows[i].copy_(self.staging)
-        self.next_staging.numpy()[:] = next_obs
-        final = -1
-        if episode_ended:
-            if not self.free_finals:  # more episode ends stored than ever before: double the side table
-                self.free_finals = list(range(2 * len(self.finals) - 1, len(self.finals) - 1, -1))
-                self.finals = torch.cat([self.finals, torch.zeros_like(self.finals)])
-            final = self.free_finals.pop()
-            self.finals[final].copy_(self.next_staging)
-        else:
-            self.obs[after].copy_(self.next_staging)  # s_{t+1} is the next row's s_t
-        self.final_host[i] = final
-        self.final_of[i] = final
-        self.ptr = after
-        self.size = min(self.size + 1, self.capacity)
-        self.added += 1
-
-    def get(self, age: torch.Tensor) -> Batch:
-        """The transitions `age` steps before the newest (0 = the newest), for age in [0, size)."""
-        i = (self.ptr - 1 - age) % self.slots
-        picked = self.rows[i]  # one gather; the fields are views of it
-        obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
-        final = self.final_of[i]
-        next_obs = torch.where(
-            (final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots]
-        )
-        return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
-
-    def sample(self, n: int) -> Batch:
-        """n transitions uniformly at random; one draw serves a whole update block (split it after)."""
-        return self.get(torch.randint(0, self.size, (n,), device=self.device))
-
-    def next_states(self, since: int = 0, rows: int = 16384) -> Iterator[tuple[int, torch.Tensor]]:
-        """s_{t+1} of the stored transitions t >= since, oldest first, `rows` at a time, each chunk with its first t:
-        the target normaliser reads what D gained, never a copy of D (1.5 GB for a 1M Humanoid buffer)."""
-        for first in range(max(since, self.added - self.size), self.added, rows):
-            t = torch.arange(first, min(first + rows, self.added), device=self.device)
-            yield first, self.get(self.added - 1 - t).next_obs
-
-    def rows_since(self, added: int) -> dict[str, np.ndarray]:
-        """What a checkpoint adds to the one taken when `added` transitions were stored: the rows written since
-        (and the row after the newest, which holds the newest s_{t+1}), their final-state slots and states."""
-        first = max(added, self.added + 1 - self.slots)  # rows before it were overwritten since
-        ring = np.arange(first, self.added + 1) % self.slots
-        final = self.final_host[ring]
-        ended = torch.from_numpy(final[final >= 0]).to(self.device)
-        return {
-            "first": np.array(first),
-            "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
-            "final_of": final,
-            "finals": self.finals[ended].cpu().numpy(),
-        }
-
-    def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
-        """Put a checkpoint chunk of rows_since() back where it was."""
-        ring = (int(chunk["first"]) + np.arange(len(chunk["rows"]))) % self.slots
-        index = torch.from_numpy(ring).to(self.device)
-        self.rows[index] = torch.from_numpy(chunk["rows"]).to(self.device)
-        self.final_host[ring] = chunk["final_of"]
-        self.final_of[index] = torch.from_numpy(chunk["final_of"]).to(self.device)
-        ended = chunk["final_of"][chunk["final_of"] >= 0]
-        self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
-
-    def counters(self) -> dict:
-        return {
-            "ptr": self.ptr,
-            "size": self.size,
-            "added": self.added,
-            "finals_rows": len(self.finals),
-            "free_finals": list(self.free_finals),
-        }
-
-    def load_counters(self, state: dict) -> None:
-        """Counters first, then the chunks (write_rows): the side table must have its saved size."""
-        self.ptr, self.size, self.added, self.free_finals = (
-            state["ptr"],
-            state["size"],
-            state["added"],
-            state["free_finals"],
-        )
-        self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
 
 
 # ------------------------------------------------------------------- the planned dims and their normalisation (Sec. 4)
-def planning_target_dims(env: gym.Env) -> list[int]:
-    """Observation dims the planner targets: the env's `spp_target_dims` if it declares them, else all."""
+def planning_target_dims(env: gym.Env, given: Optional[str] = None) -> list[int]:
+    """Observation dims the planner targets: --target-dims where given, else the env's `spp_target_dims` if it
+    declares them, else all."""
     obs_dim = env.observation_space.shape[0]
+    if given is not None:
+        dims = harness.parse_dims("--target-dims", given)
+        if max(dims) >= obs_dim:
+            harness.fail(
+                f"--target-dims names dim {max(dims)}; {env.spec.id} has {obs_dim} observation dims, 0 to {obs_dim - 1}"
+            )
+        return dims
     dims = getattr(env.unwrapped, "spp_target_dims", None)
     if dims is None:
         return list(range(obs_dim))
@@ -718,45 +573,6 @@ class TargetNormalizer:
 
 
 # ----------------------------------------------------------------------------- the agent and its updates
-class FusedAdam(torch.optim.Adam):
-    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself.
-
-    The same kernel with the same arguments and the same state (checkpoints are torch.optim.Adam's), but
-    without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
-    at these network sizes costs about as much as the kernel. Why not the plain form: one update block's
-    optimiser steps (50 critic, 25 actor, 200 CM) take 84 ms with it and 105 ms with Adam(fused=True) here, the
-    parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it).
-    """
-
-    def __init__(self, params, lr: float):
-        super().__init__(params, lr=lr, fused=True)
-
-    @torch.no_grad()
-    def step(self) -> None:
-        groups = [[p for p in group["params"] if p.grad is not None] for group in self.param_groups]
-        if any(not self.state[p] for params in groups for p in params):
-            return super().step()  # the first step creates the moments
-        for group, params in zip(self.param_groups, groups):
-            if not params:
-                continue
-            states = [self.state[p] for p in params]
-            steps = [state["step"] for state in states]
-            torch._foreach_add_(steps, 1)
-            torch._fused_adam_(
-                params,
-                [p.grad for p in params],
-                [state["exp_avg"] for state in states],
-                [state["exp_avg_sq"] for state in states],
-                [],
-                steps,
-                amsgrad=False,
-                lr=group["lr"],
-                beta1=group["betas"][0],
-                beta2=group["betas"][1],
-                weight_decay=group["weight_decay"],
-                eps=group["eps"],
-                maximize=False,
-            )
 
 
 class SPPDDPG:
@@ -784,14 +600,14 @@ class SPPDDPG:
             target.load_state_dict(online.state_dict())
         self.online_params = [*self.actor.parameters(), *self.qf.parameters()]
         self.target_params = [*self.actor_target.parameters(), *self.qf_target.parameters()]
-        self.q_optimizer = FusedAdam(self.qf.parameters(), args.learning_rate)
+        self.q_optimizer = harness.FusedAdam(self.qf.parameters(), args.learning_rate)
         self.actor_params = list(self.actor.parameters())
         actor_groups = [{"params": self.actor_params, "lr": args.learning_rate}]
 
         self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
             self.cm = ControlModel(obs_dim, len(target_dims), low, high, args.cm_arch).to(device)
-            self.cm_optimizer = FusedAdam(self.cm.parameters(), args.cm_learning_rate)
+            self.cm_optimizer = harness.FusedAdam(self.cm.parameters(), args.cm_learning_rate)
             self.normalizer = TargetNormalizer(
                 len(target_dims), device, identity=args.no_target_normalization, all_dims=args.consistency_dims == "all"
             )
@@ -804,7 +620,7 @@ class SPPDDPG:
             if self.fixed_lambda is None:
                 actor_groups.append({"params": [self.lambda_param], "lr": args.lambda_learning_rate})
         # theta and p step in one Adam call, one group per learning rate: see update_actor_and_lambda
-        self.actor_optimizer = FusedAdam(actor_groups, args.learning_rate)
+        self.actor_optimizer = harness.FusedAdam(actor_groups, args.learning_rate)
         self.actor_and_lambda_params = [p for group in actor_groups for p in group["params"]]
         self.zero = torch.zeros((), device=device)
         self.obs_buffer = torch.zeros(obs_dim, device=device)
@@ -856,7 +672,7 @@ class SPPDDPG:
         return self.normalizer.to_state(self.actor(s)).cpu().numpy()
 
     @torch.no_grad()
-    def td_target(self, b: Batch) -> torch.Tensor:
+    def td_target(self, b: harness.Batch) -> torch.Tensor:
         # Alg. 1: a~_{t+1} = CM(s_{t+1}, pi(s_{t+1})), with the target actor as DDPG has it (theta_target is kept for
         # this)
         a_next = self.to_action(b.next_obs, self.actor_target(b.next_obs))
@@ -864,7 +680,7 @@ class SPPDDPG:
         # one has
         return b.rewards + self.args.gamma * (1.0 - b.terminations) * self.qf_target(b.next_obs, a_next)
 
-    def update_critics(self, b: Batch) -> dict[str, torch.Tensor]:
+    def update_critics(self, b: harness.Batch) -> dict[str, torch.Tensor]:
         y = self.td_target(b)
         # Alg. 1: phi = phi - l_phi / |B| * grad sum (y - Q_phi(s_t, a_t))^2, on the executed actions (eq. 3)
         q = self.qf(b.obs, b.actions)
@@ -874,7 +690,7 @@ class SPPDDPG:
         self.q_optimizer.step()
         return {"losses/qf_loss": qf_loss.detach(), "losses/qf_values": q.detach().mean()}
 
-    def update_actor_and_lambda(self, b: Batch) -> dict[str, torch.Tensor]:
+    def update_actor_and_lambda(self, b: harness.Batch) -> dict[str, torch.Tensor]:
         args = self.args
         u = self.actor(b.obs)
         q = self.qf(b.obs, self.to_action(b.obs, u))
@@ -903,7 +719,7 @@ class SPPDDPG:
         # Alg. 1: phi_target = (1 - tau) phi_target + tau phi;  theta_target = (1 - tau) theta_target + tau theta
         torch._foreach_lerp_(self.target_params, self.online_params, self.args.tau)
 
-    def update_cm(self, b: Batch) -> torch.Tensor:
+    def update_cm(self, b: harness.Batch) -> torch.Tensor:
         """Alg. 1: "SGD train CM using the batches and MSE loss": CM(s_t, s_{t+1}) should give a_t."""
         loss = F.mse_loss(self.cm(b.obs, self.targets_of(b.next_obs)), b.actions)
         self.cm_optimizer.zero_grad()
@@ -921,7 +737,7 @@ class SPPDDPG:
         return model
 
 
-def update_block(agent: SPPDDPG, buffer: ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
+def update_block(agent: SPPDDPG, buffer: harness.ReplayBuffer, args: Args) -> dict[str, torch.Tensor]:
     """Alg. 1, "for update steps do": gradient_steps steps of the critic, the actor, lambda and the targets."""
     stats = {}
     for batch in buffer.sample(args.gradient_steps * args.batch_size).split(args.batch_size):
@@ -932,7 +748,7 @@ def update_block(agent: SPPDDPG, buffer: ReplayBuffer, args: Args) -> dict[str, 
     return stats
 
 
-def train_cm(agent: SPPDDPG, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
+def train_cm(agent: SPPDDPG, buffer: harness.ReplayBuffer, args: Args) -> torch.Tensor:
     """Alg. 1, "if it's time to update CM": cm_update_batches random batches from the whole buffer, cm_update_epochs
     times."""
     loss = agent.zero
@@ -942,13 +758,13 @@ def train_cm(agent: SPPDDPG, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
     return loss
 
 
-def update_normalizer(agent: SPPDDPG, buffer: ReplayBuffer) -> None:
+def update_normalizer(agent: SPPDDPG, buffer: harness.ReplayBuffer) -> None:
     """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time."""
     new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
     agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
 
 
-def pretrain_cm(agent: SPPDDPG, buffer: ReplayBuffer, args: Args) -> torch.Tensor:
+def pretrain_cm(agent: SPPDDPG, buffer: harness.ReplayBuffer, args: Args) -> torch.Tensor:
     """CM pre-training: cm_pretrain_epochs shuffled passes over the random-phase samples."""
     loss = agent.zero
     for _ in range(args.cm_pretrain_epochs):
@@ -974,7 +790,7 @@ class Loop:
 
 
 def env_step(
-    env: gym.Env, buffer: ReplayBuffer, obs: np.ndarray, action: np.ndarray, step: int
+    env: gym.Env, buffer: harness.ReplayBuffer, obs: np.ndarray, action: np.ndarray, step: int
 ) -> tuple[np.ndarray, float, bool]:
     """Act once and store (s_t, a_t, r_{t+1}, s_{t+1}) in D (Alg. 1).
 
@@ -990,30 +806,14 @@ def env_step(
     return next_obs, float(reward), terminated or truncated
 
 
-def to_floats(stats: dict) -> dict[str, float]:
-    """An update block's statistics as floats with one host sync for all of them (not one per statistic).
-
-    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
-    being one number: a tensor of several elements is refused by name.
-    """
-    tensors = {}
-    for name, value in stats.items():
-        if torch.is_tensor(value):
-            if value.numel() != 1:
-                raise TypeError(f"statistic {name!r} has shape {tuple(value.shape)}: log one number (e.g. its mean)")
-            tensors[name] = value.detach().reshape(()).float()
-    synced = dict(zip(tensors, torch.stack(list(tensors.values())).tolist())) if tensors else {}
-    return {name: synced[name] if name in synced else float(value) for name, value in stats.items()}
-
-
-def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> ReplayBuffer:
+def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> harness.ReplayBuffer:
     """D for the run's schedule. --schedule episodes: the authors' ring, which their loop stops filling only at an
     episode start, so it is --buffer-size + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET) and a last episode that
     runs past the stop overwrites the oldest transitions, as there."""
     if args.schedule == "episodes":
         extra = 100 if args.buffer_mode == "stop" and not args.vanilla else 0
-        return ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
-    return ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
+        return harness.ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
+    return harness.ReplayBuffer(args.buffer_size, obs_dim, action_dim, args.buffer_mode, device)
 
 
 @dataclass
@@ -1025,7 +825,7 @@ class Learner:
     agent: SPPDDPG
     eval_env: gym.Env
     env: Optional[harness.EpisodeRecorder] = None  # None: a learner that collects nothing (spp_td3.py's shadow)
-    buffer: Optional[ReplayBuffer] = None
+    buffer: Optional[harness.ReplayBuffer] = None
     obs: Optional[np.ndarray] = None
     loop: Loop = dataclasses.field(default_factory=Loop)
     files: str = ""  # the suffix of its eval and model files: eval.csv and model.pt for the first, eval_td3.csv, ...
@@ -1035,38 +835,13 @@ class Learner:
         run.scalars({prefix + k: v for k, v in values.items()}, step)
 
 
-def evaluate_learner(
-    learner: Learner, run: harness.RunLog, args: Args, shown: int, step: int, target_dims: list[int]
-) -> None:
-    """The evaluation of one learner (10 episodes of its deterministic policy), into its eval file and scalars."""
-    try:
-        result = harness.evaluate(
-            learner.agent,
-            learner.eval_env,
-            args.eval_episodes,
-            args.save_eval_trajectories,
-            run.video_path(shown, learner.files) if args.capture_video else None,
-        )
-    except FloatingPointError as error:
-        raise FloatingPointError(f"{error} at env step {step}") from None
-    run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
-    learner.loop.last_eval = float(np.mean(result.returns))
-    learner.scalars(run, {"charts/eval_return": learner.loop.last_eval}, shown)
-    if result.success_rate is not None:
-        learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
-    if args.capture_video:
-        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
-    if args.save_eval_trajectories:
-        run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
-
-
 def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list[int]]:
     """The run's agent with its env, replay buffer D and evaluation env."""
     env = harness.EpisodeRecorder(harness.make_env(args.env, env_kwargs=args.env_kwargs))
     eval_env = harness.make_env(args.env, "rgb_array" if args.capture_video else None, args.env_kwargs)
     if args.capture_video:
         harness.check_rendering(eval_env, args.env)
-    target_dims = planning_target_dims(env)
+    target_dims = planning_target_dims(env, args.target_dims)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     harness.seed_everything(args.seed, env, eval_env)
     agent = SPPDDPG(args, obs_dim, env.action_space, target_dims, device)
@@ -1183,7 +958,7 @@ def pretrain(learner: Learner, run: harness.RunLog, args: Args, shown: int) -> N
 
 def update(learner: Learner, run: harness.RunLog, args: Args, step: int, frame: int, shown: int) -> None:
     """One update block, its statistics checked finite (one host sync) and logged."""
-    stats = to_floats(update_block(learner.agent, learner.buffer, args))
+    stats = harness.to_floats(update_block(learner.agent, learner.buffer, args))
     if not all(np.isfinite(v) for v in stats.values()):
         of = f" of {learner.name}" if learner.files else ""
         raise FloatingPointError(f"non-finite loss{of} at env step {step}: {stats}")
@@ -1191,43 +966,6 @@ def update(learner: Learner, run: harness.RunLog, args: Args, step: int, frame: 
         stats = {k: v for k, v in stats.items() if not k.startswith("spp/")}
     stats["charts/SPS"] = step / (time.time() - run.start)
     learner.scalars(run, stats, shown)
-
-
-def resumed(
-    args: Args, run: harness.RunLog, checkpoints: harness.Checkpoints, learners: list[Learner], offset: int
-) -> Optional[float]:
-    """--resume: the learners as their last checkpoint left them; the run's elapsed seconds, None where it is done."""
-    state = checkpoints.load(harness.buffers_of(learners), like=harness.checkpoint_state(learners, 0.0))
-    if not run.goes_on(state, args, offset):
-        return None
-    if state is None:
-        print(f"{run.dir} has no checkpoint yet: the run starts again from env step 0", file=sys.stderr)
-    else:
-        with checkpoints.refusing():
-            harness.restore(state, learners, args.env)
-    run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
-    return 0.0 if state is None else state["elapsed"]
-
-
-class Progress:
-    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
-
-    def __init__(self, args: Args, total: int, step: int, run: harness.RunLog, every: int):
-        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
-        if not args.quiet:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
-
-    def show(self, step: int, loop: Loop, finished: bool) -> None:
-        if self.bar is not None and (step % self.every == 0 or finished):
-            self.bar.update(step - self.bar.n)
-            sps = int(step / (time.time() - self.run.start))
-            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def train(args: Args) -> str:
@@ -1240,18 +978,18 @@ def train(args: Args) -> str:
     run = harness.RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
     checkpoints, schedule = harness.Checkpoints(run.dir, "spp_ddpg"), make_schedule(args)
     offset = schedule.offset  # --frame-budget after-pretraining: the CM pre-training steps are no frames
-    elapsed = resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
+    elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    progress, stop, stopped = (
-        None,
-        harness.StopRequests(),
-        None,
-    )  # stopped: (message, exit code) of a run that cannot go on
+    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
+    session = harness.Session(run, checkpoints, learners, __file__)
+    stop = session.stop
     finished, step = False, first.loop.step
-    try:
+    with session:
         run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{x.files}" for x in learners), env_step=step)
-        progress = Progress(args, offset + args.total_timesteps, step, run, args.update_every)
+        progress = session.progress = harness.Progress(
+            args, offset + args.total_timesteps, step, run, args.update_every
+        )
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
@@ -1286,7 +1024,7 @@ def train(args: Args) -> str:
                 if schedule.renormalizes(learner, step, epoch_end):  # Sec. 4: the bounds once per epoch
                     renormalize(learner)
             for learner in learners if evaluating else []:
-                evaluate_learner(learner, run, args, shown, step, target_dims)
+                harness.evaluate_learner(learner, run, args, shown, step, target_dims)
             progress.show(step, first.loop, finished)
             for learner in learners:
                 learner.loop.step = step
@@ -1297,34 +1035,6 @@ def train(args: Args) -> str:
             for learner in learners:
                 run.save_model(learner.agent.state_dict(), f"model{learner.files}.pt")
             harness.save_checkpoint(checkpoints, learners, run, finished=True)
-    except FloatingPointError as error:
-        stopped = (f"{error}; stopped", 1)
-    except KeyboardInterrupt:
-        stopped = (f"interrupted; the last checkpoint is at env step {checkpoints.step}", 130)
-    except OSError as error:  # a full or read-only disk: what was written before stays
-        stopped = (
-            f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
-            f"step {checkpoints.step}",
-            1,
-        )
-    finally:
-        stop.restore()
-        if progress is not None:
-            progress.close()
-        for learner in learners:
-            learner.eval_env.close()
-            if learner.env is not None:
-                learner.env.close()
-        run.close()
-    if stopped:
-        harness.fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
-    if stop.signal is not None:
-        print(
-            f"stopped by {stop.signal.name} at env step {step} with a checkpoint; continue with: "
-            f"python {os.path.basename(__file__)} --resume {run.dir}",
-            file=sys.stderr,
-        )
-        sys.exit(128 + stop.signal.value)
     return run.dir
 
 
@@ -1337,8 +1047,10 @@ if __name__ == "__main__":
     harness.portable_mode(sys.argv[1:])  # --portable: the kernels pinned before numpy and torch compute
     args = parse_args(sys.argv[1:])
     validate(args)
-    if args.dry_run:
-        print(json.dumps(dataclasses.asdict(args), indent=2))
+    if args.dry_run:  # the resolved config, and the dims the actor would plan (--target-dims, or the env's)
+        env = harness.make_env(args.env, env_kwargs=args.env_kwargs)
+        planned = None if args.vanilla else planning_target_dims(env, args.target_dims)
+        print(json.dumps({**dataclasses.asdict(args), "planned_dims": planned}, indent=2))
         sys.exit(0)
     run_dir = train(args)
     if not args.quiet:
