@@ -769,7 +769,8 @@ def start_wandb(run_dir: str, project: str, entity: Optional[str]):
         write_atomically(id_path, lambda f: f.write(run_id.encode()))
     with open(os.path.join(run_dir, "config.json")) as f:
         saved = json.load(f)
-    config = {**saved["args"], **{k: v for k, v in saved.items() if k != "args"}}  # the resolved Args, versions
+    config = dict(saved["args"])  # the resolved Args, then the rest: versions, dims; a name Args has too gets "_used"
+    config.update({(k if k not in config else f"{k}_used"): v for k, v in saved.items() if k != "args"})
     try:
         return wandb.init(
             project=project,

@@ -55,7 +55,7 @@ def main() -> None:
         (mod, "env_step", "env_step"),
         (agent_class, "explore", "explore"),
         (mod.TargetNormalizer, "update", "normaliser"),
-        (mod, "evaluate", "evaluate"),
+        (mod.harness, "evaluate", "evaluate"),
         (mod.harness.Checkpoints, "save", "checkpoint"),
         (mod.harness.RunLog, "scalars", "logging"),
     ]:

@@ -111,13 +111,12 @@ def test_the_references_agree_where_the_mode_pins_and_differ_where_it_does_not()
 
 
 # ----------------------------------------------------------------------------- the mode's switch and its record
-def test_the_portable_lines_are_the_same_in_every_script():
-    texts = {}
+def test_every_script_sets_the_portable_mode_first_in_its_main_block():
+    """The mode lives in harness.py; each script's `__main__` block calls it before it parses anything."""
     for script in SCRIPTS:
         text = (ROOT / script).read_text()
-        start, end = text.index("portable mode (before numpy and torch)"), text.index("\nimport tyro  # noqa: E402")
-        texts[script] = text[start:end]
-    assert len(set(texts.values())) == 1, "the portable-mode lines differ between the scripts"
+        main = text[text.rindex('\nif __name__ == "__main__":') :].splitlines()
+        assert main[2].strip().startswith("harness.portable_mode(sys.argv[1:])"), f"{script}: {main[2]!r}"
 
 
 def test_the_switch_and_a_resume_choose_the_settings(tmp_path):

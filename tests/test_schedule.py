@@ -52,6 +52,6 @@ def test_the_authors_schedule_ends_an_epoch_at_the_first_episode_end_after_its_f
 
 @pytest.mark.parametrize("module", [spp_ddpg, spp_sac])
 def test_the_three_scripts_share_the_schedule_code(module):
-    for name in ["StepSchedule", "EpisodeSchedule", "make_schedule", "renormalize", "resumed", "Progress"]:
+    for name in ["StepSchedule", "EpisodeSchedule", "make_schedule", "renormalize"]:  # resumed, Progress: harness
         ours, theirs = (inspect.getsource(getattr(m, name)) for m in (spp_td3, module))
         assert ours.replace(" (--shadow runs the paper's schedule only)", "") == theirs, name
