@@ -134,8 +134,7 @@ def resolve_args(args: Args) -> Args:
 
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
-    harness.parse_env_kwargs(args.env_kwargs)
-    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
+    harness.check_declared(args)  # --env-kwargs, the ranges and SPP-only marks declared in Args, --device
     if not 0 < args.gamma <= 1 or not 0 < args.tau <= 1:
         harness.fail(f"--gamma and --tau must lie in (0, 1], got {args.gamma} and {args.tau}")
     if args.exploration_noise < 0:
@@ -151,8 +150,6 @@ def validate(args: Args) -> None:
         harness.fail(
             f"--batch-size ({args.batch_size}) cannot exceed the random phase --random-samples ({args.random_samples})"
         )
-    if args.device == "cuda" and not torch.cuda.is_available():
-        harness.fail("--device cuda: no CUDA device here")
 
 
 # ----------------------------------------------------------------------------- networks (D3G/D3G.py)

@@ -69,8 +69,7 @@ import tyro
 # libraries read these variables as they load, which in a script is before this module is imported (ruff sorts
 # numpy and torch first): `portable_mode` therefore starts the script again with them set where they differ.
 PORTABLE_SETTINGS = {
-    # ATen picks its vectorised kernels by the CPU it finds (AVX-512 on a Xeon), and wider vectors reduce in another
-    # order, so the low bits part: avx2's kernels are the widest that every AVX2 CPU, Intel or AMD, runs alike
+    # wider vectors reduce in another order, so the low bits part: avx2's are the widest every AVX2 CPU runs alike
     "ATEN_CPU_CAPABILITY": "avx2",
     "MKL_CBWR": "COMPATIBLE",  # MKL's reproducible branch that Intel and AMD CPUs compute alike (its AVX2 one is not)
     "ONEDNN_MAX_CPU_ISA": "AVX2",
@@ -105,10 +104,9 @@ REEXEC_MARK = "SPP_KERNELS_SET"  # set in the process portable_mode starts, so t
 
 
 def portable_mode(argv: list[str]) -> None:
-    """At a script's start: where this run is to compute with other kernel settings than the ones numpy and torch
-    loaded with (--portable, or the resume of a portable run), run the script again in this process (exec: the
-    same pid, so a launcher's signals and SLURM's still reach it) with the variables set, so that the libraries
-    load under them. A run that needs no change goes on at once. check_kernels refuses what is still wrong."""
+    """At a script's start: where this run is to compute with other kernel settings than numpy and torch loaded with
+    (--portable, or the resume of a portable run), exec the script again with them set (the same pid, so a launcher's
+    and SLURM's signals still reach it); otherwise go on at once. check_kernels refuses what is still wrong."""
     wanted = kernel_settings(argv)
     if all(KERNEL_SETTINGS[name] == value for name, value in wanted.items()) or os.environ.get(REEXEC_MARK):
         return
@@ -127,16 +125,8 @@ def fail(message: str, code: int = 2) -> NoReturn:
 
 
 # Flags a resumed run may change: none of them alters what the run computes.
-RESUME_MAY_CHANGE = {
-    "resume",
-    "run_dir",
-    "overwrite",
-    "quiet",
-    "dry_run",
-    "track",
-    "wandb_project_name",
-    "wandb_entity",
-}
+RESUME_MAY_CHANGE = {"resume", "run_dir", "overwrite", "quiet", "dry_run", "track", "wandb_project_name"}
+RESUME_MAY_CHANGE |= {"wandb_entity"}
 
 
 def parse_cli(argv: list[str], args_type: type, default: Any = None) -> Any:
@@ -196,9 +186,7 @@ def parse_args(argv: list[str], args_type: type, resolve: Callable[[Any], Any]) 
 
 
 def check_kernels(args: Any) -> Any:
-    """--portable's pins are set before numpy and torch load, where the script runs as __main__: an importer that
-    calls train() has loaded them under its own settings, and the run would compute unpinned while its config.json
-    says --portable. The settings in force must be the mode's where it is asked for."""
+    """An importer that calls train() loaded numpy and torch under its settings: --portable would compute unpinned."""
     if args.portable and KERNEL_SETTINGS != PORTABLE_SETTINGS:
         fail(
             f"--portable: this process computes with the kernel settings {KERNEL_SETTINGS}, not the mode's "
@@ -209,12 +197,9 @@ def check_kernels(args: Any) -> Any:
 
 
 def check_extension(run_dir: str, saved: Any, frames: int) -> None:
-    """--resume RUN --total-timesteps N carries the run on to N frames, finished or not, and it then writes what a
-    run started with N writes (eval.csv, model.pt), so that each budget is a prefix of the next. Of what the planned
-    length decides, the buffer is checked here: the presets size it to --total-timesteps, so a run started with N
-    would hold N transitions where this one holds its own length (a --buffer-size given at the start stays, as in
-    a run started with N and that --buffer-size). A finished run's last evaluation is checked at its checkpoint
-    (RunLog.goes_on)."""
+    """--resume RUN --total-timesteps N carries the run on to N frames, finished or not, writing what a run started with
+    N writes (eval.csv, model.pt): each budget is a prefix of the next. The buffer is checked here (the presets size it
+    to --total-timesteps), a finished run's last evaluation in RunLog.goes_on."""
     if frames < saved.total_timesteps:
         fail(
             f"--resume {run_dir}: --total-timesteps {frames} is below the run's {saved.total_timesteps}: a run is "
@@ -270,13 +255,22 @@ def declared(args_type: type, mark: Declared) -> list[str]:
 
 
 def check_declared(args: Any) -> None:
-    """Every range declared in the Args annotations (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO), refused in one line; a
-    field left None (a preset not filled, an off switch) is not checked."""
+    """What every script's Args declares, refused in one line: --env-kwargs, the ranges of the annotations (POSITIVE,
+    ABOVE_ZERO, AT_LEAST_ZERO; a field left None is not checked), any SPP_ONLY flag given with --vanilla, and a
+    --device cuda that torch cannot see."""
+    parse_env_kwargs(args.env_kwargs)
     for mark in (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO):
         for name in declared(type(args), mark):
             value = getattr(args, name)
             if value is not None and not mark.test(value):
                 fail(f"--{name.replace('_', '-')} {mark.says}, got {value}")
+    given = [
+        f"--{n.replace('_', '-')}" for n in declared(type(args), SPP_ONLY) if getattr(args, n) not in (None, False)
+    ]
+    if getattr(args, "vanilla", False) and given:
+        fail(f"{', '.join(given)}: SPP only (App. E.1's ablations and the like), not with --vanilla")
+    if args.device == "cuda" and not torch.cuda.is_available():
+        fail("--device cuda asked for, but torch sees no CUDA device")
 
 
 def parse_dims(flag: str, text: str) -> list[int]:
@@ -291,6 +285,46 @@ def parse_dims(flag: str, text: str) -> list[int]:
     if len(set(dims)) != len(dims):
         fail(f"{flag} {text!r} names a dim twice")
     return dims
+
+
+# ----------------------------------------------------------------------------- the protocols' table
+def from_table(args: Any, table: dict, family: str) -> Any:
+    """args with each field the command line left unset (None) taken from the run's column of a script's PROTOCOLS
+    table: its family's values (its "<family> vanilla" ones for a vanilla run, where the table has them) over its
+    protocol's "all"."""
+    parts = table[args.protocol]
+    own = parts[f"{family} vanilla" if args.vanilla and f"{family} vanilla" in parts else family]
+    return dataclasses.replace(args, **{k: v for k, v in {**parts["all"], **own}.items() if getattr(args, k) is None})
+
+
+def table_help(name: str, tables: Callable[[], tuple[dict, dict]], derived: Optional[str] = None) -> Any:
+    """--help's default of a field a script's PROTOCOLS table fills (None until resolved), read from the table when
+    --help is built: the paper's value in each of its tables, then the authors' where it differs. tables: PROTOCOLS
+    and the paper's name of each family's table; derived: the flag a None value stands for."""
+
+    def hint(_default: str) -> str:
+        protocols, names = tables()
+
+        def column(protocol: str, part: str) -> dict:  # a part over "all"; a vanilla one the table lacks: its family's
+            parts = protocols[protocol]
+            return {**parts["all"], **parts.get(part, parts.get(part.removesuffix(" vanilla"), {}))}
+
+        def shown(protocol: str, part: str) -> Optional[str]:
+            if name not in protocols[protocol][part]:
+                return None
+            value, family = protocols[protocol][part][name], part.removesuffix(" vanilla")
+            # the authors' where they differ from the paper's, a vanilla column where it differs from the family's
+            like = column("paper", part) if protocol == "authors" else column("paper", family) if part != family else {}
+            if value == like.get(name, "unset"):
+                return None
+            text = f"as {derived}" if value is None else f"{value:g}" if isinstance(value, float) else str(value)
+            return text if part == "all" else f"{names.get(part, part) if protocol == 'paper' else part} {text}"
+
+        paper, authors = ([s for p in protocols[k] if (s := shown(k, p))] for k in ("paper", "authors"))
+        paper = list(dict.fromkeys(paper)) or [f"as {derived}"]  # one table can serve several families (Table 6)
+        return f"(default: {', '.join(paper)}{'; --protocol authors: ' + ', '.join(authors) if authors else ''})"
+
+    return tyro.conf.arg(help_behavior_hint=hint)
 
 
 # ----------------------------------------------------------------------------- environment and episode replay
@@ -308,8 +342,7 @@ def parse_env_kwargs(text: str) -> dict:
 
 
 def make_env(env_id: str, render_mode: Optional[str] = None, env_kwargs: str = "{}") -> gym.Env:
-    """gym.make with --env-kwargs, and a one-line error for unknown ids, kwargs the env does not take and spaces SPP
-    cannot plan in."""
+    """gym.make with --env-kwargs; one-line errors for unknown ids, kwargs it does not take, spaces SPP cannot use."""
     kwargs = parse_env_kwargs(env_kwargs)
     try:
         env = gym.make(env_id, **kwargs, **({"render_mode": render_mode} if render_mode else {}))  # not every env
@@ -335,8 +368,7 @@ class EpisodeRecorder(gym.Wrapper):
     """Records what brings the env back to this point of its episode: its RNG state before the episode's reset
     and the actions taken since. A resumed run replays them, which is exact for any env that is deterministic
     given its seed and actions (MuJoCo is) and reaches what a copy of the simulator's arrays would miss: the
-    solver's warm start, the time limit's counter, an env's own Python state.
-    """
+    solver's warm start, the time limit's counter, an env's own Python state."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -363,12 +395,8 @@ class EpisodeRecorder(gym.Wrapper):
         return self.env.step(action)
 
     def state(self) -> dict:
-        return {
-            "reset_seed": self.reset_seed,
-            "reset_rng": self.reset_rng,
-            "actions": self.actions[: self.taken].copy(),
-            "single": self.single[: self.taken].copy(),
-        }
+        episode = {"reset_seed": self.reset_seed, "reset_rng": self.reset_rng}
+        return {**episode, "actions": self.actions[: self.taken].copy(), "single": self.single[: self.taken].copy()}
 
     def replay(self, state: dict) -> np.ndarray:
         """Reset as the episode began and take its actions again; the observation reached."""
@@ -449,10 +477,9 @@ def check_rendering(env: gym.Env, env_id: str) -> None:
             env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
             env.render()
     except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
-        first_line = (str(error).splitlines() or [""])[0]
         fail(
-            f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line}); without a display, "
-            f"set MUJOCO_GL=egl (or osmesa)"
+            f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line(error)}); without a "
+            f"display, set MUJOCO_GL=egl (or osmesa)"
         )
 
 
@@ -461,26 +488,13 @@ def versions() -> dict:
     import mujoco
 
     try:
-        commit = (
-            subprocess.run(
-                ["git", "rev-parse", "HEAD"],
-                cwd=os.path.dirname(os.path.abspath(__file__)),
-                capture_output=True,
-                text=True,
-                timeout=5,
-            ).stdout.strip()
-            or None
-        )
+        here = os.path.dirname(os.path.abspath(__file__))
+        done = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        commit = done.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         commit = None
-    return {
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "gymnasium": gym.__version__,
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "git_commit": commit,
-    }
+    packages = {"python": platform.python_version(), "torch": torch.__version__, "gymnasium": gym.__version__}
+    return {**packages, "mujoco": mujoco.__version__, "numpy": np.__version__, "git_commit": commit}
 
 
 def machine() -> dict:
@@ -524,10 +538,8 @@ def note_machine_change(run_dir: str) -> None:
         packages = [f"{k} {before.get(k)} -> {v}" for k, v in after.items() if k != "git_commit" and before.get(k) != v]
         if same_cpu and not packages:
             return
-        where = (
-            f"this resume runs on {now['cpu']} ({now['torch_cpu_capability']}), "
-            f"the run began on {then['cpu']} ({then['torch_cpu_capability']})"
-        )
+        isa = "torch_cpu_capability"
+        where = f"this resume runs on {now['cpu']} ({now[isa]}), the run began on {then['cpu']} ({then[isa]})"
         if packages:
             verdict = f"with other packages ({', '.join(packages)}) its bytes may differ from an uninterrupted run's"
         elif then["portable"] and "avx2" in (now["cpu_flags"] or "").split():
@@ -543,28 +555,16 @@ class RunLog:
     """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
 
     eval.csv holds only what the seed determines (TensorBoard's events carry the wall time), so a resumed run
-    and an uninterrupted one compare byte for byte.
-    """
+    and an uninterrupted one compare byte for byte."""
 
     EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
-    # timing.csv: what the frames cost, a row every TIMING_EVERY frames and at the run's last. wall_s counts from the
-    # start, across resumes (a resumed run's clock goes on from its checkpoint's); cpu_s is this process's CPU time
-    # since the row before (empty where that row came from another process), load1 the 1-minute load average: a
-    # window whose cpu_s is below its wall time ran beside other work.
+    # timing.csv: what the frames cost. wall_s counts from the start, across resumes (the clock goes on from the
+    # checkpoint's); cpu_s is this process's CPU time since the row before (empty where that row came from another
+    # process), load1 the 1-minute load average: a window whose cpu_s is below its wall time ran beside other work.
     TIMING_HEADER = ["env_step", "frame", "wall_s", "cpu_s", "load1"]
     TIMING_EVERY = 25_000
-    RUN_FILES = [
-        "config.json",
-        "eval*.csv",
-        "timing.csv",
-        "model*.pt",
-        "checkpoint",
-        "trajectories",
-        "videos",
-        "events.out.tfevents.*",
-        "wandb",
-        "wandb_id",
-    ]
+    RUN_FILES = ["config.json", "eval*.csv", "timing.csv", "model*.pt", "checkpoint", "trajectories", "videos"]
+    RUN_FILES += ["events.out.tfevents.*", "wandb", "wandb_id"]
 
     def __init__(self, args: Any, extra: dict):
         env_name = args.env.replace("/", "_").replace(":", "_")
@@ -589,9 +589,8 @@ class RunLog:
         here = glob.escape(self.dir)
         earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
         if earlier and not args.overwrite:
-            names = dict.fromkeys(
-                "events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier
-            )
+            events = "events.out.tfevents.*"
+            names = dict.fromkeys(events if ".tfevents." in p else os.path.basename(p) for p in earlier)
             fail(
                 f"run directory {self.dir} already holds a run ({', '.join(names)}); "
                 f"continue it with --resume {self.dir} or replace it with --overwrite"
@@ -607,11 +606,9 @@ class RunLog:
             fail(f"cannot write the run directory {self.dir}: {error.strerror}")
 
     def goes_on(self, state: Optional[dict], args: Any, offset: int) -> bool:
-        """At a resume, before anything is restored: whether the run trains on. A finished run does where
-        --total-timesteps asks for more frames (check_extension checked the buffer); its last evaluation, at the
-        frame it ended on, must be one a run started with the new length makes on its own schedule too. Only checks:
-        the run directory changes in extend(), once the checkpoint is restored, so a refusal leaves the run as it
-        was."""
+        """At a resume, before anything is restored (a refusal leaves the run as it was): whether the run trains on. A
+        finished run does where --total-timesteps asks for more frames, and its last evaluation, at the frame it ended
+        on, must be one that a run started with the new length makes on its own schedule too."""
         here = glob.escape(self.dir)
         if state is None and any(glob.glob(os.path.join(here, name)) for name in ("FINISHED", "model*.pt")):
             # a finished run copied without its checkpoint (results/ keeps none): training it again from step 0
@@ -661,26 +658,23 @@ class RunLog:
     def open(
         self, step: int, elapsed: float, evals: tuple[str, ...] = ("eval",), env_step: Optional[int] = None
     ) -> None:
-        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step` (and
-        timing.csv up to `env_step`, the same where no pre-training comes before the frames), and TensorBoard drops
-        the events a killed run logged after it."""
+        """Start the logs, or continue them at a checkpoint's step: each eval file keeps its rows up to `step`
+        (timing.csv up to `env_step`), and TensorBoard drops the events a killed run logged after it."""
         from torch.utils.tensorboard import SummaryWriter
 
         env_step = step if env_step is None else env_step
-        path, rows = os.path.join(self.dir, "timing.csv"), []
-        if self.resumed and os.path.exists(path):
-            with open(path, newline="") as f:
-                rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= env_step]
-        write_atomically(path, lambda f: f.write(csv_text([self.TIMING_HEADER, *rows]).encode()))
-        self.timing_file, self.timed, self.cpu_at = open(path, "a", newline=""), env_step, None
-        for name in evals:
+        logs = [("timing", self.TIMING_HEADER, env_step)] + [(name, self.EVAL_HEADER, step) for name in evals]
+        for name, header, last in logs:
             path, rows = os.path.join(self.dir, f"{name}.csv"), []
             if self.resumed and os.path.exists(path):
                 with open(path, newline="") as f:
-                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= step]
-            write_atomically(path, lambda f: f.write(csv_text([self.EVAL_HEADER, *rows]).encode()))
-            self.eval_files[name] = open(path, "a", newline="")
-            self.eval_csvs[name] = csv.writer(self.eval_files[name])
+                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= last]
+            write_atomically(path, lambda f: f.write(csv_text([header, *rows]).encode()))
+            if header is self.TIMING_HEADER:
+                self.timing_file, self.timed, self.cpu_at = open(path, "a", newline=""), env_step, None
+            else:
+                self.eval_files[name] = open(path, "a", newline="")
+                self.eval_csvs[name] = csv.writer(self.eval_files[name])
         self.writer = SummaryWriter(self.dir, purge_step=step + 1 if self.resumed else None)
         if self.track:
             self.wandb = start_wandb(self.dir, *self.track)
@@ -694,9 +688,8 @@ class RunLog:
             self.timing_row(env_step, step)
 
     def timing(self, env_step: int, frame: int, last: bool = False) -> None:
-        """Called at every env step: timing.csv's rows at frame 0 (after any pre-training), at each multiple of
-        TIMING_EVERY frames and at the run's last step. It reads clocks only, so eval.csv and model.pt are as
-        without it."""
+        """Called at every env step: rows at frame 0 (after any pre-training), each TIMING_EVERY frames and the last
+        step. It reads clocks only, so eval.csv and model.pt are as without it."""
         if env_step > self.timed and (last or frame >= 0 and frame % self.TIMING_EVERY == 0):
             self.timing_row(env_step, max(frame, 0))
 
@@ -718,9 +711,8 @@ class RunLog:
         self.eval_csvs[name].writerow(row)
         self.eval_files[name].flush()
         if self.wandb is not None:  # the row as eval.csv has it; the summary keeps the last one
-            self.wandb.log(
-                {f"{name}/{column}": value for column, value in zip(self.EVAL_HEADER[1:], row[1:])}, step=step
-            )
+            logged = {f"{name}/{column}": value for column, value in zip(self.EVAL_HEADER[1:], row[1:])}
+            self.wandb.log(logged, step=step)
 
     def attach_video(self, path: str, step: int, files: str = "") -> None:
         if self.wandb is not None and os.path.exists(path):
@@ -772,14 +764,9 @@ def start_wandb(run_dir: str, project: str, entity: Optional[str]):
     config = dict(saved["args"])  # the resolved Args, then the rest: versions, dims; a name Args has too gets "_used"
     config.update({(k if k not in config else f"{k}_used"): v for k, v in saved.items() if k != "args"})
     try:
+        name = os.path.basename(os.path.abspath(run_dir))
         return wandb.init(
-            project=project,
-            entity=entity,
-            id=run_id,
-            resume="allow",
-            name=os.path.basename(os.path.abspath(run_dir)),
-            dir=run_dir,
-            config=config,
+            project=project, entity=entity, id=run_id, resume="allow", name=name, dir=run_dir, config=config
         )
     except Exception as error:  # no login, no network: say so in one line; the run directory is kept
         fail(f"--track: wandb did not start ({type(error).__name__}: {str(error).splitlines()[0]})", code=1)
@@ -798,9 +785,8 @@ class DirLock:
             os.close(fd)
             holder = lock_holder(path)
             fail(
-                f"run directory {path} is in use by another run "
-                f"({f'pid {holder}' if holder else 'it holds the lock'}); "
-                f"wait for it to end, or stop it (SIGTERM: it checkpoints and exits)",
+                f"run directory {path} is in use by another run ({f'pid {holder}' if holder else 'it holds the lock'})"
+                f"; wait for it to end, or stop it (SIGTERM: it checkpoints and exits)",
                 code=1,
             )
         self.release = weakref.finalize(self, os.close, fd)  # also when a run ends by an exception
@@ -880,10 +866,9 @@ def check_like(value, like, where: str, any_rows: bool = False) -> None:
         if not isinstance(value, dict):
             raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a dict")
         if like and value.keys() != like.keys():
-            odd = sorted(map(str, like.keys() - value.keys())) or sorted(map(str, value.keys() - like.keys()))
-            raise BadCheckpoint(
-                f"{where} {'lacks' if like.keys() - value.keys() else 'has an unknown'} entry {odd[0]!r}"
-            )
+            missing = like.keys() - value.keys()
+            odd = sorted(map(str, missing)) or sorted(map(str, value.keys() - like.keys()))
+            raise BadCheckpoint(f"{where} {'lacks' if missing else 'has an unknown'} entry {odd[0]!r}")
         for key in like:
             check_like(value[key], like[key], f"{where}.{key}", any_rows)
     elif isinstance(like, (torch.Tensor, np.ndarray)):
@@ -913,13 +898,10 @@ def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> 
     for index, moments in saved["state"].items():
         if not (isinstance(index, int) and 0 <= index < len(params) and isinstance(moments, dict)):
             raise BadCheckpoint(f"{where}.state has an entry {index!r} for no parameter")
+        p = params[index]
+        kind = (p.shape, p.dtype)
         for key, moment in moments.items():
-            p = params[index]
-            if (
-                not isinstance(moment, torch.Tensor)
-                or moment.ndim
-                and (moment.shape != p.shape or moment.dtype != p.dtype)
-            ):
+            if not isinstance(moment, torch.Tensor) or moment.ndim and (moment.shape, moment.dtype) != kind:
                 raise BadCheckpoint(
                     f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}"
                 )
@@ -928,12 +910,10 @@ def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> 
 class Checkpoints:
     """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
 
-    A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer;
-    state.pt names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt
-    last, so a crash at any moment leaves the previous checkpoint whole. Loading trusts nothing in them: state.pt
-    is read with weights_only=True and checked against what this run would save, each chunk against the buffer's
-    rows (np.load without pickles), and any difference is refused in one line before the run directory changes.
-    """
+    A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer; state.pt
+    names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt last, so a crash
+    leaves the previous checkpoint whole. Loading checks state.pt against what this run would save, each chunk against
+    the buffer's rows (np.load without pickles), any difference refused in one line before the run directory changes."""
 
     def __init__(self, run_dir: str, algorithm: str):
         """algorithm: the script's name without .py (`spp_td3`), which the format records."""
@@ -977,18 +957,13 @@ class Checkpoints:
         try:
             plain = torch.load(self.state_path, map_location="cpu", weights_only=True)
         except Exception as error:  # a truncated or foreign file fails in many ways, all of them the same to a user
+            why = f"is unreadable ({type(error).__name__}: {first_line(error)}); start"
             if isinstance(error, pickle.UnpicklingError) and zipfile.is_zipfile(self.state_path):  # torch.save's
-                fail(
-                    f"checkpoint {self.state_path} holds objects beyond tensors and plain values (a checkpoint of "
-                    f"an older version of this script, or not one it wrote); nothing in it was run. Start the run "
-                    f"again with --overwrite",
-                    code=1,
+                why = (
+                    "holds objects beyond tensors and plain values (a checkpoint of an older version of this script, "
+                    "or not one it wrote); nothing in it was run. Start"
                 )
-            fail(
-                f"checkpoint {self.state_path} is unreadable ({type(error).__name__}: {first_line(error)}); start "
-                f"the run again with --overwrite",
-                code=1,
-            )
+            fail(f"checkpoint {self.state_path} {why} the run again with --overwrite", code=1)
         rows_like = {name: buffer.rows_since(buffer.added) for name, buffer in buffers.items()}
         with self.refusing():
             written = plain.get("format") if isinstance(plain, dict) else None
@@ -996,44 +971,28 @@ class Checkpoints:
                 raise BadCheckpoint(
                     f"its format is {written!r}, not {self.format!r}: another script's checkpoint, or another version's"
                 )
-            template = {
-                "format": self.format,
-                **(like or {}),
-                "buffers": {name: buffer.counters() for name, buffer in buffers.items()},
-                "chunks": {name: [] for name in buffers},
-            }
+            now = {name: buffer.counters() for name, buffer in buffers.items()}
+            template = {"format": self.format, **(like or {}), "buffers": now, "chunks": {name: [] for name in buffers}}
             if like is None:  # a reader of some of the buffers (analysis/): their entries alone
-
-                def only(part):
-                    return {name: part.get(name) for name in buffers} if isinstance(part, dict) else part
-
-                plain = {
-                    "format": written,
-                    "buffers": only(plain.get("buffers")),
-                    "chunks": only(plain.get("chunks")),
-                    "step": plain.get("step"),
-                }
+                plain = {"format": written, **{key: plain.get(key) for key in ("buffers", "chunks", "step")}}
+                for part in ("buffers", "chunks"):
+                    if isinstance(plain[part], dict):
+                        plain[part] = {name: plain[part].get(name) for name in buffers}
                 template["step"] = 0
             check_like(plain, to_plain(template), "state")
             state = from_plain(plain)
             for name, buffer in buffers.items():
                 counters = state["buffers"][name]
-                if not (
-                    0 <= counters["ptr"] < buffer.slots
-                    and 0 <= counters["size"] <= min(buffer.slots, counters["added"])
-                    and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])
-                ):
+                ptr, size = counters["ptr"], counters["size"]
+                fits = 0 <= ptr < buffer.slots and 0 <= size <= min(buffer.slots, counters["added"])
+                if not (fits and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])):
                     raise BadCheckpoint(
                         f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}"
                     )
                 buffer.load_counters(counters)
                 for entry in state["chunks"][name]:
-                    if not (
-                        isinstance(entry, tuple)
-                        and len(entry) == 2
-                        and isinstance(entry[0], str)
-                        and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])
-                    ):
+                    pair = isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
+                    if not (pair and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])):
                         raise BadCheckpoint(f"state.chunks.{name} names {entry!r}, not a chunk file of its own")
                     with np.load(os.path.join(self.chunk_dir, entry[0]), allow_pickle=False) as chunk:
                         rows = dict(chunk)
@@ -1063,14 +1022,11 @@ def first_line(error: BaseException) -> str:
 
 def rng_states(envs: list[gym.Env], eval_envs: list[gym.Env]) -> dict:
     """Every random stream the run draws from; a training env's own comes back with its episode's replay."""
-    return {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),
-        "torch": torch.get_rng_state(),
-        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
-        "action_spaces": [env.action_space.np_random.bit_generator.state for env in envs + eval_envs],
-        "eval_envs": [env.unwrapped.np_random.bit_generator.state for env in eval_envs],
-    }
+    states = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    states["cuda"] = torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None
+    states["action_spaces"] = [env.action_space.np_random.bit_generator.state for env in envs + eval_envs]
+    states["eval_envs"] = [env.unwrapped.np_random.bit_generator.state for env in eval_envs]
+    return states
 
 
 def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) -> None:
@@ -1086,11 +1042,10 @@ def set_rng_states(states: dict, envs: list[gym.Env], eval_envs: list[gym.Env]) 
 
 
 def agent_state(agent) -> dict:
-    """What a resume brings back of the agent, found by type over its attributes, so that a network, optimiser or
-    learnable tensor added to the agent is checkpointed without being named anywhere: the state_dict of every
-    module, optimiser and other object that has one (the normaliser), every tensor that requires grad (lambda's p,
-    SAC's log alpha), every int counter (TD3's critic steps). Constants and scratch tensors the constructor
-    rebuilds. (model.pt, the networks a user loads, is the agent's own state_dict().)"""
+    """What a resume brings back of the agent, found by type over its attributes (so that what an agent gains is
+    checkpointed unnamed): the state_dict of every module, optimiser and other object that has one (the normaliser),
+    every tensor that requires grad (lambda's p, SAC's log alpha), every int counter (TD3's critic steps). The
+    constructor rebuilds constants and scratch tensors; model.pt, the networks a user loads, is its own state_dict()."""
     state = {"modules": {}, "optimizers": {}, "tensors": {}, "counters": {}}
     for name, value in vars(agent).items():
         if isinstance(value, torch.optim.Optimizer):
@@ -1127,22 +1082,13 @@ def buffers_of(learners: list) -> dict:
 def checkpoint_state(learners: list, elapsed: float, finished: bool = False) -> dict:
     """What a checkpoint holds besides the buffers; at a resume, what the loaded one is checked against."""
     collectors = [learner for learner in learners if learner.env is not None]
-    saved = {
-        learner.name: {
-            "agent": agent_state(learner.agent),
-            "loop": dataclasses.asdict(learner.loop),
-            "obs": learner.obs,
-            "episode": learner.env.state() if learner.env is not None else None,
-        }
-        for learner in learners
-    }
-    return {
-        "step": learners[0].loop.step,
-        "finished": finished,
-        "elapsed": elapsed,
-        "learners": saved,
-        "rng": rng_states([learner.env for learner in collectors], [learner.eval_env for learner in learners]),
-    }
+    saved = {}
+    for learner in learners:
+        agent, loop = agent_state(learner.agent), dataclasses.asdict(learner.loop)
+        episode = learner.env.state() if learner.env is not None else None
+        saved[learner.name] = {"agent": agent, "loop": loop, "obs": learner.obs, "episode": episode}
+    rng = rng_states([learner.env for learner in collectors], [learner.eval_env for learner in learners])
+    return {"step": learners[0].loop.step, "finished": finished, "elapsed": elapsed, "learners": saved, "rng": rng}
 
 
 def save_checkpoint(checkpoints: Checkpoints, learners: list, run: RunLog, finished: bool = False) -> None:
@@ -1183,13 +1129,11 @@ class Batch(NamedTuple):
 class ReplayBuffer:
     """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
 
-    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1,
-    written as soon as it is known. Where an episode ends, row t + 1 starts the next episode, so s_{t+1}
-    (the last state, kept even at a truncation) goes to a small side table of final states instead.
-    Algorithms 1-3 also store the plan z_t, but no update reads it (the critic takes the executed a_t, eq. 3; the
-    CM and eq. 1b take s_{t+1}), so it is left out. mode "stop": once full, collection stops (Algs. 1-3, "if
-    buffer D is not full"); "fifo": a ring (Table 5; D3G's utils.py ReplayBuffer).
-    """
+    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1. Where an
+    episode ends, row t + 1 starts the next episode, so s_{t+1} (the last state, kept even at a truncation) goes to a
+    small side table of final states instead. Algorithms 1-3 also store the plan z_t, but no update reads it (the critic
+    takes the executed a_t, eq. 3; the CM and eq. 1b take s_{t+1}), so it is left out. mode "stop": once full,
+    collection stops (Algs. 1-3, "if buffer D is not full"); "fifo": a ring (Table 5; D3G's utils.py ReplayBuffer)."""
 
     def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
         self.capacity, self.mode, self.device = capacity, mode, device
@@ -1245,9 +1189,8 @@ class ReplayBuffer:
         picked = self.rows[i]  # one gather; the fields are views of it
         obs, actions, rewards, terminations = (picked[:, field] for field in self.fields)
         final = self.final_of[i]
-        next_obs = torch.where(
-            (final >= 0).unsqueeze(1), self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots]
-        )
+        ended = (final >= 0).unsqueeze(1)
+        next_obs = torch.where(ended, self.finals[final.clamp(min=0)], self.obs[(i + 1) % self.slots])
         return Batch(obs, actions, rewards.squeeze(1), next_obs, terminations.squeeze(1))
 
     def sample(self, n: int) -> Batch:
@@ -1268,12 +1211,8 @@ class ReplayBuffer:
         ring = np.arange(first, self.added + 1) % self.slots
         final = self.final_host[ring]
         ended = torch.from_numpy(final[final >= 0]).to(self.device)
-        return {
-            "first": np.array(first),
-            "rows": self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy(),
-            "final_of": final,
-            "finals": self.finals[ended].cpu().numpy(),
-        }
+        rows = self.rows[torch.from_numpy(ring).to(self.device)].cpu().numpy()
+        return {"first": np.array(first), "rows": rows, "final_of": final, "finals": self.finals[ended].cpu().numpy()}
 
     def write_rows(self, chunk: dict[str, np.ndarray]) -> None:
         """Put a checkpoint chunk of rows_since() back where it was."""
@@ -1286,22 +1225,13 @@ class ReplayBuffer:
         self.finals[torch.from_numpy(ended).to(self.device)] = torch.from_numpy(chunk["finals"]).to(self.device)
 
     def counters(self) -> dict:
-        return {
-            "ptr": self.ptr,
-            "size": self.size,
-            "added": self.added,
-            "finals_rows": len(self.finals),
-            "free_finals": list(self.free_finals),
-        }
+        counts = {"ptr": self.ptr, "size": self.size, "added": self.added}
+        return {**counts, "finals_rows": len(self.finals), "free_finals": list(self.free_finals)}
 
     def load_counters(self, state: dict) -> None:
         """Counters first, then the chunks (write_rows): the side table must have its saved size."""
-        self.ptr, self.size, self.added, self.free_finals = (
-            state["ptr"],
-            state["size"],
-            state["added"],
-            state["free_finals"],
-        )
+        self.ptr, self.size, self.added = state["ptr"], state["size"], state["added"]
+        self.free_finals = state["free_finals"]
         self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
 
 
@@ -1313,8 +1243,7 @@ class FusedAdam(torch.optim.Adam):
     without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
     at these network sizes costs about as much as the kernel. Why not the plain form: one update block's
     optimiser steps (50 critic, 25 actor, 200 CM) take 84 ms with it and 105 ms with Adam(fused=True) here, the
-    parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it).
-    """
+    parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it)."""
 
     def __init__(self, params, lr: float):
         super().__init__(params, lr=lr, fused=True)
@@ -1330,30 +1259,17 @@ class FusedAdam(torch.optim.Adam):
             states = [self.state[p] for p in params]
             steps = [state["step"] for state in states]
             torch._foreach_add_(steps, 1)
-            torch._fused_adam_(
-                params,
-                [p.grad for p in params],
-                [state["exp_avg"] for state in states],
-                [state["exp_avg_sq"] for state in states],
-                [],
-                steps,
-                amsgrad=False,
-                lr=group["lr"],
-                beta1=group["betas"][0],
-                beta2=group["betas"][1],
-                weight_decay=group["weight_decay"],
-                eps=group["eps"],
-                maximize=False,
-            )
+            moments = [state["exp_avg"] for state in states], [state["exp_avg_sq"] for state in states]
+            beta1, beta2 = group["betas"]
+            hyper = dict(lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"])
+            grads = [p.grad for p in params]
+            torch._fused_adam_(params, grads, *moments, [], steps, amsgrad=False, maximize=False, **hyper)
 
 
 # ----------------------------------------------------------------------------- the loop's bookkeeping
 def to_floats(stats: dict) -> dict[str, float]:
-    """An update block's statistics as floats with one host sync for all of them (not one per statistic).
-
-    A statistic may be a one-element tensor of any dtype or a plain number, so a new one needs no care beyond
-    being one number: a tensor of several elements is refused by name.
-    """
+    """An update block's statistics as floats with one host sync for all of them (not one per statistic). Each is a
+    one-element tensor of any dtype or a plain number; a tensor of several elements is refused by name."""
     tensors = {}
     for name, value in stats.items():
         if torch.is_tensor(value):
@@ -1365,16 +1281,10 @@ def to_floats(stats: dict) -> dict[str, float]:
 
 
 def evaluate_learner(learner: Any, run: RunLog, args: Any, shown: int, step: int, target_dims: list[int]) -> None:
-    """One learner's evaluation (--eval-episodes episodes of its deterministic policy): its eval file, scalars, video
-    and trajectories."""
+    """One learner's evaluation (--eval-episodes deterministic episodes): eval file, scalars, video, trajectories."""
+    video = run.video_path(shown, learner.files) if args.capture_video else None
     try:
-        result = evaluate(
-            learner.agent,
-            learner.eval_env,
-            args.eval_episodes,
-            args.save_eval_trajectories,
-            run.video_path(shown, learner.files) if args.capture_video else None,
-        )
+        result = evaluate(learner.agent, learner.eval_env, args.eval_episodes, args.save_eval_trajectories, video)
     except FloatingPointError as error:
         raise FloatingPointError(f"{error} at env step {step}") from None
     run.eval_row(shown, result.returns, result.success_rate, name=f"eval{learner.files}")
@@ -1383,7 +1293,7 @@ def evaluate_learner(learner: Any, run: RunLog, args: Any, shown: int, step: int
     if result.success_rate is not None:
         learner.scalars(run, {"charts/eval_success_rate": result.success_rate}, shown)
     if args.capture_video:
-        run.attach_video(run.video_path(shown, learner.files), shown, learner.files)
+        run.attach_video(video, shown, learner.files)
     if args.save_eval_trajectories:
         run.save_trajectory(shown, result.trajectory, target_dims, learner.files)
 
@@ -1477,17 +1387,13 @@ class Session:
 
     def __exit__(self, kind, error, traceback) -> bool:
         run, step = self.run, self.learners[0].loop.step
-        stopped = None  # (message, exit code) of a run that cannot go on
+        stopped, last = None, f"the last checkpoint is at env step {self.checkpoints.step}"  # stopped: (message, code)
         if isinstance(error, FloatingPointError):
             stopped = (f"{error}; stopped", 1)
         elif isinstance(error, KeyboardInterrupt):
-            stopped = (f"interrupted; the last checkpoint is at env step {self.checkpoints.step}", 130)
+            stopped = (f"interrupted; {last}", 130)
         elif isinstance(error, OSError):  # a full or read-only disk: what was written before stays
-            stopped = (
-                f"cannot write to {error.filename or run.dir}: {error.strerror}; the last checkpoint is at env "
-                f"step {self.checkpoints.step}",
-                1,
-            )
+            stopped = (f"cannot write to {error.filename or run.dir}: {error.strerror}; {last}", 1)
         self.stop.restore()
         if self.progress is not None:
             self.progress.close()

@@ -205,8 +205,7 @@ def resolve_args(args: Args) -> Args:
 
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
-    harness.parse_env_kwargs(args.env_kwargs)
-    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
+    harness.check_declared(args)  # --env-kwargs, the ranges and SPP-only marks declared in Args, --device
     if not 0 < args.gamma <= 1 or not 0 < args.tau <= 1:
         harness.fail(f"--gamma and --tau must lie in (0, 1], got {args.gamma} and {args.tau}")
     if not args.goal_dims or len(args.max_goal) != len(args.goal_dims):
@@ -227,8 +226,6 @@ def validate(args: Args) -> None:
             f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): "
             "the run would never train (or count only the frames after it: --frame-budget after-pretraining)"
         )
-    if args.device == "cuda" and not torch.cuda.is_available():
-        harness.fail("--device cuda: no CUDA device here")
     if args.resume is not None and args.frame_budget == "after-pretraining":
         # the harness refuses to extend a run whose buffer is its length; here that length has the random phase too
         saved = harness.load_run_args(args.resume, Args)

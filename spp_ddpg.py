@@ -18,8 +18,8 @@ Where to change what (the algorithm, top to bottom; the run's bookkeeping is har
   `pretrain_cm` (when it learns);
 - the actor: `Actor`; the plan's normalisation: `TargetNormalizer`, `planning_target_dims`;
 - the critics: `QNetwork` and `SPPDDPG.td_target`, `SPPDDPG.update_critics`;
-- the schedule (random phase, updates, evaluations, the authors' epochs): `StepSchedule` (the paper's) and
-  `EpisodeSchedule` (the authors'), asked by `train`, the main loop, which reads as Alg. 1 line by line;
+- the schedule (random phase, updates, evaluations, the authors' epochs): its conditions are in `train`, the main
+  loop, which reads as Alg. 1 line by line, and the epoch's end in `end_of_step`;
 - a new network, optimiser or learnable tensor on the agent: an attribute of `SPPDDPG` is checkpointed and
   restored on resume by its type (`harness.agent_state`); model.pt holds what `SPPDDPG.state_dict` names;
 - hyperparameters: `Args` (each field's help names its table), the presets below it, `validate`.
@@ -40,7 +40,6 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-import tyro
 
 import harness
 
@@ -139,7 +138,7 @@ class Args:
     exploration_noise: Annotated[Optional[float], preset_help("exploration_noise"), harness.AT_LEAST_ZERO] = None
     """std of the Gaussian exploration noise, in normalised target space u (vanilla: in [-1, 1] action units). preset:
     Table 2 0.05, vanilla DDPG 0.1"""
-    buffer_size: Annotated[Optional[int], preset_help("buffer_size"), harness.POSITIVE] = None
+    buffer_size: Annotated[Optional[int], preset_help("buffer_size", "--total-timesteps"), harness.POSITIVE] = None
     """replay buffer capacity. preset: Table 2 "same as number of env. interacts" (= total-timesteps)"""
     buffer_mode: Annotated[Optional[Literal["stop", "fifo"]], preset_help("buffer_mode")] = None
     """when full: stop collecting and only train (Alg. 1, "if buffer D is not full") or overwrite the oldest. preset:
@@ -153,7 +152,7 @@ class Args:
     exploration_clip: Annotated[Optional[float], preset_help("exploration_clip")] = None
     """clip of the noisy plan u: inf, no clip, as Alg. 1 has it (z_t = pi(s_t) + eps); --protocol authors: 1.1, their
     ddpg_acm.py noise_action"""
-    normalize_every: Annotated[Optional[int], preset_help("normalize_every"), harness.POSITIVE] = None
+    normalize_every: Annotated[Optional[int], preset_help("normalize_every", "--eval-every"), harness.POSITIVE] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
 
     # --- SPP: control model CM (the "CM hyper-parameters" of Table 2)
@@ -182,7 +181,7 @@ class Args:
     no_consistency: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0
     throughout"""
-    fixed_lambda: Annotated[Optional[float], harness.SPP_ONLY] = None
+    fixed_lambda: Annotated[Optional[float], harness.SPP_ONLY, harness.AT_LEAST_ZERO] = None
     """App. E.1 "const. lambda": this lambda (the paper: 1, 0.5, 0.1) in the actor's loss, no dual ascent on it"""
     no_target_normalization: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's
@@ -212,79 +211,52 @@ class Args:
     a batch, random phase or not; the run ends at the first epoch end past --total-timesteps"""
 
 
-# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in docs/protocols.md).
+# Every value the protocol and the env family decide, concrete. A run takes its family's column (its "<family>
+# vanilla" one under --vanilla, where there is one) over its protocol's "all", for each field the command line leaves
+# unset (resolve_args); a None buffer_size is Table 2's "same as number of env. interacts" (--total-timesteps).
 PROTOCOLS = {
-    "paper": dict(
-        consistency_dims="varying",
-        cm_arch="paper",
-        vanilla_noise="scaled",
-        exploration_clip=math.inf,
-        frame_budget="all",
-        schedule="steps",
-    ),
-    "authors": dict(
-        consistency_dims="all",
-        cm_arch="authors",
-        vanilla_noise="absolute",
-        exploration_clip=1.1,
-        frame_budget="after-pretraining",
-        schedule="episodes",
-    ),
+    "paper": {  # the paper's text: Alg. 1, Table 2; vanilla DDPG explores with 0.1 (Table 2's caption)
+        "all": dict(
+            consistency_dims="varying",
+            cm_arch="paper",
+            vanilla_noise="scaled",
+            exploration_clip=math.inf,
+            frame_budget="all",
+            schedule="steps",
+            consistency_threshold=0.2,
+            cm_update_batches=100,
+            buffer_mode="stop",
+        ),
+        "mujoco": dict(learning_rate=5e-4, exploration_noise=0.05, random_samples=20_000, buffer_size=None),
+        "mujoco vanilla": dict(learning_rate=5e-4, exploration_noise=0.1, random_samples=20_000, buffer_size=None),
+    },
+    # github MIMUW-RL/spp-rl at 939f56b: their code (file and line in docs/protocols.md) and yaml configs of
+    # train/mujoco/configs/: SPP runs spp_ddpg_optimal_mujoco.yaml; vanilla runs: the repository has no DDPG
+    # baseline config; td3_base.yaml, the one for the deterministic-policy baseline, is inferred
+    "authors": {
+        "all": dict(
+            consistency_dims="all",
+            cm_arch="authors",
+            vanilla_noise="absolute",
+            exploration_clip=1.1,
+            frame_budget="after-pretraining",
+            schedule="episodes",
+            consistency_threshold=0.2,
+            cm_update_batches=100,
+            buffer_mode="stop",
+        ),
+        "mujoco": dict(
+            learning_rate=5e-4, exploration_noise=0.05, random_samples=20_000, buffer_size=None, cm_update_batches=200
+        ),
+        "mujoco vanilla": dict(learning_rate=1e-4, exploration_noise=0.2, random_samples=0, buffer_size=None),
+    },
 }
+TABLES = {"mujoco": "Table 2", "mujoco vanilla": "Table 2 --vanilla"}  # the paper's table of each family
 
 
-# --protocol authors: their yaml configs (train/mujoco/configs/) where they differ from Table 2. SPP runs:
-# spp_ddpg_optimal_mujoco.yaml. Vanilla runs: the repository has no DDPG baseline config; td3_base.yaml, the one
-# for the deterministic-policy baseline, is inferred (docs/protocols.md).
-AUTHORS_PRESETS = {
-    ("mujoco", False): dict(cm_update_batches=200),
-    ("mujoco", True): dict(learning_rate=1e-4, exploration_noise=0.2, random_samples=0),
-}
-
-
-# Table 2; None means "same as total-timesteps". Vanilla DDPG explores with 0.1 (Table 2's caption).
-PRESETS = {
-    "mujoco": dict(
-        learning_rate=5e-4, exploration_noise=0.05, random_samples=20_000, buffer_size=None, buffer_mode="stop"
-    )
-}
-
-
-VANILLA_EXPLORATION_NOISE = 0.1
-
-
-COMMON = dict(consistency_threshold=0.2, cm_update_batches=100)  # Table 2
-
-
-TABLES = {"mujoco": "Table 2"}  # the paper's table of each preset
-DERIVED = {
-    "buffer_size": "--total-timesteps",
-    "normalize_every": "--eval-every",
-}  # fields the tables leave to another flag
-
-
-def preset_help(name: str):
-    """--help's default of a field the tables fill (None until `resolve_args`): what each table, protocol and
-    config gives it, read from the tables themselves."""
-
-    def value(v) -> str:
-        return DERIVED[name] if v is None else f"{v:g}" if isinstance(v, float) else str(v)
-
-    def hint(_default: str) -> str:
-        shown = [f"--protocol {p} {value(t[name])}" for p, t in PROTOCOLS.items() if name in t]
-        shown += [f"{TABLES[f]} {value(t[name])}" for f, t in PRESETS.items() if name in t]
-        shown += [f"{'/'.join(dict.fromkeys(TABLES.values()))} {value(COMMON[name])}"] if name in COMMON else []
-        if name == "exploration_noise":
-            shown.append(f"--vanilla {VANILLA_EXPLORATION_NOISE:g}")
-        shown = list(dict.fromkeys(shown))  # one table can serve several presets (Table 6)
-        if name in DERIVED and not shown:
-            shown.append(f"as {DERIVED[name]}")
-        authors = [
-            f"{f}{' vanilla' if v else ''} {value(t[name])}" for (f, v), t in AUTHORS_PRESETS.items() if name in t
-        ]
-        return f"(default: {', '.join(shown)}{'; --protocol authors: ' + ', '.join(authors) if authors else ''})"
-
-    return tyro.conf.arg(help_behavior_hint=hint)
+def preset_help(name: str, derived: Optional[str] = None):
+    """--help's default of a field PROTOCOLS fills, read from the table (harness.table_help)."""
+    return harness.table_help(name, lambda: (PROTOCOLS, TABLES), derived)
 
 
 def preset_for(env_id: str) -> str:
@@ -292,13 +264,10 @@ def preset_for(env_id: str) -> str:
 
 
 def resolve_args(args: Args) -> Args:
-    """Fill the fields left unset: the protocol's switches, under --protocol authors their configs' values, then
-    the paper's table; flags given on the command line win."""
+    """Fill the fields left unset from the run's column of PROTOCOLS (flags given on the command line win), then
+    those the tables leave to another flag."""
     preset = preset_for(args.env) if args.preset == "auto" else args.preset
-    authors = AUTHORS_PRESETS[preset, args.vanilla] if args.protocol == "authors" else {}
-    paper = {**PRESETS[preset], **({"exploration_noise": VANILLA_EXPLORATION_NOISE} if args.vanilla else {})}
-    for table in (PROTOCOLS[args.protocol], authors, paper, COMMON):
-        args = dataclasses.replace(args, **{k: v for k, v in table.items() if getattr(args, k) is None})
+    args = harness.from_table(args, PROTOCOLS, preset)
     args = dataclasses.replace(args, preset=preset)
     if args.buffer_size is None:
         args = dataclasses.replace(args, buffer_size=args.total_timesteps)
@@ -315,8 +284,7 @@ def resolve_args(args: Args) -> Args:
 
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
-    harness.parse_env_kwargs(args.env_kwargs)
-    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
+    harness.check_declared(args)  # --env-kwargs, the ranges and SPP-only marks declared in Args, --device
     if not args.vanilla and not args.random_samples > 0:  # SPP pre-trains its CM on them
         harness.fail(f"--random-samples must be positive, got {args.random_samples}")
     if not 0 <= args.gamma <= 1 or not args.tau <= 1:
@@ -343,26 +311,15 @@ def validate(args: Args) -> None:
             f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
             f"{args.random_samples} transitions stored when training starts (--random-samples)"
         )
-    ablations = [
-        f"--{n.replace('_', '-')}"
-        for n in harness.declared(Args, harness.SPP_ONLY)  # each flag declared SPP_ONLY in Args
-        if getattr(args, n) not in (None, False)
-    ]
     if args.vanilla and args.target_dims is not None:
         harness.fail("--target-dims chooses what SPP plans; plain DDPG plans nothing: drop it or --vanilla")
-    if args.vanilla and ablations:
-        harness.fail(f"{', '.join(ablations)}: SPP only (App. E.1's ablations and the like), not with --vanilla")
     if args.no_consistency and args.fixed_lambda is not None:
         harness.fail("--no-consistency already fixes lambda at 0; drop --fixed-lambda")
-    if args.fixed_lambda is not None and not args.fixed_lambda >= 0:
-        harness.fail(f"--fixed-lambda must be >= 0, got {args.fixed_lambda}")
     if args.schedule == "episodes" and args.eval_every % args.normalize_every:
         harness.fail(
             f"--schedule episodes evaluates every few epochs of --normalize-every frames: --eval-every "
             f"({args.eval_every}) must be a multiple of --normalize-every ({args.normalize_every})"
         )
-    if args.device == "cuda" and not torch.cuda.is_available():
-        harness.fail("--device cuda asked for, but torch sees no CUDA device")
 
 
 # ----------------------------------------------------------------------------- networks (App. D)
@@ -850,83 +807,23 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
     return [Learner("ddpg" if args.vanilla else "spp_ddpg", agent, eval_env, env, buffer, obs)], target_dims
 
 
-class StepSchedule:
-    """The paper's schedule (--schedule steps): each env step collects while D is not full, the CM trains every
-    --cm-update-every frames and the actor and critics every --update-every, the target bounds are recomputed every
-    --normalize-every frames (an "epoch") and the policy evaluated every --eval-every; the run ends at
-    --total-timesteps frames. A frame is an env step of the budget and the x axis: --frame-budget after-pretraining
-    counts none in the random phase (offset)."""
-
-    def __init__(self, args: Args):
-        self.args = args
-        self.offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
-
-    def collects(self, learner: Learner, random_phase: bool) -> bool:
-        return random_phase or not learner.buffer.full
-
-    def new_episode(self, learner: Learner) -> None:
-        """The authors' loop decides at each episode start whether to collect it (a stop buffer that holds
-        --buffer-size transitions ends collecting). Only EpisodeSchedule reads it; a checkpoint holds it under both."""
-        learner.loop.collecting = self.args.buffer_mode == "fifo" or learner.buffer.added < self.args.buffer_size
-
-    def pretrains(self, learner: Learner, step: int) -> bool:
-        """The random phase's last step: an SPP agent's CM pre-training."""
-        return step == self.args.random_samples and not learner.agent.vanilla
-
-    def updates(self, learner: Learner, step: int) -> bool:
-        """The second loop is on: the random phase is over."""
-        return step > self.args.random_samples
-
-    def cm_due(self, learner: Learner, frame: int) -> bool:
-        return not learner.agent.vanilla and frame % self.args.cm_update_every == 0
-
-    def update_due(self, learner: Learner, frame: int) -> bool:
-        return frame % self.args.update_every == 0 and learner.buffer.size > self.args.batch_size
-
-    def end_of_step(self, loop: Loop, frame: int, step: int, episode_ended: bool) -> tuple[bool, bool, bool]:
-        """(epoch_end, evaluating, finished) after this env step."""
-        args = self.args
-        epoch_end = frame > 0 and frame % args.normalize_every == 0
+def end_of_step(args: Args, loop: Loop, frame: int, step: int, ended: bool, offset: int) -> tuple[bool, bool, bool]:
+    """(epoch_end, evaluating, finished) after an env step. The paper's schedule (--schedule steps): an epoch every
+    --normalize-every frames, an evaluation every --eval-every, the end at --total-timesteps. The authors'
+    (--schedule episodes, off_policy.py): an epoch ends at the first episode end after --normalize-every frames (at
+    once when collecting has stopped), every (eval_every // normalize_every)-th is evaluated, and the first past
+    --total-timesteps ends the run; its counters are the first learner's Loop.epochs and Loop.epoch_frames."""
+    if args.schedule == "steps":
         evaluating = step >= args.random_samples and (
-            frame % args.eval_every == 0 and (frame > 0 or not self.offset) or frame == args.total_timesteps
+            frame % args.eval_every == 0 and (frame > 0 or not offset) or frame == args.total_timesteps
         )
-        return epoch_end, evaluating, frame == args.total_timesteps
-
-    def renormalizes(self, learner: Learner, step: int, epoch_end: bool) -> bool:
-        """Sec. 4: the target bounds once per epoch after the random phase, if D took anything new since."""
-        due = epoch_end and step > self.args.random_samples and not learner.agent.vanilla
-        return due and learner.buffer.added != learner.loop.normalized_at
-
-
-class EpisodeSchedule(StepSchedule):
-    """The authors' schedule (--schedule episodes, off_policy.py): whole episodes, each collected or not as decided
-    at its start; an epoch ends at the first episode end after --normalize-every frames (or at once when collecting
-    has stopped); the CM trains only after the first epoch; evaluations and the run's end fall at an epoch's end.
-    Their vanilla agents update in the random phase too. The counters are the first learner's Loop.epochs and
-    Loop.epoch_frames."""
-
-    def collects(self, learner: Learner, random_phase: bool) -> bool:
-        return random_phase or learner.loop.collecting
-
-    def updates(self, learner: Learner, step: int) -> bool:
-        return step > self.args.random_samples or learner.agent.vanilla
-
-    def cm_due(self, learner: Learner, frame: int) -> bool:
-        return super().cm_due(learner, frame) and learner.loop.epochs > 0  # the CM waits for the first epoch's end
-
-    def end_of_step(self, loop: Loop, frame: int, step: int, episode_ended: bool) -> tuple[bool, bool, bool]:
-        args = self.args
-        loop.epoch_frames += frame > 0
-        epoch_end = frame > 0 and loop.epoch_frames >= args.normalize_every and (episode_ended or not loop.collecting)
-        if not epoch_end:
-            return False, False, False
-        evaluating = loop.epochs % (args.eval_every // args.normalize_every) == 0 or frame >= args.total_timesteps
-        loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
-        return True, evaluating, frame >= args.total_timesteps
-
-
-def make_schedule(args: Args) -> StepSchedule:
-    return EpisodeSchedule(args) if args.schedule == "episodes" else StepSchedule(args)
+        return frame > 0 and frame % args.normalize_every == 0, evaluating, frame == args.total_timesteps
+    loop.epoch_frames += frame > 0
+    if not (frame > 0 and loop.epoch_frames >= args.normalize_every and (ended or not loop.collecting)):
+        return False, False, False
+    evaluating = loop.epochs % (args.eval_every // args.normalize_every) == 0 or frame >= args.total_timesteps
+    loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
+    return True, evaluating, frame >= args.total_timesteps
 
 
 def act_and_store(learner: Learner, action: np.ndarray, run: harness.RunLog, step: int, shown: int) -> bool:
@@ -969,15 +866,16 @@ def update(learner: Learner, run: harness.RunLog, args: Args, step: int, frame: 
 
 
 def train(args: Args) -> str:
-    """Alg. 1 (SPP-DDPG, or DDPG with --vanilla), one loop over the run's learners. When each line runs is the
-    schedule's (StepSchedule, EpisodeSchedule)."""
+    """Alg. 1 (SPP-DDPG, or DDPG with --vanilla), one loop over the run's learners. --schedule episodes runs the
+    loop on the authors' epochs (off_policy.py)."""
     torch.set_num_threads(args.torch_threads)
     learners, target_dims = make_learners(args, torch.device(args.device))
     first, collectors = learners[0], [learner for learner in learners if learner.env is not None]
     obs_dim, action_dim = first.env.observation_space.shape[0], first.env.action_space.shape[0]
     run = harness.RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
-    checkpoints, schedule = harness.Checkpoints(run.dir, "spp_ddpg"), make_schedule(args)
-    offset = schedule.offset  # --frame-budget after-pretraining: the CM pre-training steps are no frames
+    checkpoints, episodes = harness.Checkpoints(run.dir, "spp_ddpg"), args.schedule == "episodes"
+    # --frame-budget after-pretraining: an SPP run's random phase is no frames (off the budget and the x axis)
+    offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
     elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
@@ -996,33 +894,37 @@ def train(args: Args) -> str:
             random_phase = step <= args.random_samples  # Alg. 1: "repeat ... until random exploration is done"
             ended = dict.fromkeys((c.name for c in collectors), False)
             for c in collectors:  # each collects its own experience, on its own env
-                # Alg. 1: "if buffer D is not full then" (the random phase: always)
-                if schedule.collects(c, random_phase):
+                # Alg. 1: "if buffer D is not full then" (the random phase: always); the authors' loop decides it at
+                # each episode's start, so an episode under way runs on into their longer ring (make_buffer)
+                if random_phase or (c.loop.collecting if episodes else not c.buffer.full):
                     # "Sample random action a ~ U" (z_t = s_{t+1}), then: "Compute actor prediction z_t = pi(s_t) +
                     # eps", "Compute action a_t = CM(s_t, z_t)"
                     action = c.env.action_space.sample() if random_phase else c.agent.explore(c.obs)
                     # "observe reward r_{t+1} and next state s_{t+1}", "Store experience (s_t, z_t, a_t, s_{t+1},
                     # r_{t+1}) in D"
                     ended[c.name] = act_and_store(c, action, run, step, shown)
-                    if ended[c.name]:
-                        schedule.new_episode(c)
-            for learner in learners:  # "until random exploration is done": pre-train the CM, then its first bounds
-                if schedule.pretrains(learner, step):
+                    if ended[c.name]:  # whether the next episode collects (read by the authors' loop only)
+                        c.loop.collecting = args.buffer_mode == "fifo" or c.buffer.added < args.buffer_size
+            for learner in learners:
+                spp = not learner.agent.vanilla
+                if spp and step == args.random_samples:  # "until random exploration is done": pre-train the CM
                     pretrain(learner, run, args, shown)
-            for learner in learners:  # Alg. 1, second loop: "repeat ... until convergence"
-                if not schedule.updates(learner, step):
+                # Alg. 1, second loop: "repeat ... until convergence" (the authors' vanilla agents from the first step)
+                if random_phase and not (episodes and not spp):
                     continue
-                # "if it's time to update CM then": "SGD train CM using the batches and MSE loss"
-                if schedule.cm_due(learner, frame):
+                # "if it's time to update CM then": "SGD train CM using the batches and MSE loss" (the authors': from
+                # the second epoch on)
+                if spp and frame % args.cm_update_every == 0 and not (episodes and learner.loop.epochs == 0):
                     cm_loss = train_cm(learner.agent, learner.buffer, args)
                     learner.scalars(run, {"losses/cm_loss": cm_loss.item()}, shown)
                 # "if it's time to update actor and critic then": "for update steps do" (update_block)
-                if schedule.update_due(learner, frame):
+                if frame % args.update_every == 0 and learner.buffer.size > args.batch_size:
                     update(learner, run, args, step, frame, shown)
-            epoch_end, evaluating, finished = schedule.end_of_step(first.loop, frame, step, ended[first.name])
-            for learner in learners:
-                if schedule.renormalizes(learner, step, epoch_end):  # Sec. 4: the bounds once per epoch
-                    renormalize(learner)
+            epoch_end, evaluating, finished = end_of_step(args, first.loop, frame, step, ended[first.name], offset)
+            for learner in learners:  # Sec. 4: the bounds once per epoch after the random phase, if D took anything new
+                if epoch_end and not random_phase and not learner.agent.vanilla:
+                    if learner.buffer.added != learner.loop.normalized_at:
+                        renormalize(learner)
             for learner in learners if evaluating else []:
                 harness.evaluate_learner(learner, run, args, shown, step, target_dims)
             progress.show(step, first.loop, finished)

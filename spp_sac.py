@@ -20,8 +20,8 @@ Where to change what (the algorithm, top to bottom; the run's bookkeeping is har
 - the actor: `Actor` (a tanh-squashed Gaussian) and, in `SPPSAC.update_actor_and_lambda`, the entropy
   temperature's step; the plan's normalisation: `TargetNormalizer`, `planning_target_dims`;
 - the critics: `TwinQNetwork` and `SPPSAC.td_target`, `SPPSAC.update_critics`;
-- the schedule (random phase, updates, evaluations, the authors' epochs): `StepSchedule` (the paper's) and
-  `EpisodeSchedule` (the authors'), asked by `train`, the main loop, which reads as Alg. 2 line by line;
+- the schedule (random phase, updates, evaluations, the authors' epochs): its conditions are in `train`, the main
+  loop, which reads as Alg. 2 line by line, and the epoch's end in `end_of_step`;
 - a new network, optimiser or learnable tensor on the agent: an attribute of `SPPSAC` is checkpointed and
   restored on resume by its type (`harness.agent_state`); model.pt holds what `SPPSAC.state_dict` names;
 - hyperparameters: `Args` (each field's help names its table), the presets below it, `validate`.
@@ -42,7 +42,6 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-import tyro
 
 import harness
 
@@ -125,7 +124,9 @@ class Args:
     """Polyak coefficient tau of the target critics (Table 6: 0.005)"""
     learning_rate: Annotated[Optional[float], preset_help("learning_rate"), harness.ABOVE_ZERO] = None
     """actor and critic learning rate l_theta = l_phi, Adam. preset: Table 6 1e-3"""
-    critic_learning_rate: Annotated[Optional[float], preset_help("critic_learning_rate"), harness.ABOVE_ZERO] = None
+    critic_learning_rate: Annotated[
+        Optional[float], preset_help("critic_learning_rate", "--learning-rate"), harness.ABOVE_ZERO
+    ] = None
     """critic learning rate where it should differ from --learning-rate (Table 6: the same; the authors' code: 5e-4)"""
     lambda_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 1e-4
     """learning rate l_lambda of the Lagrange multiplier's parameter p (Table 6: 1e-4)"""
@@ -152,7 +153,7 @@ class Args:
     soft_target: bool = True
     """subtract alpha * log pi(z'|s') in the critic target, as SAC (Haarnoja et al.) defines it. Alg. 2 as printed omits
     the term while its actor step keeps alpha log pi, which reads as a typo; --no-soft-target follows the printed y"""
-    buffer_size: Annotated[Optional[int], preset_help("buffer_size"), harness.POSITIVE] = None
+    buffer_size: Annotated[Optional[int], preset_help("buffer_size", "--total-timesteps"), harness.POSITIVE] = None
     """replay buffer capacity. preset: Table 6 1e6"""
     buffer_mode: Annotated[Optional[Literal["stop", "fifo"]], preset_help("buffer_mode")] = None
     """when full: stop collecting and only train (Alg. 2, "if buffer D is not full") or overwrite the oldest. preset:
@@ -163,7 +164,7 @@ class Args:
     """d of the constraint E||s' - z||^2 <= d (eq. 1b), in normalised target space (Table 6: 0.2)"""
     lambda_init: Annotated[float, harness.ABOVE_ZERO] = 0.01
     """initial lambda = softplus(p) (the authors' code: 0.01)"""
-    normalize_every: Annotated[Optional[int], preset_help("normalize_every"), harness.POSITIVE] = None
+    normalize_every: Annotated[Optional[int], preset_help("normalize_every", "--eval-every"), harness.POSITIVE] = None
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch; --protocol
     authors: 1000, their steps_per_epoch)"""
 
@@ -192,7 +193,7 @@ class Args:
     no_consistency: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0
     throughout"""
-    fixed_lambda: Annotated[Optional[float], harness.SPP_ONLY] = None
+    fixed_lambda: Annotated[Optional[float], harness.SPP_ONLY, harness.AT_LEAST_ZERO] = None
     """App. E.1 "const. lambda": this lambda (the paper: 1, 0.5, 0.1) in the actor's loss, no dual ascent on it"""
     no_target_normalization: Annotated[bool, harness.SPP_ONLY] = False
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's
@@ -228,84 +229,73 @@ class Args:
     a batch, random phase or not; the run ends at the first epoch end past --total-timesteps"""
 
 
-# The switches of the two protocols. authors: github MIMUW-RL/spp-rl at 939f56b (file and line in docs/protocols.md).
+# Every value the protocol and the env family decide, concrete. A run takes its family's column (its "<family>
+# vanilla" one under --vanilla, where there is one) over its protocol's "all", for each field the command line leaves
+# unset (resolve_args). The paper gives Table 6 for every env.
 PROTOCOLS = {
-    "paper": dict(
-        consistency_dims="varying",
-        cm_arch="paper",
-        vanilla_noise="scaled",
-        exploration_noise=0.0,
-        exploration_clip=math.inf,
-        frame_budget="all",
-        schedule="steps",
-    ),
-    "authors": dict(
-        consistency_dims="all",
-        cm_arch="authors",
-        vanilla_noise="absolute",
-        exploration_noise=0.1,
-        exploration_clip=1.1,
-        frame_budget="after-pretraining",
-        schedule="episodes",
-    ),
+    "paper": {  # the paper's text: Alg. 2, Table 6
+        "all": dict(
+            consistency_dims="varying",
+            cm_arch="paper",
+            vanilla_noise="scaled",
+            exploration_noise=0.0,
+            exploration_clip=math.inf,
+            frame_budget="all",
+            schedule="steps",
+            eval_every=1000,
+            eval_episodes=10,
+            consistency_threshold=0.2,
+            cm_update_every=1000,
+        ),
+        "mujoco": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop"),
+        "safety": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop"),
+    },
+    # github MIMUW-RL/spp-rl at 939f56b: their code (file and line in docs/protocols.md) and yaml configs of
+    # train/mujoco/configs/: SPP runs spp_sac_optimal_mujoco.yaml (epochs of 1000 frames, an evaluation every 5),
+    # vanilla runs sac_base.yaml. train/safetygym/configs/sac_base.yaml is the MuJoCo one but for buffer_size and
+    # max_frames (2M, there 1M), so a run of their length never stops collecting; spp-rl has no SPP-SAC safety
+    # config: the MuJoCo one with that buffer.
+    "authors": {
+        "all": dict(
+            consistency_dims="all",
+            cm_arch="authors",
+            vanilla_noise="absolute",
+            exploration_noise=0.1,
+            exploration_clip=1.1,
+            frame_budget="after-pretraining",
+            schedule="episodes",
+            eval_every=5000,
+            eval_episodes=10,
+            consistency_threshold=0.2,
+            cm_update_every=1000,
+            normalize_every=1000,
+        ),
+        **{
+            family: dict(
+                learning_rate=1e-3,
+                critic_learning_rate=5e-4,
+                random_samples=50_000,
+                cm_update_every=10_000,
+                eval_episodes=3,
+                buffer_size=buffer_size,
+                buffer_mode="stop",
+            )
+            for family, buffer_size in (("mujoco", 1_000_000), ("safety", 2_000_000))
+        },
+        **{
+            f"{family} vanilla": dict(
+                learning_rate=1e-3, random_samples=1000, buffer_size=buffer_size, buffer_mode="stop"
+            )
+            for family, buffer_size in (("mujoco", 1_000_000), ("safety", 2_000_000))
+        },
+    },
 }
+TABLES = {"mujoco": "Table 6", "safety": "Table 6"}  # the paper's table of each family
 
 
-# --protocol authors: their yaml configs (train/mujoco/configs/) where they differ from Table 6. SPP runs:
-# spp_sac_optimal_mujoco.yaml (epochs of 1000 frames, an evaluation every 5); vanilla runs: sac_base.yaml.
-AUTHORS_PRESETS = {
-    ("mujoco", False): dict(
-        critic_learning_rate=5e-4,
-        random_samples=50_000,
-        cm_update_every=10_000,
-        eval_every=5000,
-        eval_episodes=3,
-        normalize_every=1000,
-    ),
-    ("mujoco", True): dict(random_samples=1000, eval_every=5000, normalize_every=1000),
-}
-# train/safetygym/configs/sac_base.yaml is the MuJoCo one but for buffer_size and max_frames (2M, there 1M), so a run
-# of their length never stops collecting. spp-rl has no SPP-SAC safety config: the MuJoCo one with that buffer.
-for vanilla in (False, True):
-    AUTHORS_PRESETS["safety", vanilla] = dict(AUTHORS_PRESETS["mujoco", vanilla], buffer_size=2_000_000)
-
-
-# Table 6; None would mean "same as total-timesteps".
-PRESETS = {"mujoco": dict(learning_rate=1e-3, random_samples=10_000, buffer_size=1_000_000, buffer_mode="stop")}
-PRESETS["safety"] = PRESETS["mujoco"]  # the paper gives Table 6 for every env
-
-
-COMMON = dict(eval_every=1000, eval_episodes=10, consistency_threshold=0.2, cm_update_every=1000)  # Table 6
-
-
-TABLES = {"mujoco": "Table 6", "safety": "Table 6"}  # the paper's table of each preset
-DERIVED = {
-    "buffer_size": "--total-timesteps",
-    "normalize_every": "--eval-every",
-    "critic_learning_rate": "--learning-rate",
-}  # fields the tables leave to another flag
-
-
-def preset_help(name: str):
-    """--help's default of a field the tables fill (None until `resolve_args`): what each table, protocol and
-    config gives it, read from the tables themselves."""
-
-    def value(v) -> str:
-        return DERIVED[name] if v is None else f"{v:g}" if isinstance(v, float) else str(v)
-
-    def hint(_default: str) -> str:
-        shown = [f"--protocol {p} {value(t[name])}" for p, t in PROTOCOLS.items() if name in t]
-        shown += [f"{TABLES[f]} {value(t[name])}" for f, t in PRESETS.items() if name in t]
-        shown += [f"{'/'.join(dict.fromkeys(TABLES.values()))} {value(COMMON[name])}"] if name in COMMON else []
-        shown = list(dict.fromkeys(shown))  # one table can serve several presets (Table 6)
-        if name in DERIVED and not shown:
-            shown.append(f"as {DERIVED[name]}")
-        authors = [
-            f"{f}{' vanilla' if v else ''} {value(t[name])}" for (f, v), t in AUTHORS_PRESETS.items() if name in t
-        ]
-        return f"(default: {', '.join(shown)}{'; --protocol authors: ' + ', '.join(authors) if authors else ''})"
-
-    return tyro.conf.arg(help_behavior_hint=hint)
+def preset_help(name: str, derived: Optional[str] = None):
+    """--help's default of a field PROTOCOLS fills, read from the table (harness.table_help)."""
+    return harness.table_help(name, lambda: (PROTOCOLS, TABLES), derived)
 
 
 def preset_for(env_id: str) -> str:
@@ -316,12 +306,10 @@ def preset_for(env_id: str) -> str:
 
 
 def resolve_args(args: Args) -> Args:
-    """Fill the fields left unset: the protocol's switches, under --protocol authors their configs' values, then
-    the paper's table; flags given on the command line win."""
+    """Fill the fields left unset from the run's column of PROTOCOLS (flags given on the command line win), then
+    those the tables leave to another flag."""
     preset = preset_for(args.env) if args.preset == "auto" else args.preset
-    authors = AUTHORS_PRESETS[preset, args.vanilla] if args.protocol == "authors" else {}
-    for table in (PROTOCOLS[args.protocol], authors, PRESETS[preset], COMMON):
-        args = dataclasses.replace(args, **{k: v for k, v in table.items() if getattr(args, k) is None})
+    args = harness.from_table(args, PROTOCOLS, preset)
     args = dataclasses.replace(args, preset=preset)
     if args.buffer_size is None:
         args = dataclasses.replace(args, buffer_size=args.total_timesteps)
@@ -340,8 +328,7 @@ def resolve_args(args: Args) -> Args:
 
 def validate(args: Args) -> None:
     """Numbers out of range, and an --env-kwargs that is no JSON object, are refused before anything is built."""
-    harness.parse_env_kwargs(args.env_kwargs)
-    harness.check_declared(args)  # the ranges declared in Args (POSITIVE, ...)
+    harness.check_declared(args)  # --env-kwargs, the ranges and SPP-only marks declared in Args, --device
     if not args.vanilla and not args.random_samples > 0:  # SPP pre-trains its CM on them
         harness.fail(f"--random-samples must be positive, got {args.random_samples}")
     if not 0 <= args.gamma <= 1 or not args.tau <= 1:
@@ -368,26 +355,15 @@ def validate(args: Args) -> None:
             f"--batch-size ({args.batch_size}) and --cm-batch-size ({args.cm_batch_size}) cannot exceed the "
             f"{args.random_samples} transitions stored when training starts (--random-samples)"
         )
-    ablations = [
-        f"--{n.replace('_', '-')}"
-        for n in harness.declared(Args, harness.SPP_ONLY)  # each flag declared SPP_ONLY in Args
-        if getattr(args, n) not in (None, False)
-    ]
     if args.vanilla and args.target_dims is not None:
         harness.fail("--target-dims chooses what SPP plans; plain SAC plans nothing: drop it or --vanilla")
-    if args.vanilla and ablations:
-        harness.fail(f"{', '.join(ablations)}: SPP only (App. E.1's ablations and the like), not with --vanilla")
     if args.no_consistency and args.fixed_lambda is not None:
         harness.fail("--no-consistency already fixes lambda at 0; drop --fixed-lambda")
-    if args.fixed_lambda is not None and not args.fixed_lambda >= 0:
-        harness.fail(f"--fixed-lambda must be >= 0, got {args.fixed_lambda}")
     if args.schedule == "episodes" and args.eval_every % args.normalize_every:
         harness.fail(
             f"--schedule episodes evaluates every few epochs of --normalize-every frames: --eval-every "
             f"({args.eval_every}) must be a multiple of --normalize-every ({args.normalize_every})"
         )
-    if args.device == "cuda" and not torch.cuda.is_available():
-        harness.fail("--device cuda asked for, but torch sees no CUDA device")
 
 
 # ----------------------------------------------------------------------------- networks (App. D)
@@ -940,83 +916,23 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
     return [Learner("sac" if args.vanilla else "spp_sac", agent, eval_env, env, buffer, obs)], target_dims
 
 
-class StepSchedule:
-    """The paper's schedule (--schedule steps): each env step collects while D is not full, the CM trains every
-    --cm-update-every frames and the actor and critics every --update-every, the target bounds are recomputed every
-    --normalize-every frames (an "epoch") and the policy evaluated every --eval-every; the run ends at
-    --total-timesteps frames. A frame is an env step of the budget and the x axis: --frame-budget after-pretraining
-    counts none in the random phase (offset)."""
-
-    def __init__(self, args: Args):
-        self.args = args
-        self.offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
-
-    def collects(self, learner: Learner, random_phase: bool) -> bool:
-        return random_phase or not learner.buffer.full
-
-    def new_episode(self, learner: Learner) -> None:
-        """The authors' loop decides at each episode start whether to collect it (a stop buffer that holds
-        --buffer-size transitions ends collecting). Only EpisodeSchedule reads it; a checkpoint holds it under both."""
-        learner.loop.collecting = self.args.buffer_mode == "fifo" or learner.buffer.added < self.args.buffer_size
-
-    def pretrains(self, learner: Learner, step: int) -> bool:
-        """The random phase's last step: an SPP agent's CM pre-training."""
-        return step == self.args.random_samples and not learner.agent.vanilla
-
-    def updates(self, learner: Learner, step: int) -> bool:
-        """The second loop is on: the random phase is over."""
-        return step > self.args.random_samples
-
-    def cm_due(self, learner: Learner, frame: int) -> bool:
-        return not learner.agent.vanilla and frame % self.args.cm_update_every == 0
-
-    def update_due(self, learner: Learner, frame: int) -> bool:
-        return frame % self.args.update_every == 0 and learner.buffer.size > self.args.batch_size
-
-    def end_of_step(self, loop: Loop, frame: int, step: int, episode_ended: bool) -> tuple[bool, bool, bool]:
-        """(epoch_end, evaluating, finished) after this env step."""
-        args = self.args
-        epoch_end = frame > 0 and frame % args.normalize_every == 0
+def end_of_step(args: Args, loop: Loop, frame: int, step: int, ended: bool, offset: int) -> tuple[bool, bool, bool]:
+    """(epoch_end, evaluating, finished) after an env step. The paper's schedule (--schedule steps): an epoch every
+    --normalize-every frames, an evaluation every --eval-every, the end at --total-timesteps. The authors'
+    (--schedule episodes, off_policy.py): an epoch ends at the first episode end after --normalize-every frames (at
+    once when collecting has stopped), every (eval_every // normalize_every)-th is evaluated, and the first past
+    --total-timesteps ends the run; its counters are the first learner's Loop.epochs and Loop.epoch_frames."""
+    if args.schedule == "steps":
         evaluating = step >= args.random_samples and (
-            frame % args.eval_every == 0 and (frame > 0 or not self.offset) or frame == args.total_timesteps
+            frame % args.eval_every == 0 and (frame > 0 or not offset) or frame == args.total_timesteps
         )
-        return epoch_end, evaluating, frame == args.total_timesteps
-
-    def renormalizes(self, learner: Learner, step: int, epoch_end: bool) -> bool:
-        """Sec. 4: the target bounds once per epoch after the random phase, if D took anything new since."""
-        due = epoch_end and step > self.args.random_samples and not learner.agent.vanilla
-        return due and learner.buffer.added != learner.loop.normalized_at
-
-
-class EpisodeSchedule(StepSchedule):
-    """The authors' schedule (--schedule episodes, off_policy.py): whole episodes, each collected or not as decided
-    at its start; an epoch ends at the first episode end after --normalize-every frames (or at once when collecting
-    has stopped); the CM trains only after the first epoch; evaluations and the run's end fall at an epoch's end.
-    Their vanilla agents update in the random phase too. The counters are the first learner's Loop.epochs and
-    Loop.epoch_frames."""
-
-    def collects(self, learner: Learner, random_phase: bool) -> bool:
-        return random_phase or learner.loop.collecting
-
-    def updates(self, learner: Learner, step: int) -> bool:
-        return step > self.args.random_samples or learner.agent.vanilla
-
-    def cm_due(self, learner: Learner, frame: int) -> bool:
-        return super().cm_due(learner, frame) and learner.loop.epochs > 0  # the CM waits for the first epoch's end
-
-    def end_of_step(self, loop: Loop, frame: int, step: int, episode_ended: bool) -> tuple[bool, bool, bool]:
-        args = self.args
-        loop.epoch_frames += frame > 0
-        epoch_end = frame > 0 and loop.epoch_frames >= args.normalize_every and (episode_ended or not loop.collecting)
-        if not epoch_end:
-            return False, False, False
-        evaluating = loop.epochs % (args.eval_every // args.normalize_every) == 0 or frame >= args.total_timesteps
-        loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
-        return True, evaluating, frame >= args.total_timesteps
-
-
-def make_schedule(args: Args) -> StepSchedule:
-    return EpisodeSchedule(args) if args.schedule == "episodes" else StepSchedule(args)
+        return frame > 0 and frame % args.normalize_every == 0, evaluating, frame == args.total_timesteps
+    loop.epoch_frames += frame > 0
+    if not (frame > 0 and loop.epoch_frames >= args.normalize_every and (ended or not loop.collecting)):
+        return False, False, False
+    evaluating = loop.epochs % (args.eval_every // args.normalize_every) == 0 or frame >= args.total_timesteps
+    loop.epochs, loop.epoch_frames = loop.epochs + 1, 0
+    return True, evaluating, frame >= args.total_timesteps
 
 
 def act_and_store(learner: Learner, action: np.ndarray, run: harness.RunLog, step: int, shown: int) -> bool:
@@ -1059,15 +975,16 @@ def update(learner: Learner, run: harness.RunLog, args: Args, step: int, frame: 
 
 
 def train(args: Args) -> str:
-    """Alg. 2 (SPP-SAC, or SAC with --vanilla), one loop over the run's learners. When each line runs is the
-    schedule's (StepSchedule, EpisodeSchedule)."""
+    """Alg. 2 (SPP-SAC, or SAC with --vanilla), one loop over the run's learners. --schedule episodes runs the
+    loop on the authors' epochs (off_policy.py)."""
     torch.set_num_threads(args.torch_threads)
     learners, target_dims = make_learners(args, torch.device(args.device))
     first, collectors = learners[0], [learner for learner in learners if learner.env is not None]
     obs_dim, action_dim = first.env.observation_space.shape[0], first.env.action_space.shape[0]
     run = harness.RunLog(args, {"obs_dim": obs_dim, "action_dim": action_dim, "target_dims": target_dims})
-    checkpoints, schedule = harness.Checkpoints(run.dir, "spp_sac"), make_schedule(args)
-    offset = schedule.offset  # --frame-budget after-pretraining: the CM pre-training steps are no frames
+    checkpoints, episodes = harness.Checkpoints(run.dir, "spp_sac"), args.schedule == "episodes"
+    # --frame-budget after-pretraining: an SPP run's random phase is no frames (off the budget and the x axis)
+    offset = args.random_samples if args.frame_budget == "after-pretraining" and not args.vanilla else 0
     elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
@@ -1086,33 +1003,37 @@ def train(args: Args) -> str:
             random_phase = step <= args.random_samples  # Alg. 2: "repeat ... until random exploration is done"
             ended = dict.fromkeys((c.name for c in collectors), False)
             for c in collectors:  # each collects its own experience, on its own env
-                # Alg. 2: "if buffer D is not full then" (the random phase: always)
-                if schedule.collects(c, random_phase):
+                # Alg. 2: "if buffer D is not full then" (the random phase: always); the authors' loop decides it at
+                # each episode's start, so an episode under way runs on into their longer ring (make_buffer)
+                if random_phase or (c.loop.collecting if episodes else not c.buffer.full):
                     # "Sample random action a ~ U" (z_t = s_{t+1}), then: "Sample actor prediction z_t ~ pi(s_t)",
                     # "Compute action a_t = CM(s_t, z_t)"
                     action = c.env.action_space.sample() if random_phase else c.agent.explore(c.obs)
                     # "Observe reward r_t and next state s_{t+1}", "Store experience (s_t, z_t, a_t, s_{t+1}, r_t) in
                     # D", "If s_{t+1} is terminal, reset environment state"
                     ended[c.name] = act_and_store(c, action, run, step, shown)
-                    if ended[c.name]:
-                        schedule.new_episode(c)
-            for learner in learners:  # "until random exploration is done": pre-train the CM, then its first bounds
-                if schedule.pretrains(learner, step):
+                    if ended[c.name]:  # whether the next episode collects (read by the authors' loop only)
+                        c.loop.collecting = args.buffer_mode == "fifo" or c.buffer.added < args.buffer_size
+            for learner in learners:
+                spp = not learner.agent.vanilla
+                if spp and step == args.random_samples:  # "until random exploration is done": pre-train the CM
                     pretrain(learner, run, args, shown)
-            for learner in learners:  # Alg. 2, second loop: "repeat ... until convergence"
-                if not schedule.updates(learner, step):
+                # Alg. 2, second loop: "repeat ... until convergence" (the authors' vanilla agents from the first step)
+                if random_phase and not (episodes and not spp):
                     continue
-                # "if it's time to update CM then": "SGD train CM using the batches and MSE loss"
-                if schedule.cm_due(learner, frame):
+                # "if it's time to update CM then": "SGD train CM using the batches and MSE loss" (the authors': from
+                # the second epoch on)
+                if spp and frame % args.cm_update_every == 0 and not (episodes and learner.loop.epochs == 0):
                     cm_loss = train_cm(learner.agent, learner.buffer, args)
                     learner.scalars(run, {"losses/cm_loss": cm_loss.item()}, shown)
                 # "if it's time to update actor and critic then": "for update steps do" (update_block)
-                if schedule.update_due(learner, frame):
+                if frame % args.update_every == 0 and learner.buffer.size > args.batch_size:
                     update(learner, run, args, step, frame, shown)
-            epoch_end, evaluating, finished = schedule.end_of_step(first.loop, frame, step, ended[first.name])
-            for learner in learners:
-                if schedule.renormalizes(learner, step, epoch_end):  # Sec. 4: the bounds once per epoch
-                    renormalize(learner)
+            epoch_end, evaluating, finished = end_of_step(args, first.loop, frame, step, ended[first.name], offset)
+            for learner in learners:  # Sec. 4: the bounds once per epoch after the random phase, if D took anything new
+                if epoch_end and not random_phase and not learner.agent.vanilla:
+                    if learner.buffer.added != learner.loop.normalized_at:
+                        renormalize(learner)
             for learner in learners if evaluating else []:
                 harness.evaluate_learner(learner, run, args, shown, step, target_dims)
             progress.show(step, first.loop, finished)

@@ -127,6 +127,8 @@ class Args:
     """where both sets of runs go; default a temporary directory"""
     resume_across: bool = False
     """also start each stopped run in the earlier commit and resume it in this tree"""
+    only: Optional[str] = None
+    """run only the runs whose name contains this (e.g. spp_td3, authors): a quick check before the whole set"""
 
 
 def execute(
@@ -197,23 +199,24 @@ def main(argv: list[str]) -> int:
     if added.returncode != 0:
         sys.exit(f"error: cannot check out {args.against}: {added.stderr.strip().splitlines()[-1:]}")
     start = time.time()
+    runs = [run for run in RUNS if args.only is None or args.only in run.name]
     try:
-        for run in RUNS:
+        for run in runs:
             make_run(tree, run, os.path.join(out, "before"))
-        for run in RUNS:
+        for run in runs:
             make_run(ROOT, run, os.path.join(out, "after"), stop_in=ROOT if run.stopped else None)
-        across = [run for run in RUNS if run.stopped] if args.resume_across else []
+        across = [run for run in runs if run.stopped] if args.resume_across else []
         for run in across:
             make_run(ROOT, run, os.path.join(out, "across"), stop_in=tree)
     finally:
         subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", tree], capture_output=True)
     differing, files = 0, 0
-    for side, runs in (("after", RUNS), ("across", across)):
-        for run in runs:
+    for side, compared in (("after", runs), ("across", across)):
+        for run in compared:
             d, n = compare(out, "before", side, run.name)
             differing, files = differing + d, files + n
     print(
-        f"{len(RUNS)} runs (+{len(across)} resumed across), {files - differing} of {files} files byte-identical to "
+        f"{len(runs)} runs (+{len(across)} resumed across), {files - differing} of {files} files byte-identical to "
         f"{args.against}; {time.time() - start:.0f} s; runs in {out}"
     )
     return 1 if differing else 0

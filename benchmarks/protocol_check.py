@@ -40,7 +40,7 @@ def label(config: dict) -> str:
     args = config["args"]
     script = importlib.import_module("spp_td3")
     protocol = args.get("protocol", "paper")
-    base = script.PROTOCOLS[protocol]
+    base = script.PROTOCOLS[protocol]["all"]
     changed = [f"{k}={args[k]}" for k in base if k in args and args[k] != base[k]]
     default_env = {"paper": "Ant-v4", "authors": "AntZeroContacts-v0"}[protocol]
     if args["env"] != default_env:

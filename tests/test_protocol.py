@@ -160,8 +160,8 @@ def test_authors_protocol_sets_every_switch_and_a_flag_wins(script):
     paper = spp.resolve_args(spp.Args(env="Ant-v4"))
     authors = spp.resolve_args(spp.Args(env="Ant-v4", protocol="authors"))
     for name in SWITCHES[script]:
-        assert getattr(paper, name) == spp.PROTOCOLS["paper"][name]
-        assert getattr(authors, name) == spp.PROTOCOLS["authors"][name] != getattr(paper, name)
+        assert getattr(paper, name) == spp.PROTOCOLS["paper"]["all"][name]
+        assert getattr(authors, name) == spp.PROTOCOLS["authors"]["all"][name] != getattr(paper, name)
     one = spp.resolve_args(spp.Args(env="Ant-v4", protocol="authors", cm_arch="paper"))
     assert one.cm_arch == "paper" and one.consistency_dims == "all"
     alone = spp.resolve_args(spp.Args(env="Ant-v4", cm_arch="authors"))  # one switch added to the paper protocol
@@ -241,7 +241,9 @@ def test_config_json_records_the_protocol_and_every_switch(tmp_path):
     args = json.loads((tmp_path / "a" / "config.json").read_text())["args"]
     assert args["protocol"] == "authors" and args["smoothing_noise"] == "per-sample"
     assert all(
-        args[name] == spp_td3.PROTOCOLS["authors"][name] for name in SWITCHES["spp_td3.py"] if name != "smoothing_noise"
+        args[name] == spp_td3.PROTOCOLS["authors"]["all"][name]
+        for name in SWITCHES["spp_td3.py"]
+        if name != "smoothing_noise"
     )
 
 
