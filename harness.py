@@ -6,8 +6,8 @@ What a script uses, in the order a run meets it:
 
     harness.portable_mode(sys.argv[1:])            # first in `if __name__ == "__main__"`: --portable's pins (re-exec)
     args = harness.parse_args(argv, Args, resolve_args)   # tyro, one-line errors, --resume's checks
-    harness.check_declared(args)                   # in validate: the ranges Args declares (harness.POSITIVE, ...)
-    harness.declared(Args, harness.SPP_ONLY)       # the flags Args marks SPP only: --vanilla refuses them
+    args = harness.from_table(args, PROTOCOLS, family)   # in resolve_args: each flag left unset, from the table
+    harness.check_declared(args)                   # in validate: what Args declares (ranges, SPP_ONLY), --device
     env = harness.EpisodeRecorder(harness.make_env(args.env, env_kwargs=args.env_kwargs))
     harness.seed_everything(args.seed, env, eval_env)
     buffer = harness.ReplayBuffer(size, obs_dim, action_dim, "stop", device)   # D, preallocated; .add(), .sample()
@@ -39,6 +39,7 @@ import difflib
 import fcntl
 import glob
 import io
+import itertools
 import json
 import os
 import pickle
@@ -139,11 +140,8 @@ def parse_cli(argv: list[str], args_type: type, default: Any = None) -> Any:
         if not exit_.code:  # --help
             raise
         box = [line.strip().strip("\u2502").strip() for line in captured.getvalue().splitlines()[1:]]
-        message = []
-        for line in box:  # the message runs from below the title to the box's first rule
-            if not line or set(line) <= set("\u2500\u2570\u256f"):
-                break
-            message.append(line)
+        # the message runs from below the title to the box's first rule
+        message = list(itertools.takewhile(lambda line: line and not set(line) <= set("\u2500\u2570\u256f"), box))
         fail(f"{' '.join(message) or 'cannot parse the command line'} (see --help)")
 
 
@@ -243,6 +241,7 @@ class Declared:
 POSITIVE = Declared("must be positive", lambda v: v > 0)  # `not v > 0` also refuses NaN
 ABOVE_ZERO = Declared("must be > 0", lambda v: v > 0)
 AT_LEAST_ZERO = Declared("must be >= 0", lambda v: v >= 0)
+IN_UNIT = Declared("must lie in [0, 1]", lambda v: 0 <= v <= 1)
 SPP_ONLY = Declared(
     "changes SPP only (an ablation, a variant): refused with --vanilla, off in the shadow's plain agent"
 )
@@ -256,10 +255,10 @@ def declared(args_type: type, mark: Declared) -> list[str]:
 
 def check_declared(args: Any) -> None:
     """What every script's Args declares, refused in one line: --env-kwargs, the ranges of the annotations (POSITIVE,
-    ABOVE_ZERO, AT_LEAST_ZERO; a field left None is not checked), any SPP_ONLY flag given with --vanilla, and a
+    ABOVE_ZERO, AT_LEAST_ZERO, IN_UNIT; a field left None is not checked), any SPP_ONLY flag given with --vanilla, and a
     --device cuda that torch cannot see."""
     parse_env_kwargs(args.env_kwargs)
-    for mark in (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO):
+    for mark in (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO, IN_UNIT):
         for name in declared(type(args), mark):
             value = getattr(args, name)
             if value is not None and not mark.test(value):
@@ -289,18 +288,16 @@ def parse_dims(flag: str, text: str) -> list[int]:
 
 # ----------------------------------------------------------------------------- the protocols' table
 def from_table(args: Any, table: dict, family: str) -> Any:
-    """args with each field the command line left unset (None) taken from the run's column of a script's PROTOCOLS
-    table: its family's values (its "<family> vanilla" ones for a vanilla run, where the table has them) over its
-    protocol's "all"."""
+    """args with each field left unset (None) taken from the run's column of a script's PROTOCOLS table: its family's
+    values (its "<family> vanilla" ones for a vanilla run, where there are some) over its protocol's "all"."""
     parts = table[args.protocol]
     own = parts[f"{family} vanilla" if args.vanilla and f"{family} vanilla" in parts else family]
     return dataclasses.replace(args, **{k: v for k, v in {**parts["all"], **own}.items() if getattr(args, k) is None})
 
 
 def table_help(name: str, tables: Callable[[], tuple[dict, dict]], derived: Optional[str] = None) -> Any:
-    """--help's default of a field a script's PROTOCOLS table fills (None until resolved), read from the table when
-    --help is built: the paper's value in each of its tables, then the authors' where it differs. tables: PROTOCOLS
-    and the paper's name of each family's table; derived: the flag a None value stands for."""
+    """--help's default of a field a script's PROTOCOLS table fills, read from it as --help is built: the paper's value
+    in each of its tables (`tables`: the table and their names), then the authors' where it differs."""
 
     def hint(_default: str) -> str:
         protocols, names = tables()
@@ -477,10 +474,8 @@ def check_rendering(env: gym.Env, env_id: str) -> None:
             env.reset(seed=0)  # harmless: seed_everything seeds the evaluation env afresh afterwards
             env.render()
     except Exception as error:  # GLFW, EGL and OSMesa each fail in their own way
-        fail(
-            f"--capture-video: {env_id} cannot render here ({type(error).__name__}: {first_line(error)}); without a "
-            f"display, set MUJOCO_GL=egl (or osmesa)"
-        )
+        why = f"{type(error).__name__}: {first_line(error)}"
+        fail(f"--capture-video: {env_id} cannot render here ({why}); without a display, set MUJOCO_GL=egl (or osmesa)")
 
 
 # ----------------------------------------------------------------------------- run directory and logs
@@ -794,15 +789,13 @@ class DirLock:
 
 def lock_holder(path: str) -> Optional[int]:
     """The pid that holds an flock on `path`, from Linux's /proc/locks; None where that cannot be told."""
-    try:
+    with contextlib.suppress(OSError, ValueError):
         st = os.stat(path)
         inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
         with open("/proc/locks") as f:
             for fields in map(str.split, f):
                 if "FLOCK" in fields and inode in fields:
                     return int(fields[fields.index(inode) - 1])
-    except (OSError, ValueError):
-        pass
     return None
 
 
@@ -1104,12 +1097,8 @@ def restore(state: dict, learners: list, env_id: str) -> None:
         if learner.env is not None:
             learner.obs = learner.env.replay(saved["episode"])
             if not np.array_equal(learner.obs, saved["obs"]):
-                fail(
-                    f"replaying the episode's {len(saved['episode']['actions'])} actions did not bring {env_id} "
-                    f"back to its checkpointed state: the env is not deterministic given its seed and actions, so "
-                    f"it cannot resume exactly",
-                    code=1,
-                )
+                why = f"replaying the episode's {len(saved['episode']['actions'])} actions did not bring {env_id} back"
+                fail(f"{why} to its checkpointed state: the env is not deterministic given its seed and actions", 1)
     collectors = [learner for learner in learners if learner.env is not None]
     set_rng_states(state["rng"], [learner.env for learner in collectors], [learner.eval_env for learner in learners])
 
@@ -1177,11 +1166,8 @@ class ReplayBuffer:
             self.finals[final].copy_(self.next_staging)
         else:
             self.obs[after].copy_(self.next_staging)  # s_{t+1} is the next row's s_t
-        self.final_host[i] = final
-        self.final_of[i] = final
-        self.ptr = after
-        self.size = min(self.size + 1, self.capacity)
-        self.added += 1
+        self.final_host[i] = self.final_of[i] = final
+        self.ptr, self.size, self.added = after, min(self.size + 1, self.capacity), self.added + 1
 
     def get(self, age: torch.Tensor) -> Batch:
         """The transitions `age` steps before the newest (0 = the newest), for age in [0, size)."""
@@ -1341,7 +1327,7 @@ class StopRequests:
     SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT)
 
     def __init__(self):
-        self.signal: Optional[signal.Signals] = None
+        self.signal: Optional[signal.Signals] = None  # the first stop request
         self.previous = {}
         with contextlib.suppress(ValueError):  # signal handlers can only be set from the main thread
             self.previous = {sig: signal.signal(sig, self.handle) for sig in self.SIGNALS}
@@ -1377,8 +1363,7 @@ class Session:
     envs and the run's logs and lock are closed first, in that order. Other exceptions propagate."""
 
     def __init__(self, run: RunLog, checkpoints: Checkpoints, learners: list, script: str):
-        self.run, self.checkpoints, self.learners = run, checkpoints, learners
-        self.script = os.path.basename(script)
+        self.run, self.checkpoints, self.learners, self.script = run, checkpoints, learners, os.path.basename(script)
         self.stop = StopRequests()
         self.progress: Optional[Progress] = None
 

@@ -116,9 +116,9 @@ class Args:
     """where the networks and the replay buffer live"""
 
     # --- common DDPG hyperparameters (Table 2)
-    gamma: float = 0.99
+    gamma: Annotated[float, harness.IN_UNIT] = 0.99
     """discount gamma (Table 2: 0.99)"""
-    tau: Annotated[float, harness.ABOVE_ZERO] = 0.005
+    tau: Annotated[float, harness.ABOVE_ZERO, harness.IN_UNIT] = 0.005
     """Polyak coefficient tau of the target networks (Table 2: 0.005)"""
     learning_rate: Annotated[Optional[float], preset_help("learning_rate"), harness.ABOVE_ZERO] = None
     """actor and critic learning rate l_theta = l_phi, Adam. preset: Table 2 5e-4"""
@@ -156,7 +156,7 @@ class Args:
     """env steps between recomputations of the target normaliser's bounds; default eval-every (one epoch)"""
 
     # --- SPP: control model CM (the "CM hyper-parameters" of Table 2)
-    random_samples: Annotated[Optional[int], preset_help("random_samples")] = None
+    random_samples: Annotated[Optional[int], preset_help("random_samples"), harness.AT_LEAST_ZERO] = None
     """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 2
     20000"""
     cm_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 5e-3
@@ -287,14 +287,8 @@ def validate(args: Args) -> None:
     harness.check_declared(args)  # --env-kwargs, the ranges and SPP-only marks declared in Args, --device
     if not args.vanilla and not args.random_samples > 0:  # SPP pre-trains its CM on them
         harness.fail(f"--random-samples must be positive, got {args.random_samples}")
-    if not 0 <= args.gamma <= 1 or not args.tau <= 1:
-        harness.fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
     if not args.exploration_clip >= 1:
-        harness.fail(
-            f"--exploration-clip must be >= 1 (1 is the edge of the target range), got {args.exploration_clip}"
-        )
-    if args.random_samples < 0:  # vanilla may start without a random phase, as the authors' baselines did
-        harness.fail(f"--random-samples must be >= 0, got {args.random_samples}")
+        harness.fail(f"--exploration-clip must be >= 1 (the target range's edge), got {args.exploration_clip}")
     # under --frame-budget after-pretraining an SPP run's budget starts after its random phase
     if args.random_samples >= args.total_timesteps and (args.vanilla or args.frame_budget == "all"):
         harness.fail(
@@ -536,8 +530,7 @@ class SPPDDPG:
     """Actor pi_theta, critic Q_phi, CM_psi, the actor's and critic's targets and optimisers, and lambda = softplus(p).
 
     The actor's u becomes an env action through `to_action`: SPP plans z = mid + u * half and asks the CM;
-    vanilla DDPG scales u onto the action bounds. Everything else is shared, so the two modes compare like for like.
-    """
+    vanilla DDPG scales u onto the action bounds. Everything else is shared, so the two modes compare like for like."""
 
     def __init__(
         self, args: Args, obs_dim: int, action_space: gym.spaces.Box, target_dims: list[int], device: torch.device
@@ -550,7 +543,6 @@ class SPPDDPG:
         self.target_index = torch.tensor(target_dims, dtype=torch.long, device=device)
         self.plans_every_dim = list(target_dims) == list(range(obs_dim))
         plan_dim = action_dim if self.vanilla else len(target_dims)
-
         self.actor, self.actor_target = Actor(obs_dim, plan_dim).to(device), Actor(obs_dim, plan_dim).to(device)
         self.qf, self.qf_target = QNetwork(obs_dim, action_dim).to(device), QNetwork(obs_dim, action_dim).to(device)
         for target, online in [(self.actor_target, self.actor), (self.qf_target, self.qf)]:
@@ -560,7 +552,6 @@ class SPPDDPG:
         self.q_optimizer = harness.FusedAdam(self.qf.parameters(), args.learning_rate)
         self.actor_params = list(self.actor.parameters())
         actor_groups = [{"params": self.actor_params, "lr": args.learning_rate}]
-
         self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
             self.cm = ControlModel(obs_dim, len(target_dims), low, high, args.cm_arch).to(device)
@@ -715,12 +706,6 @@ def train_cm(agent: SPPDDPG, buffer: harness.ReplayBuffer, args: Args) -> torch.
     return loss
 
 
-def update_normalizer(agent: SPPDDPG, buffer: harness.ReplayBuffer) -> None:
-    """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time."""
-    new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
-    agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
-
-
 def pretrain_cm(agent: SPPDDPG, buffer: harness.ReplayBuffer, args: Args) -> torch.Tensor:
     """CM pre-training: cm_pretrain_epochs shuffled passes over the random-phase samples."""
     loss = agent.zero
@@ -764,9 +749,8 @@ def env_step(
 
 
 def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> harness.ReplayBuffer:
-    """D for the run's schedule. --schedule episodes: the authors' ring, which their loop stops filling only at an
-    episode start, so it is --buffer-size + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET) and a last episode that
-    runs past the stop overwrites the oldest transitions, as there."""
+    """D. --schedule episodes: the authors' ring, which their loop stops filling only at an episode start: --buffer-size
+    + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET), a last episode past the stop overwriting the oldest, as there."""
     if args.schedule == "episodes":
         extra = 100 if args.buffer_mode == "stop" and not args.vanilla else 0
         return harness.ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
@@ -809,10 +793,10 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
 
 def end_of_step(args: Args, loop: Loop, frame: int, step: int, ended: bool, offset: int) -> tuple[bool, bool, bool]:
     """(epoch_end, evaluating, finished) after an env step. The paper's schedule (--schedule steps): an epoch every
-    --normalize-every frames, an evaluation every --eval-every, the end at --total-timesteps. The authors'
-    (--schedule episodes, off_policy.py): an epoch ends at the first episode end after --normalize-every frames (at
-    once when collecting has stopped), every (eval_every // normalize_every)-th is evaluated, and the first past
-    --total-timesteps ends the run; its counters are the first learner's Loop.epochs and Loop.epoch_frames."""
+    --normalize-every frames, an evaluation every --eval-every, the end at --total-timesteps. The authors' (--schedule
+    episodes, off_policy.py; counters in the first learner's Loop): an epoch ends at the first episode end after
+    --normalize-every frames (at once when collecting has stopped), every (eval_every // normalize_every)-th is
+    evaluated, and the first past --total-timesteps ends the run."""
     if args.schedule == "steps":
         evaluating = step >= args.random_samples and (
             frame % args.eval_every == 0 and (frame > 0 or not offset) or frame == args.total_timesteps
@@ -831,8 +815,7 @@ def act_and_store(learner: Learner, action: np.ndarray, run: harness.RunLog, ste
     the episode ended."""
     learner.obs, reward, ended = env_step(learner.env, learner.buffer, learner.obs, action, step)
     loop = learner.loop
-    loop.episode_return += reward
-    loop.episode_length += 1
+    loop.episode_return, loop.episode_length = loop.episode_return + reward, loop.episode_length + 1
     if ended:
         episode = {"charts/episodic_return": loop.episode_return, "charts/episodic_length": loop.episode_length}
         learner.scalars(run, episode, shown)
@@ -841,9 +824,14 @@ def act_and_store(learner: Learner, action: np.ndarray, run: harness.RunLog, ste
 
 
 def renormalize(learner: Learner) -> None:
-    """Sec. 4: the target bounds from D, and the buffer position they were computed at."""
-    update_normalizer(learner.agent, learner.buffer)
-    learner.loop.normalized_at = learner.buffer.added
+    """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time;
+    the buffer position they were computed at is kept, so that a stopped buffer is not read again."""
+    agent, buffer = learner.agent, learner.buffer
+    if buffer.added == learner.loop.normalized_at:  # D took nothing new since
+        return
+    new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
+    agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
+    learner.loop.normalized_at = buffer.added
 
 
 def pretrain(learner: Learner, run: harness.RunLog, args: Args, shown: int) -> None:
@@ -879,16 +867,14 @@ def train(args: Args) -> str:
     elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
-    session = harness.Session(run, checkpoints, learners, __file__)
-    stop = session.stop
     finished, step = False, first.loop.step
-    with session:
+    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
+    with harness.Session(run, checkpoints, learners, __file__) as session:
         run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{x.files}" for x in learners), env_step=step)
         progress = session.progress = harness.Progress(
             args, offset + args.total_timesteps, step, run, args.update_every
         )
-        while not finished and stop.signal is None:
+        while not finished and session.stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
             random_phase = step <= args.random_samples  # Alg. 1: "repeat ... until random exploration is done"
@@ -921,17 +907,16 @@ def train(args: Args) -> str:
                 if frame % args.update_every == 0 and learner.buffer.size > args.batch_size:
                     update(learner, run, args, step, frame, shown)
             epoch_end, evaluating, finished = end_of_step(args, first.loop, frame, step, ended[first.name], offset)
-            for learner in learners:  # Sec. 4: the bounds once per epoch after the random phase, if D took anything new
+            for learner in learners:  # Sec. 4: the bounds once per epoch after the random phase
                 if epoch_end and not random_phase and not learner.agent.vanilla:
-                    if learner.buffer.added != learner.loop.normalized_at:
-                        renormalize(learner)
+                    renormalize(learner)
             for learner in learners if evaluating else []:
                 harness.evaluate_learner(learner, run, args, shown, step, target_dims)
             progress.show(step, first.loop, finished)
             for learner in learners:
                 learner.loop.step = step
             run.timing(step, frame, last=finished)
-            if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
+            if not finished and (step % args.checkpoint_every == 0 or session.stop.signal is not None):
                 harness.save_checkpoint(checkpoints, learners, run)
         if finished:
             for learner in learners:

@@ -118,9 +118,9 @@ class Args:
     """where the networks and the replay buffer live"""
 
     # --- common SAC hyperparameters (Table 6)
-    gamma: float = 0.99
+    gamma: Annotated[float, harness.IN_UNIT] = 0.99
     """discount gamma (Table 6: 0.99)"""
-    tau: Annotated[float, harness.ABOVE_ZERO] = 0.005
+    tau: Annotated[float, harness.ABOVE_ZERO, harness.IN_UNIT] = 0.005
     """Polyak coefficient tau of the target critics (Table 6: 0.005)"""
     learning_rate: Annotated[Optional[float], preset_help("learning_rate"), harness.ABOVE_ZERO] = None
     """actor and critic learning rate l_theta = l_phi, Adam. preset: Table 6 1e-3"""
@@ -169,7 +169,7 @@ class Args:
     authors: 1000, their steps_per_epoch)"""
 
     # --- SPP: control model CM (the "CM hyper-parameters" of Table 6)
-    random_samples: Annotated[Optional[int], preset_help("random_samples")] = None
+    random_samples: Annotated[Optional[int], preset_help("random_samples"), harness.AT_LEAST_ZERO] = None
     """random-action steps that start the run (CM "init. rand. samples"; vanilla: learning starts). preset: Table 6
     10000 (the authors' code: 50000)"""
     cm_learning_rate: Annotated[float, harness.ABOVE_ZERO] = 1e-3
@@ -331,14 +331,8 @@ def validate(args: Args) -> None:
     harness.check_declared(args)  # --env-kwargs, the ranges and SPP-only marks declared in Args, --device
     if not args.vanilla and not args.random_samples > 0:  # SPP pre-trains its CM on them
         harness.fail(f"--random-samples must be positive, got {args.random_samples}")
-    if not 0 <= args.gamma <= 1 or not args.tau <= 1:
-        harness.fail(f"--gamma and --tau must lie in [0, 1], got {args.gamma} and {args.tau}")
     if not args.exploration_clip >= 1:
-        harness.fail(
-            f"--exploration-clip must be >= 1 (1 is the edge of the target range), got {args.exploration_clip}"
-        )
-    if args.random_samples < 0:  # vanilla may start without a random phase, as the authors' baselines did
-        harness.fail(f"--random-samples must be >= 0, got {args.random_samples}")
+        harness.fail(f"--exploration-clip must be >= 1 (the target range's edge), got {args.exploration_clip}")
     # under --frame-budget after-pretraining an SPP run's budget starts after its random phase
     if args.random_samples >= args.total_timesteps and (args.vanilla or args.frame_budget == "all"):
         harness.fail(
@@ -612,12 +606,10 @@ class TargetNormalizer:
 
 
 class SPPSAC:
-    """Actor pi_theta, twin critics Q_phi1, Q_phi2 and their targets, CM_psi, alpha, lambda = softplus(p), and
-    optimisers.
+    """Actor pi_theta, twin critics Q_phi1, Q_phi2 and their targets, CM_psi, alpha, lambda = softplus(p), optimisers.
 
     The actor's u becomes an env action through `to_action`: SPP plans z = mid + u * half and asks the CM;
-    vanilla SAC scales u onto the action bounds. Everything else is shared, so the two modes compare like for like.
-    """
+    vanilla SAC scales u onto the action bounds. Everything else is shared, so the two modes compare like for like."""
 
     def __init__(
         self, args: Args, obs_dim: int, action_space: gym.spaces.Box, target_dims: list[int], device: torch.device
@@ -630,12 +622,8 @@ class SPPSAC:
         self.target_index = torch.tensor(target_dims, dtype=torch.long, device=device)
         self.plans_every_dim = list(target_dims) == list(range(obs_dim))
         plan_dim = action_dim if self.vanilla else len(target_dims)
-
         self.actor = Actor(obs_dim, plan_dim).to(device)
-        self.qf, self.qf_target = (
-            TwinQNetwork(obs_dim, action_dim).to(device),
-            TwinQNetwork(obs_dim, action_dim).to(device),
-        )
+        self.qf, self.qf_target = (TwinQNetwork(obs_dim, action_dim).to(device) for _ in range(2))
         self.qf_target.load_state_dict(self.qf.state_dict())
         self.online_params, self.target_params = list(self.qf.parameters()), list(self.qf_target.parameters())
         self.q_optimizer = harness.FusedAdam(self.qf.parameters(), args.critic_learning_rate)
@@ -646,7 +634,6 @@ class SPPSAC:
         self.log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=args.autotune)
         if args.autotune:
             actor_groups.append({"params": [self.log_alpha], "lr": args.alpha_learning_rate})
-
         self.cm = self.normalizer = self.lambda_param = self.fixed_lambda = None
         if not self.vanilla:
             self.cm = ControlModel(obs_dim, len(target_dims), low, high, args.cm_arch).to(device)
@@ -824,12 +811,6 @@ def train_cm(agent: SPPSAC, buffer: harness.ReplayBuffer, args: Args) -> torch.T
     return loss
 
 
-def update_normalizer(agent: SPPSAC, buffer: harness.ReplayBuffer) -> None:
-    """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time."""
-    new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
-    agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
-
-
 def pretrain_cm(agent: SPPSAC, buffer: harness.ReplayBuffer, args: Args) -> torch.Tensor:
     """CM pre-training: cm_pretrain_epochs shuffled passes over the random-phase samples."""
     loss = agent.zero
@@ -873,9 +854,8 @@ def env_step(
 
 
 def make_buffer(args: Args, obs_dim: int, action_dim: int, device: torch.device) -> harness.ReplayBuffer:
-    """D for the run's schedule. --schedule episodes: the authors' ring, which their loop stops filling only at an
-    episode start, so it is --buffer-size + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET) and a last episode that
-    runs past the stop overwrites the oldest transitions, as there."""
+    """D. --schedule episodes: the authors' ring, which their loop stops filling only at an episode start: --buffer-size
+    + 100 long (off_policy.py's REPLAY_BUFFER_OFFSET), a last episode past the stop overwriting the oldest, as there."""
     if args.schedule == "episodes":
         extra = 100 if args.buffer_mode == "stop" and not args.vanilla else 0
         return harness.ReplayBuffer(args.buffer_size + extra, obs_dim, action_dim, "fifo", device)
@@ -918,10 +898,10 @@ def make_learners(args: Args, device: torch.device) -> tuple[list[Learner], list
 
 def end_of_step(args: Args, loop: Loop, frame: int, step: int, ended: bool, offset: int) -> tuple[bool, bool, bool]:
     """(epoch_end, evaluating, finished) after an env step. The paper's schedule (--schedule steps): an epoch every
-    --normalize-every frames, an evaluation every --eval-every, the end at --total-timesteps. The authors'
-    (--schedule episodes, off_policy.py): an epoch ends at the first episode end after --normalize-every frames (at
-    once when collecting has stopped), every (eval_every // normalize_every)-th is evaluated, and the first past
-    --total-timesteps ends the run; its counters are the first learner's Loop.epochs and Loop.epoch_frames."""
+    --normalize-every frames, an evaluation every --eval-every, the end at --total-timesteps. The authors' (--schedule
+    episodes, off_policy.py; counters in the first learner's Loop): an epoch ends at the first episode end after
+    --normalize-every frames (at once when collecting has stopped), every (eval_every // normalize_every)-th is
+    evaluated, and the first past --total-timesteps ends the run."""
     if args.schedule == "steps":
         evaluating = step >= args.random_samples and (
             frame % args.eval_every == 0 and (frame > 0 or not offset) or frame == args.total_timesteps
@@ -940,8 +920,7 @@ def act_and_store(learner: Learner, action: np.ndarray, run: harness.RunLog, ste
     the episode ended."""
     learner.obs, reward, ended = env_step(learner.env, learner.buffer, learner.obs, action, step)
     loop = learner.loop
-    loop.episode_return += reward
-    loop.episode_length += 1
+    loop.episode_return, loop.episode_length = loop.episode_return + reward, loop.episode_length + 1
     if ended:
         episode = {"charts/episodic_return": loop.episode_return, "charts/episodic_length": loop.episode_length}
         learner.scalars(run, episode, shown)
@@ -950,9 +929,14 @@ def act_and_store(learner: Learner, action: np.ndarray, run: harness.RunLog, ste
 
 
 def renormalize(learner: Learner) -> None:
-    """Sec. 4: the target bounds from D, and the buffer position they were computed at."""
-    update_normalizer(learner.agent, learner.buffer)
-    learner.loop.normalized_at = learner.buffer.added
+    """Sec. 4: widen the target bounds to D's percentiles, reading only the transitions stored since the last time;
+    the buffer position they were computed at is kept, so that a stopped buffer is not read again."""
+    agent, buffer = learner.agent, learner.buffer
+    if buffer.added == learner.loop.normalized_at:  # D took nothing new since
+        return
+    new = ((first, agent.targets_of(states)) for first, states in buffer.next_states(since=agent.normalizer.seen))
+    agent.normalizer.update(new, stored=range(buffer.added - buffer.size, buffer.added))
+    learner.loop.normalized_at = buffer.added
 
 
 def pretrain(learner: Learner, run: harness.RunLog, args: Args, shown: int) -> None:
@@ -988,16 +972,14 @@ def train(args: Args) -> str:
     elapsed = harness.resumed(args, run, checkpoints, learners, offset) if args.resume else 0.0
     if elapsed is None:
         return run.dir
-    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
-    session = harness.Session(run, checkpoints, learners, __file__)
-    stop = session.stop
     finished, step = False, first.loop.step
-    with session:
+    # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
+    with harness.Session(run, checkpoints, learners, __file__) as session:
         run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{x.files}" for x in learners), env_step=step)
         progress = session.progress = harness.Progress(
             args, offset + args.total_timesteps, step, run, args.update_every
         )
-        while not finished and stop.signal is None:
+        while not finished and session.stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
             random_phase = step <= args.random_samples  # Alg. 2: "repeat ... until random exploration is done"
@@ -1030,17 +1012,16 @@ def train(args: Args) -> str:
                 if frame % args.update_every == 0 and learner.buffer.size > args.batch_size:
                     update(learner, run, args, step, frame, shown)
             epoch_end, evaluating, finished = end_of_step(args, first.loop, frame, step, ended[first.name], offset)
-            for learner in learners:  # Sec. 4: the bounds once per epoch after the random phase, if D took anything new
+            for learner in learners:  # Sec. 4: the bounds once per epoch after the random phase
                 if epoch_end and not random_phase and not learner.agent.vanilla:
-                    if learner.buffer.added != learner.loop.normalized_at:
-                        renormalize(learner)
+                    renormalize(learner)
             for learner in learners if evaluating else []:
                 harness.evaluate_learner(learner, run, args, shown, step, target_dims)
             progress.show(step, first.loop, finished)
             for learner in learners:
                 learner.loop.step = step
             run.timing(step, frame, last=finished)
-            if not finished and (step % args.checkpoint_every == 0 or stop.signal is not None):
+            if not finished and (step % args.checkpoint_every == 0 or session.stop.signal is not None):
                 harness.save_checkpoint(checkpoints, learners, run)
         if finished:
             for learner in learners:

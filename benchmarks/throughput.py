@@ -33,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from types import SimpleNamespace
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = {"ddpg": ("spp_ddpg.py", "SPPDDPG"), "td3": ("spp_td3.py", "SPPTD3"), "sac": ("spp_sac.py", "SPPSAC")}
@@ -195,7 +196,7 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
         normalizers = {}
         for buffer in [] if vanilla else buffers:  # a normaliser for each buffer, with its first bounds (untimed)
             agent.normalizer = normalizers[id(buffer)] = mod.TargetNormalizer(len(target_dims), device)
-            mod.update_normalizer(agent, buffer)
+            mod.renormalize(SimpleNamespace(agent=agent, buffer=buffer, loop=mod.Loop()))
         blocks = args.cm_update_every // args.update_every
         normalizer_share = blocks * args.update_every / args.normalize_every  # of one normaliser update per round
 
@@ -211,7 +212,7 @@ def updates_per_second(algo: str, env_id: str, fills: list[int], rounds: int, re
             if not vanilla:  # the bounds' update once per normalize_every env steps, its share of it
                 advance(buffer, args.normalize_every)
                 start = time.perf_counter()
-                mod.update_normalizer(agent, buffer)
+                mod.renormalize(SimpleNamespace(agent=agent, buffer=buffer, loop=mod.Loop()))
                 elapsed += (time.perf_counter() - start) * normalizer_share
             return blocks * args.gradient_steps / elapsed
 

@@ -88,7 +88,7 @@ BAD_INPUTS = [
     (["--batch-size", "500", "--random-samples", "200", "--total-timesteps", "1000"], "cannot exceed"),
     (["--random-samples", "5000", "--total-timesteps", "1000"], "would never train"),
     (["--learning-rate", "0"], "--learning-rate must be > 0"),
-    (["--gamma", "1.5"], "--gamma and --tau must lie in [0, 1]"),
+    (["--gamma", "1.5"], "--gamma must lie in [0, 1], got 1.5"),
     (["--buffer-mode", "ring"], "invalid choice 'ring' for argument '--buffer-mode'"),
     (["--no-such-flag", "3"], "Unrecognized options: --no-such-flag"),
     (["--env", "InvertedPendulum-v5", "--run-dir", "{file}/run"], "cannot write the run directory"),  # bad paths

@@ -17,7 +17,6 @@ ALIKE = [
     "planning_target_dims",
     "TargetNormalizer",
     "train_cm",
-    "update_normalizer",
     "pretrain_cm",
     "Loop",
     "env_step",
