@@ -1,8 +1,9 @@
-"""Run the paper's experiment grids (Figures 3-5) or your own, on this machine or on a SLURM cluster.
+"""Run the paper's experiment grids (Figures 3-7) or your own, on this machine or on a SLURM cluster.
 
-A grid is env x script x mode x seed; every run is one `python spp_X.py ...` process with one torch thread.
+A grid is env x script x mode x seed; every run is one `python spp_X.py ...` process with one torch thread. The
+suites, their algorithms and their sizes are listed at the end of --help, read from the suite tables themselves.
 
-    python benchmark.py --suite fig3 --dry-run                        # Figure 3's 120 commands (10 seeds)
+    python benchmark.py --suite fig3 --dry-run                        # Figure 3's commands, one per line
     python benchmark.py --suite fig3 --envs Ant-v4 --scripts spp_ddpg spp_td3 --seeds 1-3 --total-timesteps 200000
     python benchmark.py --suite fig4 --launcher slurm --slurm-partition cpu --slurm-time 1440
     python benchmark.py --suite custom --envs PointGoal-v0 --scripts spp_td3 -- --random-samples 5000
@@ -33,6 +34,7 @@ starts, extension or not. Without --total-timesteps (the paper protocol's own le
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import fcntl
@@ -143,8 +145,7 @@ class Args:
 
     # --- the grid
     suite: str = "fig3"
-    """fig3 (Ant-v4, Humanoid-v4; DDPG, TD3, SAC, SPP and vanilla), fig4 (DoggoGoal, DoggoButton, CarPush, DoggoColumns;
-    SPP-TD3, TD3, SPP-SAC, SAC), fig5 (AntPush; SPP-TD3, HIRO) or custom"""
+    """a paper suite (the list at the end of --help: fig3, fig4, fig5, fig6, fig7) or custom (--envs and --scripts)"""
     envs: tuple[str, ...] = ()
     """env ids; replace the suite's (custom: required)"""
     scripts: tuple[str, ...] = ()
@@ -205,7 +206,32 @@ class Args:
 
 def parse_cli(argv: list[str]) -> Args:
     """tyro's parse, a usage error as one `error:` line (analysis/ holds the one copy of that)."""
-    return analysis.parse_cli(Args, argv, __doc__)
+    return analysis.parse_cli(Args, argv, __doc__ + suite_help())
+
+
+ALGORITHM_NAMES = {"spp_ddpg": "DDPG", "spp_td3": "TD3", "spp_sac": "SAC", "d3g": "D3G", "hiro": "HIRO"}
+
+
+def suite_help() -> str:
+    """The suites as --help lists them, made from SUITES and VARIANT_SUITES: each one's envs, algorithms and number
+    of runs at the default seeds, so that the list cannot fall behind the tables."""
+    seeds = len(parse_seeds(Args.seeds))
+    lines = [f"\nThe suites (runs: at the default --seeds {' '.join(Args.seeds)}):"]
+    for name, (envs, scripts, modes) in SUITES.items():
+        algos = [
+            ("SPP-" if mode == "spp" and script not in NO_VANILLA else "") + ALGORITHM_NAMES[script]
+            for script in scripts
+            for mode in modes
+            if not (script in NO_VANILLA and mode == "vanilla")
+        ]
+        lines.append(f"    {name}: {', '.join(envs)} x {', '.join(algos)}: {len(envs) * len(algos) * seeds} runs")
+    for name, (envs, variants) in VARIANT_SUITES.items():
+        shown = [v or "SPP-TD3" for v in variants]
+        lines.append(
+            f"    {name}: {', '.join(envs)} x SPP-TD3 {', '.join(shown)}: {len(envs) * len(variants) * seeds} runs"
+        )
+    lines.append("    custom: the --envs x --scripts x --modes you give")
+    return "\n".join(lines) + "\n"
 
 
 # ----------------------------------------------------------------------------- the grid
@@ -622,7 +648,7 @@ class Progress:
     """One line per event (a run started, finished, failed) with the counts so far; the failures again at the end."""
 
     def __init__(self, runs: list[Run], out: str):
-        self.state = {run.name: "queued" for run in runs}
+        self.state, self.runs = {run.name: "queued" for run in runs}, {run.name: run for run in runs}
         self.out, self.start = out, time.time()
         self.failures: list[str] = []
         self.lock = threading.Lock()
@@ -633,10 +659,10 @@ class Progress:
     def event(self, run: Run, state: str, what: str, detail: str = "") -> None:
         with self.lock:
             self.state[run.name] = state
-            elapsed = int(time.time() - self.start)
+            elapsed, done = int(time.time() - self.start), self.count("done", "skipped", "elsewhere")
             print(
                 f"[{elapsed // 3600}:{elapsed // 60 % 60:02d}:{elapsed % 60:02d}] {what:<8} {run.name}{detail}   "
-                f"done {self.count('done', 'skipped')}/{len(self.state)} | running {self.count('running')} | "
+                f"done {done}/{len(self.state)} | running {self.count('running')} | "
                 f"failed {self.count('failed')} | queued {self.count('queued')}",
                 flush=True,
             )
@@ -665,14 +691,37 @@ class Progress:
                 self.failures.append(str(error))
             self.event(run, "failed", "failed", f": {error}")
 
+    def settle(self) -> None:
+        """At the end of a launch, each run another launch was running when this one reached it: waited for until that
+        launch lets go of it (its lock), then counted as finished there where its FINISHED marker verifies. Ctrl-C
+        ends the wait and leaves the rest to the other launch."""
+        busy = [self.runs[name] for name, state in self.state.items() if state == "busy"]
+        if busy:
+            print(f"waiting for the {len(busy)} runs another launch is running (Ctrl-C leaves them to it)", flush=True)
+        try:
+            for run in busy:
+                with open(run.log_path.removesuffix(".log") + ".lock", "w") as lock:
+                    while True:  # polled, so that Ctrl-C ends the wait at once
+                        try:
+                            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                            break
+                        except BlockingIOError:
+                            time.sleep(1)
+                    with contextlib.suppress(plot.RunFileError):
+                        if plot.verify_marker(run.run_dir):
+                            self.event(run, "elsewhere", "finished", " (by another launch; its FINISHED verified)")
+        except KeyboardInterrupt:
+            print("stopped waiting: the other launch goes on with its runs", flush=True)
+
     def summary(self) -> int:
-        """Print the outcome of the grid; the exit status: 0 when every run has finished."""
+        """Print the outcome of the grid; the exit status: 0 when every run has finished, here or by another launch."""
         parts = [
             f"{self.count('done')} ran to the end",
             f"{self.count('skipped')} had finished before",
             f"{self.count('failed')} failed",
         ]
         for state, words in [
+            ("elsewhere", "were finished by another launch"),
             ("refused", "could not be extended (no checkpoint/ here)"),
             ("busy", "run by another launch"),
             ("stopped", "stopped"),
@@ -683,7 +732,7 @@ class Progress:
         print(f"{len(self.state)} runs: {', '.join(parts)}; runs in {self.out}", flush=True)
         for failure in self.failures:
             print(f"failed: {failure}", file=sys.stderr)
-        unfinished = len(self.state) - self.count("done", "skipped")
+        unfinished = len(self.state) - self.count("done", "skipped", "elsewhere")
         if unfinished - self.count("refused"):
             print(
                 f"{unfinished - self.count('refused')} runs did not finish: the same command again resumes or retries "
@@ -957,6 +1006,7 @@ def main(argv: list[str]) -> int:
             return 128 + signum
     elif not launch_submitit(runs, args, out, progress):
         return 0
+    progress.settle()
     return progress.summary()
 
 

@@ -980,7 +980,7 @@ def train(args: Args) -> str:
             args, offset + args.total_timesteps, step, run, args.update_every
         )
         while not finished and session.stop.signal is None:
-            step += 1
+            step += 1  # ---- the algorithm: Alg. 2, its lines quoted
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)
             random_phase = step <= args.random_samples  # Alg. 2: "repeat ... until random exploration is done"
             ended = dict.fromkeys((c.name for c in collectors), False)
@@ -1015,7 +1015,7 @@ def train(args: Args) -> str:
             for learner in learners:  # Sec. 4: the bounds once per epoch after the random phase
                 if epoch_end and not random_phase and not learner.agent.vanilla:
                     renormalize(learner)
-            for learner in learners if evaluating else []:
+            for learner in learners if evaluating else []:  # ---- bookkeeping (harness): evaluation, logs, ...
                 harness.evaluate_learner(learner, run, args, shown, step, target_dims)
             progress.show(step, first.loop, finished)
             for learner in learners:

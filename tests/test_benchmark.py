@@ -115,6 +115,14 @@ def test_dry_run_prints_every_command_of_a_suite_and_runs_nothing(tmp_path):
     assert not out.exists()
 
 
+def test_help_lists_every_suite_with_the_size_its_dry_run_has(tmp_path):
+    shown = bench("--help").stdout
+    for suite in [*benchmark.SUITES, *benchmark.VARIANT_SUITES]:
+        line = next(line for line in shown.splitlines() if line.strip().startswith(f"{suite}: "))
+        planned = bench("--suite", suite, "--out", str(tmp_path / suite), "--dry-run").stdout.splitlines()
+        assert line.endswith(f": {len(planned)} runs"), (line, len(planned))
+
+
 @pytest.mark.parametrize("flag", ["--dry-run", "--resume"])
 def test_a_grid_flag_after_double_dash_is_refused_before_anything_runs(tmp_path, flag):
     out = tmp_path / "grid"
@@ -564,14 +572,44 @@ def test_failed_runs_are_reported_at_the_end_with_a_nonzero_exit(tmp_path, launc
     assert "Traceback" not in result.stderr
 
 
-def test_a_run_another_launch_holds_is_left_alone(tmp_path):
+def test_a_run_another_launch_holds_is_left_alone_and_waited_for(tmp_path):
     (tmp_path / "logs").mkdir()
+    cmd = [sys.executable, str(ROOT / "benchmark.py"), *GRID, "--seeds", "1", "--modes", "spp", "--out", str(tmp_path)]
     with open(tmp_path / "logs" / "InvertedPendulum-v5__spp_td3__1.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        result = bench(*GRID, "--seeds", "1", "--modes", "spp", "--out", str(tmp_path), "--", *TINY)
-    assert result.returncode == 1
-    assert "busy     InvertedPendulum-v5__spp_td3__1" in result.stdout and "1 run by another launch" in result.stdout
+        launch = subprocess.Popen([*cmd, "--", *TINY], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        seen = ""
+        while "waiting for the 1 runs another launch is running" not in seen:
+            line = launch.stdout.readline()
+            assert line, seen  # the launch ended without waiting
+            seen += line
+    # the other launch let go without finishing the run: this one says so and exits 1
+    rest, _ = launch.communicate(timeout=60)
+    assert launch.returncode == 1
+    assert "busy     InvertedPendulum-v5__spp_td3__1" in seen and "1 run by another launch" in rest
     assert not (tmp_path / "InvertedPendulum-v5__spp_td3__1").exists()
+
+
+def test_two_launches_of_one_grid_share_it_and_both_exit_0(tmp_path):
+    cmd = [
+        sys.executable,
+        str(ROOT / "benchmark.py"),
+        *GRID,
+        "--seeds",
+        "1-2",
+        "--modes",
+        "spp",
+        "--out",
+        str(tmp_path),
+    ]
+    launches = [subprocess.Popen([*cmd, "--", *TINY], cwd=ROOT, stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    outputs = [launch.communicate(timeout=300)[0] for launch in launches]
+    assert [launch.returncode for launch in launches] == [0, 0], outputs
+    for seed in (1, 2):  # each run ran once, by one of the two, and is finished for both
+        log = (tmp_path / "logs" / f"InvertedPendulum-v5__spp_td3__{seed}.log").read_text()
+        assert log.count(": ") and sum(line.startswith("# ") for line in log.splitlines()) == 1, log
+        assert (tmp_path / f"InvertedPendulum-v5__spp_td3__{seed}" / "FINISHED").exists()
+    assert all("2 runs: " in output for output in outputs)
 
 
 BAD_INPUTS = [
