@@ -55,13 +55,16 @@ import typing
 import warnings
 import weakref
 import zipfile
-from typing import Any, Callable, Iterator, NamedTuple, NoReturn, Optional
+from typing import Annotated, Any, Callable, Iterator, Literal, NamedTuple, NoReturn, Optional
 
 import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
 import tyro
+
+# gymnasium colours its warnings: a run's log (benchmark.py's logs/) gets them without the terminal's escape codes
+warnings.formatwarning = lambda *a, _format=warnings.formatwarning, **k: re.sub(r"\x1b\[[\d;]*m", "", _format(*a, **k))
 
 # ----------------------------------------------------------------------------- portable mode
 # A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
@@ -247,6 +250,44 @@ SPP_ONLY = Declared(
 )
 
 
+@dataclasses.dataclass
+class RunFlags:
+    """The run's bookkeeping flags, the same in every script: its Args extends this (so they come first in --help)."""
+
+    seed: int = 1
+    """seed of torch, numpy, python, the envs and the action space"""
+    run_dir: Optional[str] = None
+    """where the run writes; default runs/{env}__{exp_name}__{seed}__{unix time}"""
+    resume: Optional[str] = None
+    """continue the run in this directory from its last checkpoint, bit for bit; other flags may be left out, and any
+    given must match its config.json"""
+    overwrite: bool = False
+    """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
+    checkpoint_every: Annotated[int, POSITIVE] = 10_000
+    """env steps between checkpoints (networks, optimisers, buffer, RNGs, env state; SPP's lambda and normaliser) in
+    run_dir/checkpoint/; a paper run loses at most about two minutes"""
+    quiet: bool = False
+    """no progress bar"""
+    capture_video: bool = False
+    """record the first episode of each evaluation to run_dir/videos/ as MP4 (headless: MUJOCO_GL=egl)"""
+    track: bool = False
+    """send the run to Weights & Biases too: its TensorBoard scalars, eval rows, config and videos (CleanRL's
+    --track; needs `wandb login`, or WANDB_MODE=offline); a resumed run goes on in the same wandb run"""
+    wandb_project_name: str = "spp-rl"
+    """the wandb project of --track"""
+    wandb_entity: Optional[str] = None
+    """the wandb team or user of --track (default: your wandb default entity)"""
+    dry_run: bool = False
+    """print the resolved config (the presets and the protocol's switches filled in) as JSON and exit"""
+    torch_threads: Annotated[int, POSITIVE] = 1
+    """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
+    portable: bool = False
+    """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
+    alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses for this CPU"""
+    device: Literal["cpu", "cuda"] = "cpu"
+    """where the networks and the replay buffer live"""
+
+
 def declared(args_type: type, mark: Declared) -> list[str]:
     """The names of the Args fields whose annotation declares `mark`, in their order."""
     hints = typing.get_type_hints(args_type, include_extras=True)
@@ -342,7 +383,9 @@ def make_env(env_id: str, render_mode: Optional[str] = None, env_kwargs: str = "
     """gym.make with --env-kwargs; one-line errors for unknown ids, kwargs it does not take, spaces SPP cannot use."""
     kwargs = parse_env_kwargs(env_kwargs)
     try:
-        env = gym.make(env_id, **kwargs, **({"render_mode": render_mode} if render_mode else {}))  # not every env
+        with warnings.catch_warnings():  # "-v4 is out of date": RunLog.open says in one line why v4 is used
+            warnings.filterwarnings("ignore", r".*The environment \S+-v4 is out of date", DeprecationWarning)
+            env = gym.make(env_id, **kwargs, **({"render_mode": render_mode} if render_mode else {}))  # not every env
     except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
         close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
         hint = f"; close ids: {', '.join(close)}" if close else ""
@@ -565,7 +608,7 @@ class RunLog:
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
         self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
-        self.timing_file = None
+        self.timing_file, self.env_id, self.quiet = None, args.env, args.quiet
         self.track, self.wandb = (args.wandb_project_name, args.wandb_entity) if args.track else None, None
         if self.resumed:
             self.lock = DirLock(self.dir)
@@ -679,6 +722,9 @@ class RunLog:
             table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
             self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
         self.start = time.time() - elapsed
+        if re.search(r"\bv4$", self.env_id):  # once, where the run trains, in place of gymnasium's warning (make_env)
+            note = "the v4 MuJoCo envs keep the observations of the v2/v3 envs the paper ran"
+            print(f"note: {self.env_id}, not v5: {note}", file=sys.stderr)
         if not rows:
             self.timing_row(env_step, step)
 
@@ -1310,9 +1356,12 @@ class Progress:
 
     def show(self, step: int, loop: Any, finished: bool) -> None:
         if self.bar is not None and (step % self.every == 0 or finished):
-            self.bar.update(step - self.bar.n)
             sps = int(step / (time.time() - self.run.start))
             self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
+            if finished:  # the bar's last line is close()'s, with the last evaluation: drawn once
+                self.bar.n = step
+            else:
+                self.bar.update(step - self.bar.n)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -1396,4 +1445,6 @@ class Session:
                 file=sys.stderr,
             )
             sys.exit(128 + self.stop.signal.value)
+        if error is None and not run.quiet:
+            print(f"run written to {run.dir}")
         return False

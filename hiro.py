@@ -82,7 +82,7 @@ except ModuleNotFoundError as error:
 
 # ----------------------------------------------------------------------------- arguments
 @dataclass
-class Args:
+class Args(harness.RunFlags):
     """HIRO on any gymnasium env with Box spaces, every default the HIRO code's AntPush row (ziangqin-stu/rl_hiro
     40ab566, train_param_hiro.csv row 1, read by run.py:156-209); the experiment and harness flags are spp_td3.py's."""
 
@@ -93,8 +93,6 @@ class Args:
     env_kwargs: str = "{}"
     """keyword arguments for gym.make of the training and the evaluation env, a JSON object: e.g. '{"frame_skip": 10}'
     (recorded in config.json, kept by --resume)"""
-    seed: int = 1
-    """seed of torch, numpy, python, the envs and the action space"""
     total_timesteps: Annotated[int, harness.POSITIVE] = 3_000_000
     """env steps in all, the random phase included (max_timestep 3e6; the loop of hiro.py:415); with --frame-budget
     after-pretraining the frames after it"""
@@ -104,38 +102,9 @@ class Args:
     SPP-TD3's --frame-budget under --protocol authors)"""
     exp_name: str = "hiro"
     """name of the run, in its directory name and config"""
-    run_dir: Optional[str] = None
-    """where the run writes; default runs/{env}__{exp_name}__{seed}__{time}"""
-    resume: Optional[str] = None
-    """continue the run in this directory from its last checkpoint, bit for bit; other flags may be left out, and any
-    given must match its config.json"""
-    overwrite: bool = False
-    """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
-    checkpoint_every: Annotated[int, harness.POSITIVE] = 10_000
-    """env steps between checkpoints (networks, optimisers, buffer, RNGs, env state) in run_dir/checkpoint/"""
-    quiet: bool = False
-    """no progress bar"""
     save_eval_trajectories: bool = False
     """store each evaluation's states s_t, the low level's targets s_t + g_t (goal dims) and s_{t+1} in
     run_dir/trajectories/"""
-    capture_video: bool = False
-    """record the first episode of each evaluation to run_dir/videos/ as MP4 (headless: MUJOCO_GL=egl)"""
-    track: bool = False
-    """send the run to Weights & Biases too: its TensorBoard scalars, eval rows, config and videos (CleanRL's
-    --track; needs `wandb login`, or WANDB_MODE=offline); a resumed run goes on in the same wandb run"""
-    wandb_project_name: str = "spp-rl"
-    """the wandb project of --track"""
-    wandb_entity: Optional[str] = None
-    """the wandb team or user of --track (default: your wandb default entity)"""
-    dry_run: bool = False
-    """print the resolved config as JSON and exit"""
-    torch_threads: Annotated[int, harness.POSITIVE] = 1
-    """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
-    portable: bool = False
-    """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
-    alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses for this CPU"""
-    device: Literal["cpu", "cuda"] = "cpu"
-    """where the networks and the replay buffer live"""
 
     # --- the hierarchy (the SPP-RL paper gives none: the HIRO code's AntPush row)
     c: Annotated[int, harness.POSITIVE] = 10
@@ -851,6 +820,4 @@ if __name__ == "__main__":
     if args.dry_run:
         print(json.dumps(dataclasses.asdict(args), indent=2))
         sys.exit(0)
-    run_dir = train(args)
-    if not args.quiet:
-        print(f"run written to {run_dir}")
+    train(args)  # a run that ends says where it wrote (harness.Session), unless --quiet

@@ -52,7 +52,7 @@ except ModuleNotFoundError as error:
 
 # ----------------------------------------------------------------------------- arguments
 @dataclass
-class Args:
+class Args(harness.RunFlags):
     """SPP-DDPG (Algorithm 1) and, with --vanilla, plain DDPG on the same schedule.
 
     Fields marked "preset" are filled from the paper's table unless given on the
@@ -67,8 +67,6 @@ class Args:
     env_kwargs: str = "{}"
     """keyword arguments for gym.make of the training and the evaluation env, a JSON object: e.g. '{"frame_skip": 10}'
     or, on Ant-v4, '{"use_contact_forces": true}' (recorded in config.json, kept by --resume)"""
-    seed: int = 1
-    """seed of torch, numpy, python, the envs and the action space"""
     total_timesteps: Annotated[int, harness.POSITIVE] = 1_000_000
     """env steps in all, the random phase included (the paper: 1M to 3M)"""
     vanilla: bool = False
@@ -81,39 +79,9 @@ class Args:
     line"""
     exp_name: Optional[str] = None
     """name in the run directory; default spp_ddpg, or ddpg with --vanilla"""
-    run_dir: Optional[str] = None
-    """where the run writes; default runs/{env}__{exp_name}__{seed}__{unix time}"""
-    resume: Optional[str] = None
-    """continue the run in this directory from its last checkpoint, bit for bit; other flags may be left out, and any
-    given must match its config.json"""
-    overwrite: bool = False
-    """let a new run replace the run files (config, logs, checkpoint, model) of an earlier run in --run-dir"""
-    checkpoint_every: Annotated[int, harness.POSITIVE] = 10_000
-    """env steps between checkpoints (networks, optimisers, lambda, normaliser, buffer, RNGs, env state) in
-    run_dir/checkpoint/; a paper run loses at most about two minutes"""
-    quiet: bool = False
-    """no progress bar"""
     save_eval_trajectories: bool = False
     """store each evaluation's states s_t, plans z_t and s_{t+1} in run_dir/trajectories/ (Fig. 5c, 5d:
     analysis/paths.py)"""
-    capture_video: bool = False
-    """record the first episode of each evaluation to run_dir/videos/ as MP4 (headless: MUJOCO_GL=egl)"""
-    track: bool = False
-    """send the run to Weights & Biases too: its TensorBoard scalars, eval rows, config and videos (CleanRL's
-    --track; needs `wandb login`, or WANDB_MODE=offline); a resumed run goes on in the same wandb run"""
-    wandb_project_name: str = "spp-rl"
-    """the wandb project of --track"""
-    wandb_entity: Optional[str] = None
-    """the wandb team or user of --track (default: your wandb default entity)"""
-    dry_run: bool = False
-    """print the resolved config (the presets and the protocol's switches filled in) as JSON and exit"""
-    torch_threads: Annotated[int, harness.POSITIVE] = 1
-    """torch intra-op threads (1 gives bit-for-bit reproducible runs)"""
-    portable: bool = False
-    """pin the kernels ATen, MKL, oneDNN and numpy choose, so that x86-64 CPUs with AVX2 give this run's bytes
-    alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses for this CPU"""
-    device: Literal["cpu", "cuda"] = "cpu"
-    """where the networks and the replay buffer live"""
 
     # --- common DDPG hyperparameters (Table 2)
     gamma: Annotated[float, harness.IN_UNIT] = 0.99
@@ -293,7 +261,7 @@ def validate(args: Args) -> None:
     if args.random_samples >= args.total_timesteps and (args.vanilla or args.frame_budget == "all"):
         harness.fail(
             f"--random-samples ({args.random_samples}) must be below --total-timesteps ({args.total_timesteps}): "
-            "the run would never train"
+            "the run would never train (a short run: --random-samples 1000 --eval-every 1000 --eval-episodes 1)"
         )
     if args.buffer_size < args.random_samples:
         harness.fail(
@@ -939,6 +907,4 @@ if __name__ == "__main__":
         planned = None if args.vanilla else planning_target_dims(env, args.target_dims)
         print(json.dumps({**dataclasses.asdict(args), "planned_dims": planned}, indent=2))
         sys.exit(0)
-    run_dir = train(args)
-    if not args.quiet:
-        print(f"run written to {run_dir}")
+    train(args)  # a run that ends says where it wrote (harness.Session), unless --quiet

@@ -86,7 +86,7 @@ BAD_INPUTS = [
     (["--tau", "nan"], "--tau must be > 0, got nan"),
     (["--buffer-size", "100", "--random-samples", "200"], "smaller than the random phase"),
     (["--batch-size", "500", "--random-samples", "200", "--total-timesteps", "1000"], "cannot exceed"),
-    (["--random-samples", "5000", "--total-timesteps", "1000"], "would never train"),
+    (["--random-samples", "5000", "--total-timesteps", "1000"], "never train (a short run: --random-samples 1000"),
     (["--learning-rate", "0"], "--learning-rate must be > 0"),
     (["--gamma", "1.5"], "--gamma must lie in [0, 1], got 1.5"),
     (["--buffer-mode", "ring"], "invalid choice 'ring' for argument '--buffer-mode'"),
