@@ -23,6 +23,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import sys
 import textwrap
 from dataclasses import dataclass, field
@@ -530,8 +531,36 @@ def colour(curve: Curve, layout: str, others: dict[str, str]) -> str:
     return others.setdefault(curve.label, OTHER_COLOURS[len(others) % len(OTHER_COLOURS)])
 
 
-def draw(curves: list[Curve], layout: str, title: str, env_order: list[str], xlabel: str = "env steps"):
-    """The figure: a grid of panels (pairs: a row per env; envs: up to 4 panels a row)."""
+FIG4_PANELS = ("DoggoGoal", "DoggoButton", "CarPush", "DoggoColumns")  # Fig. 4's and Fig. 6's, left to right
+
+
+def paper_letter(suite: Optional[str], env: str, base: str, quantity: str) -> Optional[str]:
+    """The letter of the paper's panel that a panel draws, or None where the paper's figure has no such panel:
+    Fig. 3 a-c Ant's DDPG, TD3, SAC and d-f Humanoid's (any of our Ant and Humanoid ids); Figs. 4 and 6 by task;
+    Fig. 5a AntPush's success rate; Fig. 7a Ant, 7b DoggoGoal."""
+    family = re.sub(r"(Zero)?Contacts$", "", re.sub(r"-v\d+$", "", env.split(":")[-1]))
+    if suite == "fig3" and family in ("Ant", "Humanoid") and base in ("ddpg", "td3", "sac"):
+        return "abcdef"[3 * (family == "Humanoid") + ("ddpg", "td3", "sac").index(base)]
+    if suite in ("fig4", "fig6") and family in FIG4_PANELS:
+        return "abcd"[FIG4_PANELS.index(family)]
+    if suite == "fig5" and family == "AntPush" and quantity == "success":
+        return "a"
+    if suite == "fig7" and family in ("Ant", "DoggoGoal"):
+        return "ab"[family == "DoggoGoal"]
+    return None
+
+
+def draw(
+    curves: list[Curve],
+    layout: str,
+    title: str,
+    env_order: list[str],
+    xlabel: str = "env steps",
+    suite: Optional[str] = None,
+):
+    """The figure: a grid of panels (pairs: a row per env; envs: up to 4 panels a row). With a paper suite, each
+    panel is lettered as the paper's figure letters it (none where the figure has no such panel); without one, a, b,
+    c, ... in order."""
     import matplotlib
 
     matplotlib.use("Agg")  # headless: files only
@@ -559,7 +588,9 @@ def draw(curves: list[Curve], layout: str, title: str, env_order: list[str], xla
                 col = colour(curve, layout, others)
                 ax.plot(curve.steps, mean, color=col, lw=1.5, label=f"{curve.label} ({curve.seeds} seeds)")
                 ax.fill_between(curve.steps, mean - std, mean + std, color=col, alpha=0.2, lw=0)
-            ax.set_title(f"({next(letter)}) {panel_title}", fontsize=10)
+            paper = paper_letter(suite, group[0].env, group[0].base, quantity) if suite and group else None
+            shown = next(letter) if suite in (None, "custom") else paper
+            ax.set_title(f"({shown}) {panel_title}" if shown else panel_title, fontsize=10)
             ax.set_xlabel(xlabel)
             ax.set_ylabel("eval return" if quantity == "return" else "eval success rate")
             ax.xaxis.set_major_formatter(EngFormatter(sep=""))
@@ -712,7 +743,7 @@ def plot_root(root: str, args: Args) -> list[str]:
     if grid.get("protocol") == "authors" and any(c.label == "HIRO" for c in curves):  # Fig. 5a
         # two lines: one would run into the next panel's label
         xlabel = "frames after the random phase\n(SPP's CM pre-training, HIRO's random steps)"
-    fig = draw(curves, layout, name, env_order, xlabel)
+    fig = draw(curves, layout, name, env_order, xlabel, suite)
     paths = [os.path.join(out, f"{name}.{ext}") for ext in ("png", "pdf", "md")]
     fig.savefig(paths[0], dpi=150)
     fig.savefig(paths[1])

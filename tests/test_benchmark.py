@@ -691,7 +691,7 @@ def test_plot_pairs_spp_in_blue_with_vanilla_in_orange_per_panel_as_figure_3(tmp
                 fake_run(tmp_path, env, algo, seed, [1.0, float(seed)])
     (tmp_path / "benchmark.json").write_text(json.dumps({"suite": "fig3", "envs": ["Ant-v4", "Humanoid-v4"]}))
     curves = plot.curves_of(plot.read_root(str(tmp_path)))
-    fig = plot.draw(curves, "pairs", "fig3", ["Ant-v4", "Humanoid-v4"])
+    fig = plot.draw(curves, "pairs", "fig3", ["Ant-v4", "Humanoid-v4"], suite="fig3")
     axes = fig.axes
     assert len(axes) == 6 and axes[1].get_title() == "(b) Ant-v4: SPP-TD3 vs TD3"
     assert axes[5].get_title() == "(f) Humanoid-v4: SPP-SAC vs SAC"
@@ -705,6 +705,18 @@ def test_plot_pairs_spp_in_blue_with_vanilla_in_orange_per_panel_as_figure_3(tmp
     table = (tmp_path / "fig3.md").read_text()
     assert "| Ant-v4 | SPP-TD3 | 3 | 10000 | 4.0 ± 1.6 | 4.0 [2.0, 6.0] |" in table  # final 2, 4, 6
     assert "git commit 0123456" in table and "each the mean of 10 episodes" in table
+
+
+def test_plot_letters_a_panel_as_the_papers_figure_does(tmp_path):
+    # the paper's Fig. 3d is Humanoid's DDPG panel: a grid of that panel alone draws "(d)", not "(a)"
+    for exp_name in ("spp_ddpg", "ddpg"):
+        fake_run(tmp_path, "HumanoidZeroContacts-v1", exp_name, 1, [1.0, 2.0])
+    curves = plot.curves_of(plot.read_root(str(tmp_path)))
+    titles = [ax.get_title() for ax in plot.draw(curves, "pairs", "fig3", [], suite="fig3").axes]
+    assert titles == ["(d) HumanoidZeroContacts-v1: SPP-DDPG vs DDPG"]
+    assert plot.paper_letter("fig4", "CarPush-v1", "td3", "return") == "c"
+    assert plot.paper_letter("fig5", "AntPush-v1", "td3", "return") is None  # Fig. 5a is the success rate
+    assert plot.paper_letter("fig7", "DoggoGoal-v0", "td3", "return") == "b"
 
 
 def test_plot_draws_d3g_green_in_the_td3_panel_of_figure_3_and_purple_in_figure_4(tmp_path):
