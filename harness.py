@@ -67,11 +67,10 @@ import tyro
 warnings.formatwarning = lambda *a, _format=warnings.formatwarning, **k: re.sub(r"\x1b\[[\d;]*m", "", _format(*a, **k))
 
 # ----------------------------------------------------------------------------- portable mode
-# A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon
-# and an AVX2 EPYC part ways from the first network update. --portable pins those choices to code that x86-64 CPUs
-# with AVX2 run alike, at a cost in speed (docs/runs.md, "Portable results"); by default each library chooses. The
-# libraries read these variables as they load, which in a script is before this module is imported (ruff sorts
-# numpy and torch first): `portable_mode` therefore starts the script again with them set where they differ.
+# A run's low bits depend on the kernels ATen, MKL, oneDNN and numpy choose for the CPU they find: an AVX-512 Xeon and
+# an AVX2 EPYC part ways from the first network update (--portable pins them, RunFlags.portable). The libraries read
+# these variables as they load, which in a script is before this module is imported (ruff sorts numpy and torch
+# first): `portable_mode` therefore starts the script again with them set where they differ.
 PORTABLE_SETTINGS = {
     # wider vectors reduce in another order, so the low bits part: avx2's are the widest every AVX2 CPU runs alike
     "ATEN_CPU_CAPABILITY": "avx2",
@@ -85,8 +84,7 @@ def recorded_kernel_settings(run_dir: str) -> Optional[dict[str, Optional[str]]]
     """The four variables as a run's config.json recorded them (None: unset); None where it holds no record (a run
     from before the record, or a config.json parse_args refuses)."""
     with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
-        with open(os.path.join(run_dir, "config.json")) as f:
-            recorded = json.load(f)["machine"]["kernel_settings"]
+        recorded = read_config(run_dir)["machine"]["kernel_settings"]
         return {name: recorded.get(name) for name in PORTABLE_SETTINGS}
     return None
 
@@ -115,8 +113,7 @@ def portable_mode(argv: list[str]) -> None:
     if all(KERNEL_SETTINGS[name] == value for name, value in wanted.items()) or os.environ.get(REEXEC_MARK):
         return
     environment = {k: v for k, v in os.environ.items() if k not in wanted}
-    environment.update({name: value for name, value in wanted.items() if value is not None})
-    environment[REEXEC_MARK] = "1"
+    environment.update({name: value for name, value in wanted.items() if value is not None} | {REEXEC_MARK: "1"})
     sys.stdout.flush(), sys.stderr.flush()
     os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]], environment)
 
@@ -128,9 +125,8 @@ def fail(message: str, code: int = 2) -> NoReturn:
     sys.exit(code)
 
 
-# Flags a resumed run may change: none of them alters what the run computes.
 RESUME_MAY_CHANGE = {"resume", "run_dir", "overwrite", "quiet", "dry_run", "track", "wandb_project_name"}
-RESUME_MAY_CHANGE |= {"wandb_entity"}
+RESUME_MAY_CHANGE |= {"wandb_entity"}  # the flags a resume may change: none of them alters what the run computes
 
 
 def parse_cli(argv: list[str], args_type: type, default: Any = None) -> Any:
@@ -218,12 +214,10 @@ def load_run_args(run_dir: str, args_type: type) -> Any:
     """The resolved Args a run recorded in its config.json."""
     if not os.path.isdir(run_dir):
         fail(f"--resume {run_dir}: no such run directory")
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(path):
+    if not os.path.isfile(os.path.join(run_dir, "config.json")):
         fail(f"--resume {run_dir}: no run there (it has no config.json)")
-    try:
-        with open(path) as f:  # a run from before --portable had nothing pinned
-            return args_type(**{"portable": False, **json.load(f)["args"]})
+    try:  # a run from before --portable had nothing pinned
+        return args_type(**{"portable": False, **read_config(run_dir)["args"]})
     except (OSError, ValueError, KeyError, TypeError) as error:
         fail(f"--resume {run_dir}: config.json is unreadable ({type(error).__name__}: {error})")
 
@@ -295,20 +289,17 @@ def declared(args_type: type, mark: Declared) -> list[str]:
 
 
 def check_declared(args: Any) -> None:
-    """What every script's Args declares, refused in one line: --env-kwargs, the ranges of the annotations (POSITIVE,
-    ABOVE_ZERO, AT_LEAST_ZERO, IN_UNIT; a field left None is not checked), any SPP_ONLY flag given with --vanilla, and a
-    --device cuda that torch cannot see."""
+    """What every script's Args declares, refused in one line: --env-kwargs, the ranges of its annotations (a field
+    left None is not checked), any SPP_ONLY flag given with --vanilla, and a --device cuda that torch cannot see."""
     parse_env_kwargs(args.env_kwargs)
     for mark in (POSITIVE, ABOVE_ZERO, AT_LEAST_ZERO, IN_UNIT):
         for name in declared(type(args), mark):
             value = getattr(args, name)
             if value is not None and not mark.test(value):
                 fail(f"--{name.replace('_', '-')} {mark.says}, got {value}")
-    given = [
-        f"--{n.replace('_', '-')}" for n in declared(type(args), SPP_ONLY) if getattr(args, n) not in (None, False)
-    ]
-    if getattr(args, "vanilla", False) and given:
-        fail(f"{', '.join(given)}: SPP only (App. E.1's ablations and the like), not with --vanilla")
+    used = [f"--{n.replace('_', '-')}" for n in declared(type(args), SPP_ONLY) if getattr(args, n) not in (None, False)]
+    if getattr(args, "vanilla", False) and used:
+        fail(f"{', '.join(used)}: SPP only (App. E.1's ablations and the like), not with --vanilla")
     if args.device == "cuda" and not torch.cuda.is_available():
         fail("--device cuda asked for, but torch sees no CUDA device")
 
@@ -394,13 +385,11 @@ def make_env(env_id: str, render_mode: Optional[str] = None, env_kwargs: str = "
         unknown = re.search(r"unexpected keyword argument '(\w+)'", str(error))
         what = f"keyword argument {unknown.group(1)!r}" if unknown else f"--env-kwargs ({error})"
         fail(f"env {env_id!r} does not take the {what} of --env-kwargs {env_kwargs}")
-    obs_space, act_space = env.observation_space, env.action_space
-    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-        fail(f"env {env_id!r} has observation space {obs_space}; SPP needs a flat Box")
-    if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
-        fail(f"env {env_id!r} has action space {act_space}; the agent needs a flat Box")
-    if not (np.isfinite(act_space.low).all() and np.isfinite(act_space.high).all()):
-        fail(f"env {env_id!r} has unbounded actions {act_space}; the actor needs finite bounds")
+    for kind, space, user in (("observation", env.observation_space, "SPP"), ("action", env.action_space, "the agent")):
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+            fail(f"env {env_id!r} has {kind} space {space}; {user} needs a flat Box")
+    if not (np.isfinite(env.action_space.low).all() and np.isfinite(env.action_space.high).all()):
+        fail(f"env {env_id!r} has unbounded actions {env.action_space}; the actor needs finite bounds")
     return env
 
 
@@ -412,25 +401,21 @@ class EpisodeRecorder(gym.Wrapper):
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
-        self.reset_seed, self.reset_rng = None, None
+        self.reset_seed, self.reset_rng, self.taken = None, None, 0
         self.actions = np.zeros((1024, env.action_space.shape[0]), dtype=np.float64)
         self.single = np.zeros(1024, dtype=bool)  # the action came as float32 (an env may compute in its dtype)
-        self.taken = 0
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if options is not None:
             raise ValueError("EpisodeRecorder replays resets without options only")
-        self.reset_seed = seed
+        self.reset_seed, self.taken = seed, 0
         self.reset_rng = None if seed is not None else self.env.unwrapped.np_random.bit_generator.state
-        self.taken = 0
         return self.env.reset(seed=seed)
 
     def step(self, action: np.ndarray):
         if self.taken == len(self.actions):  # a longer episode than any before: double the record
-            self.actions = np.concatenate([self.actions, np.zeros_like(self.actions)])
-            self.single = np.concatenate([self.single, np.zeros_like(self.single)])
-        self.actions[self.taken] = action
-        self.single[self.taken] = action.dtype == np.float32
+            self.actions, self.single = (np.concatenate([a, np.zeros_like(a)]) for a in (self.actions, self.single))
+        self.actions[self.taken], self.single[self.taken] = action, action.dtype == np.float32
         self.taken += 1
         return self.env.step(action)
 
@@ -489,15 +474,9 @@ def evaluate(
         returns.append(total)
         if "success" in info:
             successes.append(float(info["success"]))
-    trajectory = None
+    columns, trajectory = {"episode": np.int64, "obs": np.float64, "targets": np.float32, "next_obs": np.float64}, None
     if trajectories:
-        episode, obs, planned, next_obs = zip(*steps)
-        trajectory = {
-            "episode": np.array(episode, dtype=np.int64),
-            "obs": np.array(obs, dtype=np.float64),
-            "targets": np.array(planned, dtype=np.float32),
-            "next_obs": np.array(next_obs, dtype=np.float64),
-        }
+        trajectory = {name: np.array(c, dtype=columns[name]) for name, c in zip(columns, zip(*steps), strict=True)}
     return Evaluation(returns, float(np.mean(successes)) if successes else None, trajectory)
 
 
@@ -525,12 +504,11 @@ def check_rendering(env: gym.Env, env_id: str) -> None:
 def versions() -> dict:
     import mujoco
 
-    try:
+    commit = None
+    with contextlib.suppress(OSError, subprocess.SubprocessError):
         here = os.path.dirname(os.path.abspath(__file__))
         done = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
         commit = done.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        commit = None
     packages = {"python": platform.python_version(), "torch": torch.__version__, "gymnasium": gym.__version__}
     return {**packages, "mujoco": mujoco.__version__, "numpy": np.__version__, "git_commit": commit}
 
@@ -538,20 +516,18 @@ def versions() -> dict:
 def machine() -> dict:
     """The CPU and the kernels this run computes with: what its low bits depend on (docs/runs.md)."""
     cpu = {}
-    with contextlib.suppress(OSError):
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                cpu.setdefault(key.strip(), value.strip())
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
+        for line in f:
+            key, _, value = line.partition(":")
+            cpu.setdefault(key.strip(), value.strip())
     build = torch.__config__.show()
     blas = re.search(r"BLAS_INFO=(\w+)", build)
     libraries = [line.strip(" -") for line in build.splitlines() if re.search(r"Math Kernel|OpenBLAS|MKL-DNN", line)]
-    try:
+    numpy_dispatch = None
+    with contextlib.suppress(ImportError):
         from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
         numpy_dispatch = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
-    except ImportError:
-        numpy_dispatch = None
     return {
         "cpu": cpu.get("model name") or platform.processor() or platform.machine(),
         "cpu_flags": cpu.get("flags") or cpu.get("Features"),  # x86 / arm
@@ -568,10 +544,8 @@ def note_machine_change(run_dir: str) -> None:
     """A resume on another machine (a requeue to another node) says in one line whether its bytes can still be the
     uninterrupted run's: they can where the run is portable and the packages are the same."""
     with contextlib.suppress(OSError, ValueError, KeyError, TypeError, AttributeError):
-        with open(os.path.join(run_dir, "config.json")) as f:
-            config = json.load(f)
-        then, now = config["machine"], machine()
-        before, after = config["versions"], versions()
+        config = read_config(run_dir)
+        then, now, before, after = config["machine"], machine(), config["versions"], versions()
         same_cpu = all(then[k] == now[k] for k in ("cpu", "cpu_flags", "torch_cpu_capability", "blas_libraries"))
         packages = [f"{k} {before.get(k)} -> {v}" for k, v in after.items() if k != "git_commit" and before.get(k) != v]
         if same_cpu and not packages:
@@ -591,9 +565,8 @@ def note_machine_change(run_dir: str) -> None:
 
 class RunLog:
     """runs/<name>/: config.json, TensorBoard scalars, eval.csv (flushed per evaluation), checkpoint/ and model.pt.
-
-    eval.csv holds only what the seed determines (TensorBoard's events carry the wall time), so a resumed run
-    and an uninterrupted one compare byte for byte."""
+    eval.csv holds only what the seed determines (TensorBoard's events carry the wall time), so a resumed run and an
+    uninterrupted one compare byte for byte."""
 
     EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
     # timing.csv: what the frames cost. wall_s counts from the start, across resumes (the clock goes on from the
@@ -608,7 +581,7 @@ class RunLog:
         env_name = args.env.replace("/", "_").replace(":", "_")
         self.dir = args.run_dir or os.path.join("runs", f"{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
         self.resumed, self.writer, self.eval_files, self.eval_csvs = args.resume is not None, None, {}, {}
-        self.timing_file, self.env_id, self.quiet = None, args.env, args.quiet
+        self.timing_file, self.env_id, self.quiet, self.cpu_carried = None, args.env, args.quiet, None
         self.track, self.wandb = (args.wandb_project_name, args.wandb_entity) if args.track else None, None
         if self.resumed:
             self.lock = DirLock(self.dir)
@@ -624,13 +597,11 @@ class RunLog:
         except OSError as error:
             fail(f"cannot write the run directory {self.dir}: {error.strerror}")
         self.lock = DirLock(self.dir)  # before anything in it is looked at or replaced
-        here = glob.escape(self.dir)
-        earlier = sorted(p for pattern in self.RUN_FILES for p in glob.glob(os.path.join(here, pattern)))
+        earlier = sorted(p for name in self.RUN_FILES for p in glob.glob(os.path.join(glob.escape(self.dir), name)))
         if earlier and not args.overwrite:
-            events = "events.out.tfevents.*"
-            names = dict.fromkeys(events if ".tfevents." in p else os.path.basename(p) for p in earlier)
+            held = dict.fromkeys("events.out.tfevents.*" if ".tfevents." in p else os.path.basename(p) for p in earlier)
             fail(
-                f"run directory {self.dir} already holds a run ({', '.join(names)}); "
+                f"run directory {self.dir} already holds a run ({', '.join(held)}); "
                 f"continue it with --resume {self.dir} or replace it with --overwrite"
             )
         try:
@@ -647,10 +618,8 @@ class RunLog:
         """At a resume, before anything is restored (a refusal leaves the run as it was): whether the run trains on. A
         finished run does where --total-timesteps asks for more frames, and its last evaluation, at the frame it ended
         on, must be one that a run started with the new length makes on its own schedule too."""
-        here = glob.escape(self.dir)
-        if state is None and any(glob.glob(os.path.join(here, name)) for name in ("FINISHED", "model*.pt")):
-            # a finished run copied without its checkpoint (results/ keeps none): training it again from step 0
-            # would rewrite its eval.csv
+        if state is None and any(glob.glob(os.path.join(glob.escape(self.dir), n)) for n in ("FINISHED", "model*.pt")):
+            # a finished run copied without its checkpoint (results/ keeps none): a new start would rewrite eval.csv
             fail(
                 f"--resume {self.dir}: the run finished, and its checkpoint/ is not here (it stays on the machine "
                 f"that ran it): there is nothing to carry on from"
@@ -679,15 +648,12 @@ class RunLog:
         benchmark.py's FINISHED marker of a finished run go (the run is unfinished). In that order, so a kill in
         between leaves a run that says its new length and still holds the old end's files, which the next resume
         removes, never one at its old length without its model.pt."""
-        path = os.path.join(self.dir, "config.json")
-        with open(path) as f:
-            config = json.load(f)
+        path, config = os.path.join(self.dir, "config.json"), read_config(self.dir)
         if config["args"]["total_timesteps"] != args.total_timesteps:
             extended = {"from": config["args"]["total_timesteps"], "to": args.total_timesteps}
             config["args"]["total_timesteps"] = args.total_timesteps
             config["extended"] = [*config.get("extended", []), extended]
-            text = json.dumps(config, indent=2).encode()
-            write_atomically(path, lambda f: f.write(text))
+            write_atomically(path, lambda f: f.write(json.dumps(config, indent=2).encode()))
         if state is not None and state["finished"]:
             for name in ["FINISHED", *(os.path.basename(p) for p in glob.glob(os.path.join(self.dir, "model*.pt")))]:
                 with contextlib.suppress(FileNotFoundError):
@@ -709,7 +675,7 @@ class RunLog:
                     rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= last]
             write_atomically(path, lambda f: f.write(csv_text([header, *rows]).encode()))
             if header is self.TIMING_HEADER:
-                self.timing_file, self.timed, self.cpu_at = open(path, "a", newline=""), env_step, None
+                self.timing_file, self.timed, self.cpu_at = open(path, "a", newline=""), env_step, self.cpu_carried
             else:
                 self.eval_files[name] = open(path, "a", newline="")
                 self.eval_csvs[name] = csv.writer(self.eval_files[name])
@@ -717,9 +683,7 @@ class RunLog:
         if self.track:
             self.wandb = start_wandb(self.dir, *self.track)
         if not self.resumed:
-            with open(os.path.join(self.dir, "config.json")) as f:
-                args = json.load(f)["args"]
-            table = "\n".join(f"|{k}|{v}|" for k, v in args.items())
+            table = "\n".join(f"|{k}|{v}|" for k, v in read_config(self.dir)["args"].items())
             self.writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
         self.start = time.time() - elapsed
         if re.search(r"\bv4$", self.env_id):  # once, where the run trains, in place of gymnasium's warning (make_env)
@@ -752,8 +716,7 @@ class RunLog:
         self.eval_csvs[name].writerow(row)
         self.eval_files[name].flush()
         if self.wandb is not None:  # the row as eval.csv has it; the summary keeps the last one
-            logged = {f"{name}/{column}": value for column, value in zip(self.EVAL_HEADER[1:], row[1:])}
-            self.wandb.log(logged, step=step)
+            self.wandb.log({f"{name}/{c}": v for c, v in zip(self.EVAL_HEADER[1:], row[1:])}, step=step)
 
     def attach_video(self, path: str, step: int, files: str = "") -> None:
         if self.wandb is not None and os.path.exists(path):
@@ -761,9 +724,7 @@ class RunLog:
 
             self.wandb.log({f"videos{files}": wandb.Video(path, format="mp4")}, step=step)
 
-    def save_trajectory(
-        self, step: int, trajectory: dict[str, np.ndarray], target_dims: list[int], files: str = ""
-    ) -> None:
+    def save_trajectory(self, step: int, trajectory: dict, target_dims: list[int], files: str = "") -> None:
         os.makedirs(os.path.join(self.dir, "trajectories"), exist_ok=True)
         path = os.path.join(self.dir, "trajectories", f"step_{step:09d}{files}.npz")
         write_atomically(path, lambda f: np.savez(f, target_dims=np.array(target_dims, dtype=np.int64), **trajectory))
@@ -787,8 +748,7 @@ class RunLog:
 
 
 def start_wandb(run_dir: str, project: str, entity: Optional[str]):
-    """--track: a wandb run of the TensorBoard scalars, the eval rows, the config and the videos. Its id is kept in
-    run_dir/wandb_id, so a resumed run goes on in the same wandb run. wandb is imported only here."""
+    """--track's wandb run: run_dir/wandb_id keeps its id for a resume to go on in it; wandb is imported only here."""
     try:
         import wandb
     except ImportError:
@@ -796,19 +756,16 @@ def start_wandb(run_dir: str, project: str, entity: Optional[str]):
     id_path = os.path.join(run_dir, "wandb_id")
     if os.path.exists(id_path):
         with open(id_path) as f:
-            run_id = f.read().strip()
+            id_ = f.read().strip()
     else:
-        run_id = os.urandom(4).hex()  # wandb ids: lowercase letters and digits
-        write_atomically(id_path, lambda f: f.write(run_id.encode()))
-    with open(os.path.join(run_dir, "config.json")) as f:
-        saved = json.load(f)
+        id_ = os.urandom(4).hex()  # wandb ids: lowercase letters and digits
+        write_atomically(id_path, lambda f: f.write(id_.encode()))
+    saved = read_config(run_dir)
     config = dict(saved["args"])  # the resolved Args, then the rest: versions, dims; a name Args has too gets "_used"
     config.update({(k if k not in config else f"{k}_used"): v for k, v in saved.items() if k != "args"})
     try:
         name = os.path.basename(os.path.abspath(run_dir))
-        return wandb.init(
-            project=project, entity=entity, id=run_id, resume="allow", name=name, dir=run_dir, config=config
-        )
+        return wandb.init(project=project, entity=entity, id=id_, resume="allow", name=name, dir=run_dir, config=config)
     except Exception as error:  # no login, no network: say so in one line; the run directory is kept
         fail(f"--track: wandb did not start ({type(error).__name__}: {str(error).splitlines()[0]})", code=1)
 
@@ -845,6 +802,11 @@ def lock_holder(path: str) -> Optional[int]:
     return None
 
 
+def read_config(run_dir: str) -> dict:
+    with open(os.path.join(run_dir, "config.json")) as f:
+        return json.load(f)
+
+
 def csv_text(rows: list[list]) -> str:
     text = io.StringIO()
     csv.writer(text).writerows(rows)
@@ -863,9 +825,8 @@ def write_atomically(path: str, write) -> None:
 
 # ----------------------------------------------------------------------------- checkpoints and exact resume
 # state.pt holds tensors and plain values only, read back with torch.load(weights_only=True): a checkpoint from
-# anywhere (a shared folder, a download) cannot run code on the machine that resumes it. The format names the
-# algorithm, so that another script's checkpoint, or an older format, is refused by name.
-CHECKPOINT_VERSION = 4  # a checkpoint of another version is refused by its format
+# anywhere (a shared folder, a download) cannot run code on the machine that resumes it.
+CHECKPOINT_VERSION = 4  # the format names it and the algorithm: another version's or script's is refused by name
 
 
 class BadCheckpoint(ValueError):
@@ -917,16 +878,13 @@ def check_like(value, like, where: str, any_rows: bool = False) -> None:
         shape, expected = tuple(value.shape), tuple(like.shape)
         if value.dtype != like.dtype or len(shape) != len(expected) or shape[rows:] != expected[rows:]:
             raise BadCheckpoint(f"{where} is {value.dtype} {list(shape)}, not {like.dtype} {list(expected)}")
-    elif isinstance(like, tuple):
-        if not isinstance(value, tuple) or len(value) != len(like):
+    elif isinstance(like, (tuple, list)):
+        if isinstance(like, tuple) and not (isinstance(value, tuple) and len(value) == len(like)):
             raise BadCheckpoint(f"{where} is not a tuple of {len(like)}")
-        for i, (item, template) in enumerate(zip(value, like)):
-            check_like(item, template, f"{where}[{i}]", any_rows)
-    elif isinstance(like, list):
-        if not isinstance(value, list):
+        if isinstance(like, list) and not isinstance(value, list):
             raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a list")
-        for i, item in enumerate(value if like else []):
-            check_like(item, like[0], f"{where}[{i}]", any_rows)
+        for i, item in enumerate(value if like else []):  # a tuple's items each like their own, a list's its first
+            check_like(item, like[i] if isinstance(like, tuple) else like[0], f"{where}[{i}]", any_rows)
     elif type(value) is not type(like) and not (type(like) is float and type(value) is int):
         raise BadCheckpoint(f"{where} is a {type(value).__name__}, not a {type(like).__name__}")
 
@@ -934,25 +892,20 @@ def check_like(value, like, where: str, any_rows: bool = False) -> None:
 def check_moments(optimizer: torch.optim.Optimizer, saved: dict, where: str) -> None:
     """An optimiser's saved moments must have their parameters' shapes and dtypes: torch would cast or fail later."""
     params = [p for group in optimizer.param_groups for p in group["params"]]
-    for index, moments in saved["state"].items():
-        if not (isinstance(index, int) and 0 <= index < len(params) and isinstance(moments, dict)):
-            raise BadCheckpoint(f"{where}.state has an entry {index!r} for no parameter")
-        p = params[index]
-        kind = (p.shape, p.dtype)
-        for key, moment in moments.items():
-            if not isinstance(moment, torch.Tensor) or moment.ndim and (moment.shape, moment.dtype) != kind:
-                raise BadCheckpoint(
-                    f"{where}.state.{index}.{key} does not match its parameter {p.dtype} {list(p.shape)}"
-                )
+    for i, moments in saved["state"].items():
+        if not (isinstance(i, int) and 0 <= i < len(params) and isinstance(moments, dict)):
+            raise BadCheckpoint(f"{where}.state has an entry {i!r} for no parameter")
+        p = params[i]
+        for key, m in moments.items():
+            if not isinstance(m, torch.Tensor) or m.ndim and (m.shape, m.dtype) != (p.shape, p.dtype):
+                raise BadCheckpoint(f"{where}.state.{i}.{key} does not match its parameter {p.dtype} {list(p.shape)}")
 
 
 class Checkpoints:
-    """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz.
-
-    A checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer; state.pt
+    """run_dir/checkpoint/: state.pt (everything but the replay buffers' rows) and the rows in chunks, buffer/*.npz. A
+    checkpoint writes only the rows stored since the one before, so its cost does not grow with the buffer; state.pt
     names the chunks that rebuild each buffer, oldest first. Files are written atomically and state.pt last, so a crash
-    leaves the previous checkpoint whole. Loading checks state.pt against what this run would save, each chunk against
-    the buffer's rows (np.load without pickles), any difference refused in one line before the run directory changes."""
+    leaves the previous checkpoint whole; load() checks the chunks too (np.load, no pickles)."""
 
     def __init__(self, run_dir: str, algorithm: str):
         """algorithm: the script's name without .py (`spp_td3`), which the format records."""
@@ -960,8 +913,7 @@ class Checkpoints:
         self.dir = os.path.join(run_dir, "checkpoint")
         self.state_path, self.chunk_dir = os.path.join(self.dir, "state.pt"), os.path.join(self.dir, "buffer")
         self.chunks: dict[str, list[tuple[str, int]]] = {}  # per buffer: (file, transitions stored when written)
-        self.saved_added: dict[str, int] = {}
-        self.step = 0
+        self.saved_added, self.step = {}, 0  # saved_added: each buffer's `added` at the last checkpoint
 
     def save(self, state: dict, buffers: dict[str, Any]) -> None:
         os.makedirs(self.chunk_dir, exist_ok=True)
@@ -1010,6 +962,8 @@ class Checkpoints:
                 raise BadCheckpoint(
                     f"its format is {written!r}, not {self.format!r}: another script's checkpoint, or another version's"
                 )
+            if like is not None:  # a checkpoint from before the CPU count resumes, its next timing row without one
+                plain.setdefault("cpu", None)
             now = {name: buffer.counters() for name, buffer in buffers.items()}
             template = {"format": self.format, **(like or {}), "buffers": now, "chunks": {name: [] for name in buffers}}
             if like is None:  # a reader of some of the buffers (analysis/): their entries alone
@@ -1021,14 +975,11 @@ class Checkpoints:
             check_like(plain, to_plain(template), "state")
             state = from_plain(plain)
             for name, buffer in buffers.items():
-                counters = state["buffers"][name]
-                ptr, size = counters["ptr"], counters["size"]
-                fits = 0 <= ptr < buffer.slots and 0 <= size <= min(buffer.slots, counters["added"])
-                if not (fits and all(0 <= i < counters["finals_rows"] for i in counters["free_finals"])):
-                    raise BadCheckpoint(
-                        f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {counters}"
-                    )
-                buffer.load_counters(counters)
+                saved = state["buffers"][name]
+                fits = 0 <= saved["ptr"] < buffer.slots and 0 <= saved["size"] <= min(buffer.slots, saved["added"])
+                if not (fits and all(0 <= i < saved["finals_rows"] for i in saved["free_finals"])):
+                    raise BadCheckpoint(f"state.buffers.{name} does not fit a buffer of {buffer.slots} rows: {saved}")
+                buffer.load_counters(saved)
                 for entry in state["chunks"][name]:
                     pair = isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
                     if not (pair and re.fullmatch(rf"{re.escape(name)}-\d{{12}}-\d{{12}}\.npz", entry[0])):
@@ -1118,20 +1069,24 @@ def buffers_of(learners: list) -> dict:
     return {("replay" if len(collectors) == 1 else learner.name): learner.buffer for learner in collectors}
 
 
-def checkpoint_state(learners: list, elapsed: float, finished: bool = False) -> dict:
+def checkpoint_state(learners: list, elapsed: float, finished: bool = False, cpu: Optional[float] = None) -> dict:
     """What a checkpoint holds besides the buffers; at a resume, what the loaded one is checked against."""
-    collectors = [learner for learner in learners if learner.env is not None]
     saved = {}
     for learner in learners:
         agent, loop = agent_state(learner.agent), dataclasses.asdict(learner.loop)
         episode = learner.env.state() if learner.env is not None else None
         saved[learner.name] = {"agent": agent, "loop": loop, "obs": learner.obs, "episode": episode}
-    rng = rng_states([learner.env for learner in collectors], [learner.eval_env for learner in learners])
-    return {"step": learners[0].loop.step, "finished": finished, "elapsed": elapsed, "learners": saved, "rng": rng}
+    rng = rng_states([x.env for x in learners if x.env is not None], [x.eval_env for x in learners])
+    state = {"step": learners[0].loop.step, "finished": finished, "elapsed": elapsed, "learners": saved, "rng": rng}
+    return {
+        **state,
+        "cpu": cpu,
+    }  # CPU seconds since timing.csv's last row (None: none yet), which a resume goes on from
 
 
 def save_checkpoint(checkpoints: Checkpoints, learners: list, run: RunLog, finished: bool = False) -> None:
-    checkpoints.save(checkpoint_state(learners, time.time() - run.start, finished), buffers_of(learners))
+    cpu = None if run.cpu_at is None else time.process_time() - run.cpu_at
+    checkpoints.save(checkpoint_state(learners, time.time() - run.start, finished, cpu), buffers_of(learners))
 
 
 def restore(state: dict, learners: list, env_id: str) -> None:
@@ -1145,8 +1100,7 @@ def restore(state: dict, learners: list, env_id: str) -> None:
             if not np.array_equal(learner.obs, saved["obs"]):
                 why = f"replaying the episode's {len(saved['episode']['actions'])} actions did not bring {env_id} back"
                 fail(f"{why} to its checkpointed state: the env is not deterministic given its seed and actions", 1)
-    collectors = [learner for learner in learners if learner.env is not None]
-    set_rng_states(state["rng"], [learner.env for learner in collectors], [learner.eval_env for learner in learners])
+    set_rng_states(state["rng"], [x.env for x in learners if x.env is not None], [x.eval_env for x in learners])
 
 
 # ----------------------------------------------------------------------------- the replay buffer's storage
@@ -1162,24 +1116,21 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once.
-
-    Row t of one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1. Where an
-    episode ends, row t + 1 starts the next episode, so s_{t+1} (the last state, kept even at a truncation) goes to a
-    small side table of final states instead. Algorithms 1-3 also store the plan z_t, but no update reads it (the critic
-    takes the executed a_t, eq. 3; the CM and eq. 1b take s_{t+1}), so it is left out. mode "stop": once full,
-    collection stops (Algs. 1-3, "if buffer D is not full"); "fifo": a ring (Table 5; D3G's utils.py ReplayBuffer)."""
+    """Preallocated D of (s_t, a_t, r_{t+1}, s_{t+1}, terminated) on the run's device, each state stored once. Row t of
+    one tensor holds s_t, a_t, r_{t+1} and the termination flag; s_{t+1} is the s of row t + 1. Where an episode ends,
+    row t + 1 starts the next episode, so s_{t+1} (the last state, kept even at a truncation) goes to a small side table
+    of final states instead. Algorithms 1-3 also store the plan z_t, but no update reads it (the critic takes the
+    executed a_t, eq. 3; the CM and eq. 1b take s_{t+1}), so it is left out. mode "stop": once full, collection stops
+    (Algs. 1-3, "if buffer D is not full"); "fifo": a ring (Table 5; D3G's utils.py ReplayBuffer)."""
 
     def __init__(self, capacity: int, obs_dim: int, action_dim: int, mode: str, device: torch.device):
         self.capacity, self.mode, self.device = capacity, mode, device
         self.slots = capacity + 1  # one more row than transitions: the newest s_{t+1} lives in the row after it
         widths = [obs_dim, action_dim, 1, 1]  # s_t, a_t, r_{t+1}, terminated
         self.rows = torch.zeros((self.slots, sum(widths)), dtype=torch.float32, device=device)
-        ends = np.cumsum(widths).tolist()
-        self.fields = [slice(end - width, end) for end, width in zip(ends, widths)]
+        self.fields = [slice(end - width, end) for end, width in zip(np.cumsum(widths).tolist(), widths)]
         self.staging = torch.zeros(sum(widths), dtype=torch.float32)  # a step's row, copied to D in one go
-        # numpy views of the staging row: writing them allocates nothing
-        self.staged = [self.staging.numpy()[field] for field in self.fields]
+        self.staged = [self.staging.numpy()[field] for field in self.fields]  # numpy views: writing allocates nothing
         self.next_staging = torch.zeros(obs_dim, dtype=torch.float32)
         self.obs, self.actions, self.rewards, self.terminations = (self.rows[:, field] for field in self.fields)
         self.rewards, self.terminations = self.rewards.squeeze(1), self.terminations.squeeze(1)
@@ -1262,18 +1213,15 @@ class ReplayBuffer:
 
     def load_counters(self, state: dict) -> None:
         """Counters first, then the chunks (write_rows): the side table must have its saved size."""
-        self.ptr, self.size, self.added = state["ptr"], state["size"], state["added"]
-        self.free_finals = state["free_finals"]
+        self.ptr, self.size, self.added, self.free_finals = (state[k] for k in ("ptr", "size", "added", "free_finals"))
         self.finals = torch.zeros((state["finals_rows"], self.finals.shape[1]), dtype=torch.float32, device=self.device)
 
 
 # ----------------------------------------------------------------------------- the optimiser's step
 class FusedAdam(torch.optim.Adam):
-    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself.
-
-    The same kernel with the same arguments and the same state (checkpoints are torch.optim.Adam's), but
-    without Optimizer.step's per-call bookkeeping (hooks, profiler scope, regrouping by device and dtype), which
-    at these network sizes costs about as much as the kernel. Why not the plain form: one update block's
+    """torch.optim.Adam(fused=True) whose step() calls the fused kernel itself: the same kernel, arguments and state
+    (checkpoints are torch.optim.Adam's), without Optimizer.step's per-call bookkeeping (hooks, profiler scope,
+    regrouping by device and dtype), which at these network sizes costs about as much as the kernel: one update block's
     optimiser steps (50 critic, 25 actor, 200 CM) take 84 ms with it and 105 ms with Adam(fused=True) here, the
     parameters bitwise equal (`python benchmarks/optimizer_step.py --rounds 30`, two trainings beside it)."""
 
@@ -1288,20 +1236,17 @@ class FusedAdam(torch.optim.Adam):
         for group, params in zip(self.param_groups, groups):
             if not params:
                 continue
-            states = [self.state[p] for p in params]
-            steps = [state["step"] for state in states]
+            grads = [p.grad for p in params]
+            steps, *moments = ([self.state[p][key] for p in params] for key in ("step", "exp_avg", "exp_avg_sq"))
             torch._foreach_add_(steps, 1)
-            moments = [state["exp_avg"] for state in states], [state["exp_avg_sq"] for state in states]
             beta1, beta2 = group["betas"]
             hyper = dict(lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"])
-            grads = [p.grad for p in params]
             torch._fused_adam_(params, grads, *moments, [], steps, amsgrad=False, maximize=False, **hyper)
 
 
 # ----------------------------------------------------------------------------- the loop's bookkeeping
 def to_floats(stats: dict) -> dict[str, float]:
-    """An update block's statistics as floats with one host sync for all of them (not one per statistic). Each is a
-    one-element tensor of any dtype or a plain number; a tensor of several elements is refused by name."""
+    """An update block's statistics (one-element tensors or plain numbers) as floats, with one host sync for all."""
     tensors = {}
     for name, value in stats.items():
         if torch.is_tensor(value):
@@ -1340,6 +1285,8 @@ def resumed(args: Any, run: RunLog, checkpoints: Checkpoints, learners: list, of
     else:
         with checkpoints.refusing():
             restore(state, learners, args.env)
+        if state["cpu"] is not None:  # the next timing.csv row counts the CPU time since the row before, as unresumed
+            run.cpu_carried = time.process_time() - state["cpu"]
     run.extend(state, args)  # only now: a refused restore leaves the run directory as it was
     return 0.0 if state is None else state["elapsed"]
 
@@ -1376,8 +1323,7 @@ class StopRequests:
     SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT)
 
     def __init__(self):
-        self.signal: Optional[signal.Signals] = None  # the first stop request
-        self.previous = {}
+        self.signal, self.previous = None, {}  # signal: the first stop request, a signal.Signals
         with contextlib.suppress(ValueError):  # signal handlers can only be set from the main thread
             self.previous = {sig: signal.signal(sig, self.handle) for sig in self.SIGNALS}
         if self.previous:
@@ -1405,16 +1351,14 @@ class StopRequests:
 
 
 class Session:
-    """A run's end, however it comes, around the script's loop (`with harness.Session(...) as session:`): a stop
-    request (SIGTERM, SIGUSR1, Ctrl-C; the loop checkpoints and leaves) exits 128 + the signal with the command that
-    resumes it; a non-finite loss or observation (FloatingPointError), a second Ctrl-C and a disk that cannot be
-    written exit in one line, what the run wrote so far kept. The signal handlers, the progress bar, every learner's
-    envs and the run's logs and lock are closed first, in that order. Other exceptions propagate."""
+    """A run's end, however it comes, around the script's loop: a stop request (StopRequests; the loop checkpoints and
+    leaves) exits 128 + the signal with the command that resumes it; a FloatingPointError (a non-finite loss or
+    observation), a second Ctrl-C or a disk that cannot be written exits in one line, what the run wrote so far kept.
+    The handlers, progress bar, envs, logs and lock are closed first, in that order; other exceptions propagate."""
 
     def __init__(self, run: RunLog, checkpoints: Checkpoints, learners: list, script: str):
         self.run, self.checkpoints, self.learners, self.script = run, checkpoints, learners, os.path.basename(script)
-        self.stop = StopRequests()
-        self.progress: Optional[Progress] = None
+        self.stop, self.progress = StopRequests(), None  # progress: the script's Progress, once it starts one
 
     def __enter__(self) -> Session:
         return self

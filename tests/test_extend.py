@@ -87,9 +87,11 @@ def test_a_finished_run_extended_is_the_run_started_with_the_longer_budget(tmp_p
     config = json.loads((extended / "config.json").read_text())
     assert config["args"]["total_timesteps"] == 1200 and config["extended"] == [{"from": 600, "to": 1200}]
     # timing.csv keeps the 600-frame run's rows (its end among them) and adds the extension's end, whose CPU window
-    # is empty: the row before it came from another process
+    # counts on from the checkpoint (the row before it came from another process)
     rows = timing_rows(extended)
-    assert rows[:-1] == timed and int(rows[-1]["env_step"]) > int(timed[-1]["env_step"]) and rows[-1]["cpu_s"] == ""
+    assert (
+        rows[:-1] == timed and int(rows[-1]["env_step"]) > int(timed[-1]["env_step"]) and float(rows[-1]["cpu_s"]) > 0
+    )
     assert run(script, "--resume", str(extended)).returncode == 0  # the extended run is finished: nothing to do
     assert (extended / "model.pt").read_bytes() == (started / "model.pt").read_bytes()
 
@@ -160,6 +162,17 @@ def test_an_unfinished_run_resumed_with_more_frames_goes_on_to_them(tmp_path):
         assert (killed / name).read_bytes() == (started / name).read_bytes(), name
     # the rows the killed process wrote after its checkpoint at 500 are gone, as eval.csv's are
     assert [int(r["env_step"]) for r in timing_rows(killed)] == [0, 1200]
+
+
+def test_timing_csv_counts_the_cpu_seconds_across_a_resume(tmp_path):
+    # killed at 550, resumed from the checkpoint at 500: the end's row counts the CPU time since the row at 0, the
+    # killed process's up to its checkpoint (carried in it) and the resumed one's
+    d = tmp_path / "killed"
+    flags = [*SPP, *PROTOCOLS["paper"], "--total-timesteps", "600", "--checkpoint-every", "250", "--run-dir", str(d)]
+    assert run("spp_td3.py", *flags, kill_at=550).returncode == -signal.SIGKILL
+    assert run("spp_td3.py", "--resume", str(d)).returncode == 0
+    rows = timing_rows(d)
+    assert [int(r["env_step"]) for r in rows] == [0, 600] and float(rows[-1]["cpu_s"]) > 0
 
 
 @pytest.mark.parametrize("protocol", list(PROTOCOLS))

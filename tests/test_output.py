@@ -1,0 +1,46 @@
+"""What a run prints says one thing once (issue 45): the progress bar ends once, with the last evaluation; a -v4 id
+gets one note on why v4, not gymnasium's coloured warning; a finished run's resume prints one line; and the
+too-short run's error names the flags of a short run."""
+
+import csv
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHORT = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", "200", "--eval-episodes", "1"]
+SHORT += ["--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "5", "--cm-update-every", "100"]
+
+
+def run(*flags):
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.run([sys.executable, os.path.join(ROOT, "spp_td3.py"), *flags], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+
+
+def test_a_run_prints_its_bar_once_to_the_end_one_v4_note_and_a_finished_resume_one_line(tmp_path):
+    d = tmp_path / "run"
+    done = run("--env", "InvertedPendulum-v4", *SHORT, "--run-dir", str(d))
+    assert done.returncode == 0, done.stderr
+    renders = [r for r in done.stderr.replace("\r", "\n").splitlines() if "step/s" in r]
+    with open(d / "eval.csv", newline="") as f:
+        last = float(list(csv.DictReader(f))[-1]["return_mean"])
+    assert sum("100%" in r for r in renders) == 1 and renders[-1].startswith("100%"), renders[-3:]
+    assert f"eval={last:.1f}" in renders[-1]  # the bar's last line shows the last evaluation
+    notes = [line for line in done.stderr.splitlines() if line.startswith("note: ")]
+    assert notes == ["note: InvertedPendulum-v4, not v5: the v4 MuJoCo envs keep the observations of the v2/v3 envs "
+                     "the paper ran"]  # fmt: skip
+    assert "out of date" not in done.stderr and "\x1b[" not in done.stderr
+    assert done.stdout == f"run written to {d}\n"
+    again = run("--resume", str(d))
+    assert again.returncode == 0 and again.stderr == ""
+    assert again.stdout == f"the run in {d} finished at env step 600; nothing to resume\n"
+
+
+def test_a_too_short_run_is_told_the_flags_of_a_short_one():
+    done = run("--env", "InvertedPendulum-v4", "--total-timesteps", "3000", "--dry-run")
+    assert done.returncode == 2
+    assert "--random-samples 1000 --eval-every 1000 --eval-episodes 1" in done.stderr
+    short = run("--env", "InvertedPendulum-v4", "--total-timesteps", "3000", "--random-samples", "1000", "--eval-every",
+                "1000", "--eval-episodes", "1", "--dry-run")  # fmt: skip
+    assert short.returncode == 0, short.stderr  # the flags it names make the run valid
