@@ -374,8 +374,8 @@ def make_env(env_id: str, render_mode: Optional[str] = None, env_kwargs: str = "
     """gym.make with --env-kwargs; one-line errors for unknown ids, kwargs it does not take, spaces SPP cannot use."""
     kwargs = parse_env_kwargs(env_kwargs)
     try:
-        with warnings.catch_warnings():  # "-v4 is out of date": RunLog.open says in one line why v4 is used
-            warnings.filterwarnings("ignore", r".*The environment \S+-v4 is out of date", DeprecationWarning)
+        with warnings.catch_warnings():  # "is out of date": RunLog.open says why v4; -v0 and -v1 are two physics
+            warnings.filterwarnings("ignore", r".*The environment \S+ is out of date", DeprecationWarning)
             env = gym.make(env_id, **kwargs, **({"render_mode": render_mode} if render_mode else {}))  # not every env
     except (gym.error.Error, ImportError) as error:  # ImportError: an id "module:Env-v0" whose module is missing
         close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=3, cutoff=0.6)
