@@ -1236,8 +1236,8 @@ class FusedAdam(torch.optim.Adam):
         for group, params in zip(self.param_groups, groups):
             if not params:
                 continue
-            grads = [p.grad for p in params]
-            steps, *moments = ([self.state[p][key] for p in params] for key in ("step", "exp_avg", "exp_avg_sq"))
+            grads, states = [p.grad for p in params], [self.state[p] for p in params]  # one state lookup per param
+            steps, *moments = ([state[key] for state in states] for key in ("step", "exp_avg", "exp_avg_sq"))
             torch._foreach_add_(steps, 1)
             beta1, beta2 = group["betas"]
             hyper = dict(lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"])
