@@ -465,7 +465,7 @@ def train(args: Args) -> str:
     finished, step, loop = False, learner.loop.step, learner.loop
     with session:
         run.open(step, elapsed)
-        progress = session.progress = harness.Progress(args, args.total_timesteps, step, run, 100)
+        progress = session.progress = harness.Progress(args, step, run, 100)
         while not finished and stop.signal is None:
             step += 1
             # main.py:188-199: a random action for the first --random-samples steps, then I(s, s + M(s)) + noise

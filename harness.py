@@ -239,9 +239,7 @@ POSITIVE = Declared("must be positive", lambda v: v > 0)  # `not v > 0` also ref
 ABOVE_ZERO = Declared("must be > 0", lambda v: v > 0)
 AT_LEAST_ZERO = Declared("must be >= 0", lambda v: v >= 0)
 IN_UNIT = Declared("must lie in [0, 1]", lambda v: 0 <= v <= 1)
-SPP_ONLY = Declared(
-    "changes SPP only (an ablation, a variant): refused with --vanilla, off in the shadow's plain agent"
-)
+SPP_ONLY = Declared("changes SPP only (an ablation or variant): refused with --vanilla, off in the shadow's plain TD3")
 
 
 @dataclasses.dataclass
@@ -569,10 +567,12 @@ class RunLog:
     uninterrupted one compare byte for byte."""
 
     EVAL_HEADER = ["env_step", "return_mean", "return_std", "success_rate"]
-    # timing.csv: what the frames cost. wall_s counts from the start, across resumes (the clock goes on from the
-    # checkpoint's); cpu_s is this process's CPU time since the row before (empty where that row came from another
-    # process), load1 the 1-minute load average: a window whose cpu_s is below its wall time ran beside other work.
-    TIMING_HEADER = ["env_step", "frame", "wall_s", "cpu_s", "load1"]
+    # timing.csv: what the frames cost. env_step counts as eval.csv's does (frames: an authors' SPP run's CM
+    # pre-training steps are none), steps_taken every env step. wall_s counts from the start, across resumes (the clock
+    # goes on from the checkpoint's); cpu_s is this process's CPU time since the row before (empty where that row came
+    # from another process), load1 the 1-minute load average: a window whose cpu_s is below its wall time ran beside
+    # other work. Before issue 45 the first two columns were env_step (steps taken) and frame: open() converts them.
+    TIMING_HEADER = ["env_step", "steps_taken", "wall_s", "cpu_s", "load1"]
     TIMING_EVERY = 25_000
     RUN_FILES = ["config.json", "eval*.csv", "timing.csv", "model*.pt", "checkpoint", "trajectories", "videos"]
     RUN_FILES += ["events.out.tfevents.*", "wandb", "wandb_id"]
@@ -627,7 +627,7 @@ class RunLog:
         if state is not None and state["finished"]:
             frame = state["step"] - offset
             if frame >= args.total_timesteps:
-                print(f"the run in {self.dir} finished at env step {state['step']}; nothing to resume")
+                print(f"the run in {self.dir} finished at env step {frame}; nothing to resume")  # eval.csv's count
                 return False
             if getattr(args, "schedule", "steps") == "episodes":  # evaluated at the epoch that ended the run
                 epochs = max(learner["loop"]["epochs"] for learner in state["learners"].values())
@@ -672,7 +672,11 @@ class RunLog:
             path, rows = os.path.join(self.dir, f"{name}.csv"), []
             if self.resumed and os.path.exists(path):
                 with open(path, newline="") as f:
-                    rows = [r for r in list(csv.reader(f))[1:] if r and r[0].isdigit() and int(r[0]) <= last]
+                    head, *rows = list(csv.reader(f)) or [[]]
+                # taken: the column that holds steps taken; old: timing.csv's earlier form (steps taken, then frames)
+                taken, old = int(header is self.TIMING_HEADER), header is self.TIMING_HEADER and head[1:2] == ["frame"]
+                rows = [[r[1], r[0], *r[2:]] if old else r for r in rows if len(r) > taken]
+                rows = [r for r in rows if r[taken].isdigit() and int(r[taken]) <= last]
             write_atomically(path, lambda f: f.write(csv_text([header, *rows]).encode()))
             if header is self.TIMING_HEADER:
                 self.timing_file, self.timed, self.cpu_at = open(path, "a", newline=""), env_step, self.cpu_carried
@@ -701,7 +705,7 @@ class RunLog:
     def timing_row(self, env_step: int, frame: int) -> None:
         cpu, load = time.process_time(), f"{os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else ""
         window = "" if self.cpu_at is None else f"{cpu - self.cpu_at:.1f}"
-        self.timing_file.write(csv_text([[env_step, frame, f"{time.time() - self.start:.1f}", window, load]]))
+        self.timing_file.write(csv_text([[frame, env_step, f"{time.time() - self.start:.1f}", window, load]]))
         self.timing_file.flush()
         self.timed, self.cpu_at = env_step, cpu
 
@@ -1292,27 +1296,27 @@ def resumed(args: Any, run: RunLog, checkpoints: Checkpoints, learners: list, of
 
 
 class Progress:
-    """The progress bar on stderr (none with --quiet): env steps, steps per second and the last evaluation."""
+    """The progress bar on stderr (none with --quiet): frames as eval.csv counts them (an authors' SPP run's CM
+    pre-training steps, `offset`, shown beside them while they run), env steps per second and the last evaluation."""
 
-    def __init__(self, args: Any, total: int, step: int, run: RunLog, every: int):
-        self.bar, self.every, self.run = None, every, run  # every: env steps between updates of the bar
+    def __init__(self, args: Any, step: int, run: RunLog, every: int, offset: int = 0):
+        self.bar, self.every, self.run, self.offset = None, every, run, offset  # every: env steps between updates
         if not args.quiet:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, initial=step, unit="step", dynamic_ncols=True, file=sys.stderr)
+            shape = "{l_bar}{bar}| {n_fmt}/{total_fmt} frames [{elapsed}<{remaining}{postfix}]"  # SPS: the rate
+            self.bar = tqdm(total=args.total_timesteps, initial=max(step - offset, 0), bar_format=shape)
 
     def show(self, step: int, loop: Any, finished: bool) -> None:
         if self.bar is not None and (step % self.every == 0 or finished):
+            early = {"pretraining": f"{step}/{self.offset}"} if step < self.offset else {}
             sps = int(step / (time.time() - self.run.start))
-            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", refresh=False)
-            if finished:  # the bar's last line is close()'s, with the last evaluation: drawn once
-                self.bar.n = step
-            else:
-                self.bar.update(step - self.bar.n)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", **early, refresh=bool(early))
+            frame = max(step - self.offset, 0)
+            if finished:  # the bar's last line is close()'s, with the last evaluation: drawn once, at 100% (the
+                self.bar.n = self.bar.total = frame  # authors' last epoch may end past the budget: it waits till then)
+            elif frame < self.bar.total:
+                self.bar.update(frame - self.bar.n)
 
 
 # ----------------------------------------------------------------------------- signals
@@ -1373,8 +1377,8 @@ class Session:
         elif isinstance(error, OSError):  # a full or read-only disk: what was written before stays
             stopped = (f"cannot write to {error.filename or run.dir}: {error.strerror}; {last}", 1)
         self.stop.restore()
-        if self.progress is not None:
-            self.progress.close()
+        if self.progress is not None and self.progress.bar is not None:
+            self.progress.bar.close()
         for learner in self.learners:
             learner.eval_env.close()
             if learner.env is not None:

@@ -784,7 +784,7 @@ def train(args: Args) -> str:
     finished, step, loop, agent = False, learner.loop.step, learner.loop, learner.agent
     with session:
         run.open(max(step - offset, 0), elapsed, env_step=step)
-        progress = session.progress = harness.Progress(args, offset + args.total_timesteps, step, run, 100)
+        progress = session.progress = harness.Progress(args, step, run, 100, offset)
         while not finished and stop.signal is None:
             step += 1
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the random phase at 0)

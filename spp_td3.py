@@ -942,9 +942,7 @@ def train(args: Args) -> str:
     # how the run ends, however it comes (a signal's checkpoint, a non-finite loss, a full disk): harness.Session
     with harness.Session(run, checkpoints, learners, __file__) as session:
         run.open(max(step - offset, 0), elapsed, evals=tuple(f"eval{x.files}" for x in learners), env_step=step)
-        progress = session.progress = harness.Progress(
-            args, offset + args.total_timesteps, step, run, args.update_every
-        )
+        progress = session.progress = harness.Progress(args, step, run, args.update_every, offset)
         while not finished and session.stop.signal is None:
             step += 1  # ---- the algorithm: Alg. 3, its lines quoted
             frame, shown = step - offset, max(step - offset, 0)  # shown: the x axis (the pre-training at 0)

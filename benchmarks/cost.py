@@ -48,18 +48,33 @@ import benchmark  # noqa: E402  (the grid of a suite)
 import plot  # noqa: E402  (the labels of runs, as the figures name them)
 
 
+def timing_rows(path: str) -> list[dict]:
+    """timing.csv's rows, each with `taken` (every env step, the CM pre-training's among them) and `frame` (the env
+    steps as eval.csv counts them), in either of the file's forms: `env_step,steps_taken,...` (from issue 45 on:
+    env_step counts as eval.csv's does) or the earlier `env_step,frame,...` (env_step the steps taken)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    try:
+        for row in rows:
+            row["taken"], row["frame"] = (
+                (row["env_step"], row["frame"]) if "frame" in row else (row["steps_taken"], row["env_step"])
+            )
+    except KeyError as error:
+        raise plot.RunFileError(f"{path}: not timing.csv's columns (KeyError: {error})") from None
+    return rows
+
+
 def cpu_rate(run_dir: str, start: int) -> tuple[float, int]:
-    """(CPU seconds per frame, frames measured) from the run's timing.csv: its windows that begin at or past env step
-    `start` (the random phase, the CM pre-training samples) and were timed within one process. What the run itself
-    cost, whatever shared the cores; (nan, 0) where it has no such window."""
+    """(CPU seconds per frame, frames measured) from the run's timing.csv: its windows that begin at or past the
+    step taken `start` (the random phase, the CM pre-training samples) and were timed within one process. What the run
+    itself cost, whatever shared the cores; (nan, 0) where it has no such window."""
     path = os.path.join(run_dir, "timing.csv")
     seconds = frames = 0.0
     if os.path.isfile(path):
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
+        rows = timing_rows(path)
         try:
             for before, row in zip(rows, rows[1:]):
-                if row["cpu_s"] and int(before["env_step"]) >= start:
+                if row["cpu_s"] and int(before["taken"]) >= start:
                     seconds, frames = seconds + float(row["cpu_s"]), frames + int(row["frame"]) - int(before["frame"])
         except (KeyError, TypeError, ValueError) as error:
             raise plot.RunFileError(f"{path}: not timing.csv's columns ({type(error).__name__}: {error})") from None
@@ -68,21 +83,19 @@ def cpu_rate(run_dir: str, start: int) -> tuple[float, int]:
 
 def windows(run_dir: str, start: int) -> dict:
     """What a frame of the run cost, window by window, from its timing.csv: `ms` the CPU ms per frame of each window
-    that begins at or past env step `start` and was timed within one process, in order; `before` the CPU seconds of
-    the windows that end at or before `start` ("none" where there are none, None where any of them was not timed in
-    one process: a resume); `wall_ms` the wall ms per frame past `start`; `load` the (min, max) 1-minute load over
-    the run's rows."""
-    with open(os.path.join(run_dir, "timing.csv"), newline="") as f:
-        rows = list(csv.DictReader(f))
+    that begins at or past the step taken `start` and was timed within one process, in order; `before` the CPU
+    seconds of the windows that end at or before `start` ("none" where there are none, None where any of them was not
+    timed in one process: a resume); `wall_ms` the wall ms per frame past `start`; `load` the (min, max) 1-minute
+    load over the run's rows."""
+    rows = timing_rows(os.path.join(run_dir, "timing.csv"))
     try:
         pairs = [
-            (int(a["env_step"]), int(b["env_step"]), int(b["frame"]) - int(a["frame"]), b)
-            for a, b in zip(rows, rows[1:])
+            (int(a["taken"]), int(b["taken"]), int(b["frame"]) - int(a["frame"]), b) for a, b in zip(rows, rows[1:])
         ]
         ms = [1000 * float(b["cpu_s"]) / frames for s0, _, frames, b in pairs if s0 >= start and frames and b["cpu_s"]]
         early = [b["cpu_s"] for _, s1, _, b in pairs if s1 <= start]
         before = (sum(map(float, early)) if all(early) else None) if early else "none"
-        past = [(a, b) for a, b in zip(rows, rows[1:]) if int(a["env_step"]) >= start]
+        past = [(a, b) for a, b in zip(rows, rows[1:]) if int(a["taken"]) >= start]
         wall = sum(float(b["wall_s"]) - float(a["wall_s"]) for a, b in past)
         frames = sum(int(b["frame"]) - int(a["frame"]) for a, b in past)
         loads = [float(r["load1"]) for r in rows if r["load1"]]

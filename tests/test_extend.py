@@ -182,11 +182,14 @@ def test_timing_csv_has_a_row_at_every_window_and_the_end(tmp_path, monkeypatch,
     flags = [*SPP, *PROTOCOLS[protocol], "--total-timesteps", "1200", "--run-dir", str(d)]
     spp_td3.train(spp_td3.parse_args(flags))
     rows = timing_rows(d)
-    steps, frames = [int(r["env_step"]) for r in rows], [int(r["frame"]) for r in rows]
+    assert list(rows[0]) == ["env_step", "steps_taken", "wall_s", "cpu_s", "load1"]
+    steps, frames = [int(r["steps_taken"]) for r in rows], [int(r["env_step"]) for r in rows]
     if protocol == "paper":  # every env step a frame
         assert steps == frames == [0, 400, 800, 1200]
     else:  # 300 pre-training steps before frame 0; the run ends at the epoch end at frame 1300
         assert steps == [0, 300, 700, 1100, 1500, 1600] and frames == [0, 0, 400, 800, 1200, 1300]
+    with open(d / "eval.csv", newline="") as f:  # timing.csv's env_step counts as eval.csv's does
+        assert int(list(csv.DictReader(f))[-1]["env_step"]) == frames[-1]
     walls = [float(r["wall_s"]) for r in rows]
     assert walls == sorted(walls) and all(float(r["cpu_s"]) >= 0 for r in rows[1:]) and rows[0]["cpu_s"] == ""
     assert all(float(r["load1"]) >= 0 for r in rows)
@@ -194,8 +197,8 @@ def test_timing_csv_has_a_row_at_every_window_and_the_end(tmp_path, monkeypatch,
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import cost
 
-    past = [(a, b) for a, b in zip(rows, rows[1:]) if int(a["env_step"]) >= 300]
-    frames = sum(int(b["frame"]) - int(a["frame"]) for a, b in past)
+    past = [(a, b) for a, b in zip(rows, rows[1:]) if int(a["steps_taken"]) >= 300]
+    frames = sum(int(b["env_step"]) - int(a["env_step"]) for a, b in past)
     assert frames == (800 if protocol == "paper" else 1300)
     assert cost.cpu_rate(str(d), 300) == (sum(float(b["cpu_s"]) for _, b in past) / frames, frames)
     shutil.rmtree(d / "checkpoint")
@@ -262,3 +265,27 @@ def test_the_authors_last_evaluation_must_be_on_the_new_lengths_schedule(tmp_pat
             said = f"the run ended with an evaluation at frame {frame}, off the --eval-every 400 schedule"
             assert done.returncode == 2 and done.stderr.count("\n") == 1 and said in done.stderr, done.stderr
             assert snapshot(d) == before
+
+
+def test_a_resume_turns_timing_csv_of_the_earlier_form_into_the_new_one(tmp_path):
+    # timing.csv before issue 45: env_step (steps taken), frame; now: env_step (as eval.csv counts), steps_taken.
+    # An authors' SPP run, 300 pre-training steps, resumed from its checkpoint at step 700 (frame 400): the rows up to
+    # it are kept, their first two columns swapped, and the row the killed process wrote after it is dropped
+    old = ["0,0,0.0,,1.0", "300,0,2.0,1.9,1.0", "700,400,5.0,2.9,1.0", "1100,800,9.0,3.8,1.0"]
+    (tmp_path / "timing.csv").write_text("\r\n".join(["env_step,frame,wall_s,cpu_s,load1", *old]) + "\r\n")
+    evals = ["env_step,return_mean,return_std,success_rate", "400,1.0,0.0,", "800,2.0,0.0,"]
+    (tmp_path / "eval.csv").write_text("\r\n".join(evals) + "\r\n")
+    run = harness.RunLog.__new__(harness.RunLog)
+    run.dir, run.resumed, run.cpu_carried, run.track, run.env_id = str(tmp_path), True, None, None, "X-v0"
+    run.eval_files, run.eval_csvs, run.wandb, run.lock = {}, {}, None, harness.DirLock(str(tmp_path))
+    run.open(400, 5.0, env_step=700)
+    run.close()
+    new = ["env_step,steps_taken,wall_s,cpu_s,load1", "0,0,0.0,,1.0", "0,300,2.0,1.9,1.0", "400,700,5.0,2.9,1.0"]
+    assert (tmp_path / "timing.csv").read_text().splitlines() == new
+    assert (tmp_path / "eval.csv").read_text().splitlines() == evals[:2]
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import cost  # the reader takes both forms alike
+
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "timing.csv").write_text("\n".join(["env_step,frame,wall_s,cpu_s,load1", *old[:3]]) + "\n")
+    assert cost.cpu_rate(str(tmp_path / "old"), 300) == cost.cpu_rate(str(tmp_path), 300) == (2.9 / 400, 400)

@@ -22,7 +22,7 @@ def test_a_run_prints_its_bar_once_to_the_end_one_v4_note_and_a_finished_resume_
     d = tmp_path / "run"
     done = run("--env", "InvertedPendulum-v4", *SHORT, "--run-dir", str(d))
     assert done.returncode == 0, done.stderr
-    renders = [r for r in done.stderr.replace("\r", "\n").splitlines() if "step/s" in r]
+    renders = [r for r in done.stderr.replace("\r", "\n").splitlines() if "/600 frames" in r]
     with open(d / "eval.csv", newline="") as f:
         last = float(list(csv.DictReader(f))[-1]["return_mean"])
     assert sum("100%" in r for r in renders) == 1 and renders[-1].startswith("100%"), renders[-3:]
@@ -44,3 +44,21 @@ def test_a_too_short_run_is_told_the_flags_of_a_short_one():
     short = run("--env", "InvertedPendulum-v4", "--total-timesteps", "3000", "--random-samples", "1000", "--eval-every",
                 "1000", "--eval-episodes", "1", "--dry-run")  # fmt: skip
     assert short.returncode == 0, short.stderr  # the flags it names make the run valid
+
+
+def test_an_authors_run_counts_frames_as_eval_csv_does_in_its_bar_and_timing_csv(tmp_path):
+    # the authors' SPP run: its 200 CM pre-training steps are no frames; the bar shows them beside frame 0, then counts
+    # frames to the end, where eval.csv and timing.csv end too (steps_taken: the 200 more)
+    d = tmp_path / "run"
+    authors = ["--protocol", "authors", "--buffer-mode", "stop", "--buffer-size", "1000", "--normalize-every", "200"]
+    done = run("--env", "InvertedPendulum-v4", *SHORT, *authors, "--update-every", "50", "--run-dir", str(d))
+    assert done.returncode == 0, done.stderr
+    renders = done.stderr.replace("\r", "\n").splitlines()
+    assert any("pretraining=150/200" in r for r in renders), renders[:5]
+    with open(d / "eval.csv", newline="") as f:
+        frames = int(list(csv.DictReader(f))[-1]["env_step"])
+    with open(d / "timing.csv", newline="") as f:
+        last = list(csv.DictReader(f))[-1]
+    assert int(last["env_step"]) == frames and int(last["steps_taken"]) == frames + 200
+    ends = [r for r in renders if r.startswith("100%")]
+    assert len(ends) == 1 and f" {frames}/{frames} frames " in ends[0], ends

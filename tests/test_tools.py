@@ -174,13 +174,17 @@ def test_cost_windows_gives_each_runs_frame_cost_from_its_first_window_to_its_la
     import hashlib
     import json
 
-    def fake(name, args, timing):
+    def fake(name, args, timing, earlier_form=False):  # timing: (steps taken, frame, wall_s, cpu_s, load1) rows
         d = tmp_path / "grid" / name
         d.mkdir(parents=True)
         (d / "config.json").write_text(json.dumps({"args": {"env": "DoggoGoal-v1", "seed": 2, **args}}))
         (d / "eval.csv").write_text("env_step,return_mean,return_std,success_rate\n1000,0.0,0.0,\n")
-        rows = "".join(f"{step},{frame},{wall},{cpu},{load}\n" for step, frame, wall, cpu, load in timing)
-        (d / "timing.csv").write_text("env_step,frame,wall_s,cpu_s,load1\n" + rows)
+        if earlier_form:  # timing.csv before issue 45: env_step was the steps taken, then frame
+            rows = "".join(f"{step},{frame},{wall},{cpu},{load}\n" for step, frame, wall, cpu, load in timing)
+            (d / "timing.csv").write_text("env_step,frame,wall_s,cpu_s,load1\n" + rows)
+        else:  # env_step as eval.csv counts it, then the steps taken
+            rows = "".join(f"{frame},{step},{wall},{cpu},{load}\n" for step, frame, wall, cpu, load in timing)
+            (d / "timing.csv").write_text("env_step,steps_taken,wall_s,cpu_s,load1\n" + rows)
         digest = hashlib.sha256((d / "eval.csv").read_bytes()).hexdigest()
         (d / "FINISHED").write_text(json.dumps({"sha256": {"eval.csv": digest}}))
 
@@ -190,12 +194,12 @@ def test_cost_windows_gives_each_runs_frame_cost_from_its_first_window_to_its_la
     # the authors' vanilla run learns from its first batch on: its random phase is a learning window; it was resumed
     # at 1000 (the row after a resume has no CPU seconds), so only its last window is timed
     td3 = {**spp, "exp_name": "td3", "vanilla": True}
-    fake("td3", td3, [(0, 0, 0, "", 1.0), (1000, 1000, 2, "", 1.0), (2000, 2000, 4, 2.0, 1.0)])
+    fake("td3", td3, [(0, 0, 0, "", 1.0), (1000, 1000, 2, "", 1.0), (2000, 2000, 4, 2.0, 1.0)], earlier_form=True)
     out = run("benchmarks/cost.py", str(tmp_path / "grid"), "--windows")
     assert "| DoggoGoal-v1 SPP-TD3 2 | 2 | 4.00 | 6.00 | 5.00 (4.00-6.00) | 3.0 | 5.50 | 1.0-3.5 |" in out
     assert "| DoggoGoal-v1 TD3 2 | 1 | 2.00 | 2.00 | 2.00 (2.00-2.00) | none | 2.00 | 1.0-1.0 |" in out
     # an SPP run resumed inside its random phase: the CPU seconds before learning are not known
-    fake("spp_resumed", spp, [(0, 0, 0, "", 1.0), (500, 0, 4, "", 2.0), (1500, 1000, 9, 4.0, 2.0)])
+    fake("spp_resumed", spp, [(0, 0, 0, "", 1.0), (500, 0, 4, "", 2.0), (1500, 1000, 9, 4.0, 2.0)], earlier_form=True)
     assert "| 4.00 (4.00-4.00) | resumed |" in run("benchmarks/cost.py", str(tmp_path / "grid"), "--windows")
 
 
