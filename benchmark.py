@@ -172,7 +172,7 @@ class Args:
     wandb_project_name: str = "spp-rl"
     """the wandb project of --track"""
     wandb_entity: Optional[str] = None
-    """the wandb team or user of --track (default: your wandb default entity)"""
+    """the wandb team or user of --track; None: your wandb account's default entity"""
 
     # --- how the runs are launched
     launcher: Literal["local", "slurm"] = "local"
@@ -947,6 +947,19 @@ def launch_submitit(runs: list[Run], args: Args, out: str, progress: Progress) -
     return True
 
 
+def slurm_side(args: Args) -> str:
+    """--dry-run's first line on SLURM: what sbatch is asked for, beside the commands each task runs."""
+    asked = [f"{name} {value}" for name, value in (("partition", args.slurm_partition), ("account", args.slurm_account),
+             ("qos", args.slurm_qos)) if value]  # fmt: skip
+    setup = "; ".join(["export SUBMITIT_PREEMPT_SIGNAL=USR1", *args.slurm_setup])
+    return (
+        f"# slurm: one job array, a task a run that starts; {', '.join(asked) or 'the default partition'}, "
+        f"{args.slurm_time} min, {args.slurm_cpus_per_task} CPU and {args.slurm_mem_gb} GB a task; SIGUSR1 "
+        f"{args.slurm_signal_delay_s} s before the limit, then a requeue (at most {args.slurm_max_requeues}); "
+        f"each task first runs: {setup}"
+    )
+
+
 # ----------------------------------------------------------------------------- main
 def main(argv: list[str]) -> int:
     cut = argv.index("--") if "--" in argv else len(argv)
@@ -971,6 +984,8 @@ def main(argv: list[str]) -> int:
         except plot.RunFileError as error:
             fail(f"{error}: the grid stops here (restore the run's files, or move the run away to run it again)")
     if args.dry_run:
+        if args.launcher == "slurm":
+            print(slurm_side(args))
         for run in runs:
             action, cmd = plan(run)
             if action == "refuse":

@@ -49,21 +49,23 @@ gym.register("ToyPointNaN-v0", entry_point=ToyPointEnv, max_episode_steps=25, kw
 
 class SelfKilling(gym.Wrapper):
     """An env that SIGKILLs its own process inside env step $SPP_KILL_AT_STEP of the first instance a process
-    makes (the scripts' training env): a kill point no code in the scripts can see coming."""
+    makes (the scripts' training env): a kill point no code in the scripts can see coming. $SPP_TERM_AT_STEP sends
+    SIGTERM there instead, a stop request the run answers at the end of that step."""
 
     instances = 0
 
     def __init__(self, env):
         super().__init__(env)
         SelfKilling.instances += 1
-        kill_at = os.environ.get("SPP_KILL_AT_STEP")
+        kill_at = os.environ.get("SPP_KILL_AT_STEP") or os.environ.get("SPP_TERM_AT_STEP")
+        self.signal = signal.SIGKILL if os.environ.get("SPP_KILL_AT_STEP") else signal.SIGTERM
         self.kill_at = int(kill_at) if kill_at and SelfKilling.instances == 1 else None
         self.steps = 0
 
     def step(self, action):
         self.steps += 1
         if self.steps == self.kill_at:
-            os.kill(os.getpid(), signal.SIGKILL)
+            os.kill(os.getpid(), self.signal)
         return self.env.step(action)
 
 

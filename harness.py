@@ -38,6 +38,7 @@ import dataclasses
 import difflib
 import fcntl
 import glob
+import inspect
 import io
 import itertools
 import json
@@ -125,6 +126,10 @@ def fail(message: str, code: int = 2) -> NoReturn:
     sys.exit(code)
 
 
+# tyro 1.0.17 joins a docstring's lines before it dedents them and keeps a break before any line not starting with a
+# letter, so our wrapped field docstrings broke mid-sentence in --help: dedent, then join every line but a blank one,
+# an indented one and a "- " item
+tyro._strings.remove_single_line_breaks = lambda text: re.sub(r"(?<=\S)\n(?!\s|- )", " ", inspect.cleandoc(text))
 RESUME_MAY_CHANGE = {"resume", "run_dir", "overwrite", "quiet", "dry_run", "track", "wandb_project_name"}
 RESUME_MAY_CHANGE |= {"wandb_entity"}  # the flags a resume may change: none of them alters what the run computes
 
@@ -239,6 +244,7 @@ POSITIVE = Declared("must be positive", lambda v: v > 0)  # `not v > 0` also ref
 ABOVE_ZERO = Declared("must be > 0", lambda v: v > 0)
 AT_LEAST_ZERO = Declared("must be >= 0", lambda v: v >= 0)
 IN_UNIT = Declared("must lie in [0, 1]", lambda v: 0 <= v <= 1)
+ONE_FLAG = tyro.conf.FlagCreatePairsOff  # a no_* field gives --no-consistency alone, not also --no-no-consistency
 SPP_ONLY = Declared("changes SPP only (an ablation or variant): refused with --vanilla, off in the shadow's plain TD3")
 
 
@@ -268,7 +274,7 @@ class RunFlags:
     wandb_project_name: str = "spp-rl"
     """the wandb project of --track"""
     wandb_entity: Optional[str] = None
-    """the wandb team or user of --track (default: your wandb default entity)"""
+    """the wandb team or user of --track; None: your wandb account's default entity"""
     dry_run: bool = False
     """print the resolved config (the presets and the protocol's switches filled in) as JSON and exit"""
     torch_threads: Annotated[int, POSITIVE] = 1
@@ -1310,8 +1316,10 @@ class Progress:
     def show(self, step: int, loop: Any, finished: bool) -> None:
         if self.bar is not None and (step % self.every == 0 or finished):
             early = {"pretraining": f"{step}/{self.offset}"} if step < self.offset else {}
-            sps = int(step / (time.time() - self.run.start))
-            self.bar.set_postfix(SPS=sps, eval=f"{loop.last_eval:.1f}", **early, refresh=bool(early))
+            shown = {"SPS": int(step / (time.time() - self.run.start))}
+            if not np.isnan(loop.last_eval):  # before the first evaluation, no eval= (rather than eval=nan)
+                shown["eval"] = f"{loop.last_eval:.1f}"
+            self.bar.set_postfix(shown | early, refresh=bool(early))
             frame = max(step - self.offset, 0)
             if finished:  # the bar's last line is close()'s, with the last evaluation: drawn once, at 100% (the
                 self.bar.n = self.bar.total = frame  # authors' last epoch may end past the budget: it waits till then)
@@ -1367,9 +1375,14 @@ class Session:
     def __enter__(self) -> Session:
         return self
 
+    def at(self, step: int) -> str:
+        """where the run is, counted as eval.csv counts (an authors' SPP run's CM pre-training steps are no frames)"""
+        offset = self.progress.offset if self.progress is not None else 0
+        return f"at env step {step - offset}" if step >= offset else f"in the CM pre-training (step {step} of {offset})"
+
     def __exit__(self, kind, error, traceback) -> bool:
         run, step = self.run, self.learners[0].loop.step
-        stopped, last = None, f"the last checkpoint is at env step {self.checkpoints.step}"  # stopped: (message, code)
+        stopped, last = None, f"the last checkpoint is {self.at(self.checkpoints.step)}"  # stopped: (message, code)
         if isinstance(error, FloatingPointError):
             stopped = (f"{error}; stopped", 1)
         elif isinstance(error, KeyboardInterrupt):
@@ -1388,7 +1401,7 @@ class Session:
             fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
         if error is None and self.stop.signal is not None:
             print(
-                f"stopped by {self.stop.signal.name} at env step {step} with a checkpoint; continue with: "
+                f"stopped by {self.stop.signal.name} {self.at(step)} with a checkpoint; continue with: "
                 f"python {self.script} --resume {run.dir}",
                 file=sys.stderr,
             )

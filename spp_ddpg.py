@@ -146,12 +146,12 @@ class Args(harness.RunFlags):
     CarPush-v1's 47), else every dim. --dry-run shows the dims used; kept by --resume"""
 
     # --- ablations of App. E.1 (Fig. 7); "less init. sampl." is --random-samples
-    no_consistency: Annotated[bool, harness.SPP_ONLY] = False
+    no_consistency: Annotated[bool, harness.SPP_ONLY, harness.ONE_FLAG] = False
     """App. E.1 "w/o state consistency": no lambda (dist - d) term in the actor's loss (eq. 6), so lambda = 0
     throughout"""
     fixed_lambda: Annotated[Optional[float], harness.SPP_ONLY, harness.AT_LEAST_ZERO] = None
     """App. E.1 "const. lambda": this lambda (the paper: 1, 0.5, 0.1) in the actor's loss, no dual ascent on it"""
-    no_target_normalization: Annotated[bool, harness.SPP_ONLY] = False
+    no_target_normalization: Annotated[bool, harness.SPP_ONLY, harness.ONE_FLAG] = False
     """App. E.1 "w/o state normalization": the actor's u is the raw target state z, not mapped onto the buffer's
     bounds"""
 

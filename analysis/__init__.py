@@ -9,7 +9,9 @@ Both report bad input as one `error:` line on stderr and exit 2, never with a tr
 from __future__ import annotations
 
 import contextlib
+import inspect
 import io
+import re
 import sys
 from typing import NoReturn, TypeVar
 
@@ -21,6 +23,13 @@ T = TypeVar("T")
 def fail(message: str, code: int = 2) -> NoReturn:
     print(f"error: {message}", file=sys.stderr)
     sys.exit(code)
+
+
+# tyro 1.0.17 joins a docstring's lines before it dedents them and keeps a break before any line not starting with a
+# letter, so our wrapped field docstrings broke mid-sentence in --help: dedent, then join every line but a blank one,
+# an indented one and a "- " item (harness.py does the same
+# for the training scripts)
+tyro._strings.remove_single_line_breaks = lambda text: re.sub(r"(?<=\S)\n(?!\s|- )", " ", inspect.cleandoc(text))
 
 
 def parse_cli(args_type: type[T], argv: list[str], description: str) -> T:

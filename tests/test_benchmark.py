@@ -289,33 +289,19 @@ def test_slurm_submits_one_job_array_with_the_cluster_flags_and_returns(tmp_path
     for tool in ("sbatch", "srun"):
         (bin_dir / tool).chmod(0o755)
     out = tmp_path / "out"
-    result = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmark.py"),
-            *GRID,
-            "--seeds",
-            "1",
-            "2",
-            "--out",
-            str(out),
-            "--launcher",
-            "slurm",
-            "--slurm-partition",
-            "cpu",
-            "--slurm-time",
-            "600",
-            "--slurm-setup",
-            "source .venv/bin/activate",
-            "--",
-            *TINY,
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=60,
-        env=dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}"),
+    flags = [*GRID, "--seeds", "1", "2", "--out", str(out), "--launcher", "slurm", "--slurm-partition", "cpu"]
+    flags += ["--slurm-time", "600", "--slurm-setup", "source .venv/bin/activate"]
+    env = dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}")
+    dry = subprocess.run([sys.executable, str(ROOT / "benchmark.py"), *flags, "--dry-run", "--", *TINY],
+                         capture_output=True, text=True, cwd=ROOT, timeout=60, env=env)  # fmt: skip
+    assert dry.stdout.splitlines()[0] == (  # the sbatch side, which the job script below holds
+        "# slurm: one job array, a task a run that starts; partition cpu, 600 min, 1 CPU and 8 GB a task; SIGUSR1 "
+        "180 s before the limit, then a requeue (at most 20); each task first runs: "
+        "export SUBMITIT_PREEMPT_SIGNAL=USR1; source .venv/bin/activate"
     )
+    assert len(dry.stdout.splitlines()) == 5 and not (tmp_path / "job.sh").exists()
+    result = subprocess.run([sys.executable, str(ROOT / "benchmark.py"), *flags, "--", *TINY],
+                            capture_output=True, text=True, cwd=ROOT, timeout=60, env=env)  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert [f"4242_{i}" in result.stdout for i in range(4)] == [True] * 4 and "submitted 4 jobs" in result.stdout
     script = (tmp_path / "job.sh").read_text().splitlines()
@@ -325,6 +311,7 @@ def test_slurm_submits_one_job_array_with_the_cluster_flags_and_returns(tmp_path
         "#SBATCH --time=600",
         "#SBATCH --cpus-per-task=1",
         "#SBATCH --signal=USR1@180",
+        "#SBATCH --mem=8GB",
         "export SUBMITIT_PREEMPT_SIGNAL=USR1",
         "source .venv/bin/activate",
     ]:

@@ -27,6 +27,7 @@ def test_a_run_prints_its_bar_once_to_the_end_one_v4_note_and_a_finished_resume_
         last = float(list(csv.DictReader(f))[-1]["return_mean"])
     assert sum("100%" in r for r in renders) == 1 and renders[-1].startswith("100%"), renders[-3:]
     assert f"eval={last:.1f}" in renders[-1]  # the bar's last line shows the last evaluation
+    assert any("SPS=" in r and "eval=" not in r for r in renders) and not any("eval=nan" in r for r in renders)
     notes = [line for line in done.stderr.splitlines() if line.startswith("note: ")]
     assert notes == ["note: InvertedPendulum-v4, not v5: the v4 MuJoCo envs keep the observations of the v2/v3 envs "
                      "the paper ran"]  # fmt: skip
@@ -62,3 +63,16 @@ def test_an_authors_run_counts_frames_as_eval_csv_does_in_its_bar_and_timing_csv
     assert int(last["env_step"]) == frames and int(last["steps_taken"]) == frames + 200
     ends = [r for r in renders if r.startswith("100%")]
     assert len(ends) == 1 and f" {frames}/{frames} frames " in ends[0], ends
+
+
+def test_a_stopped_authors_run_names_where_it_stopped_as_eval_csv_counts(tmp_path):
+    # SIGTERM inside an env step (conftest's SelfKilling): in the 200 CM pre-training steps the run says so, after them
+    # it names the frame, which is the step less the 200 (eval.csv's env_step), not the steps taken
+    authors = ["--protocol", "authors", "--buffer-mode", "stop", "--buffer-size", "1000", "--normalize-every", "200"]
+    flags = ["--env", "conftest:KillablePendulum-v0", *SHORT, *authors, "--update-every", "50", "--quiet"]
+    for term_at, said in ((150, "in the CM pre-training (step 150 of 200)"), (450, "at env step 250")):
+        d = tmp_path / str(term_at)
+        env = dict(os.environ, OMP_NUM_THREADS="1", SPP_TERM_AT_STEP=str(term_at))
+        done = subprocess.run([sys.executable, os.path.join(ROOT, "spp_td3.py"), *flags, "--run-dir", str(d)], cwd=ROOT,
+                              env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+        assert done.returncode == 143 and f"stopped by SIGTERM {said} with a checkpoint" in done.stderr, done.stderr

@@ -227,3 +227,18 @@ def test_help_shows_the_tables_values_as_a_preset_fields_default(script, shown):
         assert not default.startswith("(default: None)"), (flag, default[:80])
         if flag == "--learning-rate":
             assert default.startswith(shown), default[:120]
+
+
+@pytest.mark.parametrize("script", ["spp_td3.py", "spp_sac.py", "spp_ddpg.py", "hiro.py", "d3g.py", "benchmark.py"])
+def test_help_gives_each_flags_text_whole_once(script):
+    # one line per flag's text at a wide terminal: a docstring's wrapped lines joined (tyro alone broke them at every
+    # indented line), no --no-no- twin of a no_* flag, the default said once
+    wide = dict(os.environ, COLUMNS="1000")
+    done = subprocess.run([sys.executable, str(ROOT / script), "--help"], cwd=ROOT, env=wide, capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    box = [line.strip("\u2502").rstrip() for line in done.stdout.splitlines() if line.startswith("\u2502")]
+    flags = [i for i, line in enumerate(box) if line.lstrip().startswith("-")]
+    for i, j in zip(flags, flags[1:] + [len(box)]):
+        assert j - i <= 2, box[i:j]  # the flag, then (where it does not fit beside it) its text: one line
+    assert "--no-no-" not in done.stdout and ("--no-consistency" in done.stdout) == script.startswith("spp_")
+    assert not any(line.count("(default:") > 1 for line in box)
