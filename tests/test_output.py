@@ -13,7 +13,7 @@ SHORT += ["--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "5"
 
 
 def run(*flags):
-    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env = dict(os.environ, OMP_NUM_THREADS="1", TQDM_MININTERVAL="0")  # the bar drawn at every update, however fast
     return subprocess.run([sys.executable, os.path.join(ROOT, "spp_td3.py"), *flags], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=300)  # fmt: skip
 
