@@ -27,8 +27,7 @@ def fail(message: str, code: int = 2) -> NoReturn:
 
 # tyro 1.0.17 joins a docstring's lines before it dedents them and keeps a break before any line not starting with a
 # letter, so our wrapped field docstrings broke mid-sentence in --help: dedent, then join every line but a blank one,
-# an indented one and a "- " item (harness.py does the same
-# for the training scripts)
+# an indented one and a "- " item (harness.py does the same for the training scripts, which import only it)
 tyro._strings.remove_single_line_breaks = lambda text: re.sub(r"(?<=\S)\n(?!\s|- )", " ", inspect.cleandoc(text))
 
 

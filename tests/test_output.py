@@ -12,8 +12,8 @@ SHORT = ["--total-timesteps", "600", "--random-samples", "200", "--eval-every", 
 SHORT += ["--batch-size", "32", "--cm-batch-size", "32", "--gradient-steps", "5", "--cm-update-every", "100"]
 
 
-def run(*flags):
-    env = dict(os.environ, OMP_NUM_THREADS="1", TQDM_MININTERVAL="0")  # the bar drawn at every update, however fast
+def run(*flags, **environment):
+    env = dict(os.environ, OMP_NUM_THREADS="1", TQDM_MININTERVAL="0", **environment)  # the bar drawn at every update
     return subprocess.run([sys.executable, os.path.join(ROOT, "spp_td3.py"), *flags], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=300)  # fmt: skip
 
@@ -71,8 +71,5 @@ def test_a_stopped_authors_run_names_where_it_stopped_as_eval_csv_counts(tmp_pat
     authors = ["--protocol", "authors", "--buffer-mode", "stop", "--buffer-size", "1000", "--normalize-every", "200"]
     flags = ["--env", "conftest:KillablePendulum-v0", *SHORT, *authors, "--update-every", "50", "--quiet"]
     for term_at, said in ((150, "in the CM pre-training (step 150 of 200)"), (450, "at env step 250")):
-        d = tmp_path / str(term_at)
-        env = dict(os.environ, OMP_NUM_THREADS="1", SPP_TERM_AT_STEP=str(term_at))
-        done = subprocess.run([sys.executable, os.path.join(ROOT, "spp_td3.py"), *flags, "--run-dir", str(d)], cwd=ROOT,
-                              env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+        done = run(*flags, "--run-dir", str(tmp_path / str(term_at)), SPP_TERM_AT_STEP=str(term_at))
         assert done.returncode == 143 and f"stopped by SIGTERM {said} with a checkpoint" in done.stderr, done.stderr

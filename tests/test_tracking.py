@@ -203,6 +203,13 @@ def test_dry_run_prints_the_resolved_config_and_writes_nothing(tmp_path, script,
     assert not (tmp_path / "r").exists()
 
 
+def wide_help(script):
+    """the script's --help at a terminal of 1000 columns, where each flag's text fits on one line"""
+    wide = dict(os.environ, COLUMNS="1000")
+    return subprocess.run([sys.executable, str(ROOT / script), "--help"], cwd=ROOT, env=wide, capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+
+
 @pytest.mark.parametrize(
     "script, shown",
     [
@@ -212,14 +219,7 @@ def test_dry_run_prints_the_resolved_config_and_writes_nothing(tmp_path, script,
     ],
 )
 def test_help_shows_the_tables_values_as_a_preset_fields_default(script, shown):
-    done = subprocess.run(
-        [sys.executable, str(ROOT / script), "--help"],
-        cwd=ROOT,
-        env=dict(os.environ, COLUMNS="1000"),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = wide_help(script)
     text = " ".join(done.stdout.replace("\u2502", " ").split())  # the help without its box, on one line
     for flag in ["--learning-rate", "--random-samples", "--buffer-size", "--consistency-threshold", "--cm-arch"]:
         after = text[text.index(f"{flag} ") :]
@@ -233,9 +233,7 @@ def test_help_shows_the_tables_values_as_a_preset_fields_default(script, shown):
 def test_help_gives_each_flags_text_whole_once(script):
     # one line per flag's text at a wide terminal: a docstring's wrapped lines joined (tyro alone broke them at every
     # indented line), no --no-no- twin of a no_* flag, the default said once
-    wide = dict(os.environ, COLUMNS="1000")
-    done = subprocess.run([sys.executable, str(ROOT / script), "--help"], cwd=ROOT, env=wide, capture_output=True,
-                          text=True, timeout=120)  # fmt: skip
+    done = wide_help(script)
     box = [line.strip("\u2502").rstrip() for line in done.stdout.splitlines() if line.startswith("\u2502")]
     flags = [i for i, line in enumerate(box) if line.lstrip().startswith("-")]
     for i, j in zip(flags, flags[1:] + [len(box)]):
