@@ -49,7 +49,10 @@ def test_throughput_prints_every_figure_for_each_mode():
         ups_small, ups_large, flat, sps, x_reference, _, rss = rows[("TD3", mode)]
         assert all(number.match(v) for v in (ups_small, ups_large, flat, sps, x_reference, rss)), rows[("TD3", mode)]
         assert float(ups_small) > 0 and float(sps) > 0 and float(rss) > 100
-        assert float(flat) == pytest.approx(float(ups_large) / float(ups_small), abs=0.01)
+        # the ratio is of the unrounded rates, printed to 0.01, and each rate is printed to 1 update/s:
+        # it must lie within what the rounded rates allow (CI once printed 76 and 63 updates/s with 0.84)
+        small, large = float(ups_small), float(ups_large)
+        assert (large - 0.5) / (small + 0.5) - 0.005 <= float(flat) <= (large + 0.5) / (small - 0.5) + 0.005
     assert number.match(rows[("TD3", "SPP")][5])  # SPP/vanilla
     assert "1M-transition replay buffer allocates" in out
 
