@@ -203,10 +203,8 @@ def check_extension(run_dir: str, saved: Any, frames: int) -> None:
     N writes (eval.csv, model.pt): each budget is a prefix of the next. The buffer is checked here (the presets size it
     to --total-timesteps), a finished run's last evaluation in RunLog.goes_on."""
     if frames < saved.total_timesteps:
-        fail(
-            f"--resume {run_dir}: --total-timesteps {frames} is below the run's {saved.total_timesteps}: a run is "
-            f"extended, never shortened"
-        )
+        below = f"--total-timesteps {frames} is below the run's {saved.total_timesteps}"
+        fail(f"--resume {run_dir}: {below}: a run is extended, never shortened")
     if saved.buffer_size == saved.total_timesteps:
         fail(
             f"--resume {run_dir}: its buffer is its length ({saved.buffer_size}, the preset's size where "
@@ -791,12 +789,9 @@ class DirLock:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
-            holder = lock_holder(path)
-            fail(
-                f"run directory {path} is in use by another run ({f'pid {holder}' if holder else 'it holds the lock'})"
-                f"; wait for it to end, or stop it (SIGTERM: it checkpoints and exits)",
-                code=1,
-            )
+            holder = f"pid {pid}" if (pid := lock_holder(path)) else "it holds the lock"
+            in_use = f"run directory {path} is in use by another run ({holder})"
+            fail(f"{in_use}; wait for it to end, or stop it (SIGTERM: it checkpoints and exits)", code=1)
         self.release = weakref.finalize(self, os.close, fd)  # also when a run ends by an exception
 
 
@@ -1009,11 +1004,9 @@ class Checkpoints:
         try:
             yield
         except Exception as error:
-            fail(
-                f"checkpoint {self.state_path} is not one this version of {self.format['algorithm']}.py resumes "
-                f"({type(error).__name__}: {first_line(error)}); start the run again with --overwrite",
-                code=1,
-            )
+            why = f"{type(error).__name__}: {first_line(error)}"
+            resumes = f"is not one this version of {self.format['algorithm']}.py resumes ({why})"
+            fail(f"checkpoint {self.state_path} {resumes}; start the run again with --overwrite", code=1)
 
 
 def first_line(error: BaseException) -> str:
@@ -1088,10 +1081,7 @@ def checkpoint_state(learners: list, elapsed: float, finished: bool = False, cpu
         saved[learner.name] = {"agent": agent, "loop": loop, "obs": learner.obs, "episode": episode}
     rng = rng_states([x.env for x in learners if x.env is not None], [x.eval_env for x in learners])
     state = {"step": learners[0].loop.step, "finished": finished, "elapsed": elapsed, "learners": saved, "rng": rng}
-    return {
-        **state,
-        "cpu": cpu,
-    }  # CPU seconds since timing.csv's last row (None: none yet), which a resume goes on from
+    return {**state, "cpu": cpu}  # cpu: CPU seconds since timing.csv's last row (None: none yet), for a resume
 
 
 def save_checkpoint(checkpoints: Checkpoints, learners: list, run: RunLog, finished: bool = False) -> None:
@@ -1400,11 +1390,8 @@ class Session:
         if stopped:
             fail(f"{stopped[0]}; what the run wrote so far is in {run.dir}", code=stopped[1])
         if error is None and self.stop.signal is not None:
-            print(
-                f"stopped by {self.stop.signal.name} {self.at(step)} with a checkpoint; continue with: "
-                f"python {self.script} --resume {run.dir}",
-                file=sys.stderr,
-            )
+            resume = f"continue with: python {self.script} --resume {run.dir}"
+            print(f"stopped by {self.stop.signal.name} {self.at(step)} with a checkpoint; {resume}", file=sys.stderr)
             sys.exit(128 + self.stop.signal.value)
         if error is None and not run.quiet:
             print(f"run written to {run.dir}")
