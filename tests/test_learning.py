@@ -123,9 +123,10 @@ def test_spp_and_vanilla_reach_90_percent_of_the_maximum_return_within_30k_steps
 
 # D3G at the D3G code's defaults (lr 3e-4, 10000 random steps), seed 1, 30k steps, fixed before the run was
 # looked at. Measured here: evaluations 15.6, 16.2, 35.9, 43.5, 58.3, 49.3 at 5k-30k steps, best 58.3, far below
-# 900 (`python d3g.py --env InvertedPendulum-v4 --total-timesteps 30000 --seed 1`). Not tuned until it passes:
-# a known failure, reported as XFAIL, and XPASS where a machine's numbers come out otherwise.
-D3G_MEASURED = "D3G seed 1 at its defaults reached 58.3 at best (evaluations 15.6 ... 49.3), not 900"
+# 900 (`python d3g.py --env InvertedPendulum-v4 --total-timesteps 30000 --seed 1`); on 2026-12-24, at 0b91a06 and
+# at 6c44cbc alike (byte-identical eval.csv), 15.6, 16.2, 38.4, 43.4, 83.0, 52.7, best 83.0. Not tuned until it
+# passes: a known failure, reported as XFAIL, and XPASS where a machine's numbers come out otherwise.
+D3G_MEASURED = "D3G seed 1 at its defaults reached 58.3-83.0 at best (evaluations 15.6 ... 52.7), not 900"
 
 
 @pytest.mark.learning
