@@ -5,8 +5,10 @@ the partition `debug`. Without one they skip, with the command in the reason; in
 Select them with `-m slurm`. The jobs run as the submitting user on this machine, so they share its paths.
 
 The time-limit test is the slow one: SLURM's smallest time limit is one minute and its warning signal may come up
-to a minute early (sbatch --signal), so it runs a job of about two minutes of training under a two-minute limit,
-signalled 30 s before it: the signal lands 30 to 90 s into each start. A requeued job waits before it may start
+to a minute early (sbatch --signal), so it runs a job of about two and a half minutes of training under a
+two-minute limit, signalled 30 s before it: the signal lands 30 to 90 s into each start. The job's length is set
+from this machine's own speed (a short probe run first), since a fixed one finished before the first signal on a
+machine three times faster than the one it was sized on. A requeued job waits before it may start
 again for as long as a job credential lives (AuthInfo cred_expire, 2 minutes by default: seen as the requeue
 time + 121 s); slurm_local.sh sets 20 s, and the job starts again about 27 s after its requeue. The file took
 8 min 29 s here beside two trainings, nearly all of it the time-limit test (4 requeues).
@@ -32,10 +34,14 @@ SLURM = ["--launcher", "slurm", "--cluster", "slurm", "--wait", "--slurm-partiti
 PAIR = ["--suite", "custom", "--envs", "InvertedPendulum-v5", "--scripts", "spp_td3", "--seeds", "1"]
 ONE = [*PAIR, "--modes", "spp", "--jobs", "1"]
 RUN = "InvertedPendulum-v5__spp_td3__1"
-# the time-limit test's run: 100k env steps, 2 to 3 minutes of training here (1.2-1.8 ms a step; 150k until issue 42
-# shrank it: 120 s at the fastest is still past the latest signal, 90 s into a start), so that its job,
-# signalled 30 to 90 s into each start, is requeued a few times (at least once: the test asserts that much)
+# the time-limit test's run: long enough that its job, signalled 30 to 90 s into each start, is requeued a few times
+# (at least once: the test asserts that much). At least 100k env steps (2 to 3 minutes of training at 1.2-1.8 ms a
+# step on the machine it was first sized on), more where a probe finds this machine faster: LONG_S of training,
+# 60 s past the latest signal. 100k alone finished in 70 s on an AMD EPYC with AVX-512 (0.5 ms a step) and was
+# never signalled.
 LONG_STEPS = 100000
+LONG_S = 150
+PROBE_STEPS = 10000
 LONG_FLAGS = [*TINY[:2], "--eval-every", "5000", *TINY[4:]]
 
 
@@ -63,6 +69,18 @@ def train(run_dir, steps, flags):
     cmd = [sys.executable, str(ROOT / "spp_td3.py"), "--env", "InvertedPendulum-v5", "--seed", "1"]
     cmd += ["--total-timesteps", str(steps), "--run-dir", str(run_dir), "--quiet", "--torch-threads", "1", *flags]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def long_steps(probe_dir) -> int:
+    """Env steps of LONG_FLAGS training that last about LONG_S seconds here: a PROBE_STEPS run's seconds per step
+    (its timing.csv's last wall_s, so its start and evaluations count too), rounded up to a multiple of the
+    evaluation interval, never below LONG_STEPS."""
+    probe = train(probe_dir, PROBE_STEPS, LONG_FLAGS)
+    assert probe.wait(timeout=600) == 0, probe.stderr.read()
+    rows = (Path(probe_dir) / "timing.csv").read_text().splitlines()
+    seconds_per_step = float(rows[-1].split(",")[2]) / PROBE_STEPS
+    steps = -(-int(LONG_S / seconds_per_step) // 5000) * 5000
+    return max(LONG_STEPS, steps)
 
 
 class Lines:
@@ -105,10 +123,11 @@ def test_a_grid_on_slurm_equals_the_same_grid_run_here(tmp_path):
 
 
 def test_a_job_at_its_time_limit_is_requeued_and_resumes_bit_for_bit(tmp_path, capsys):
-    reference = train(tmp_path / "reference", LONG_STEPS, LONG_FLAGS)  # on the other core meanwhile
+    steps = long_steps(tmp_path / "probe")
+    reference = train(tmp_path / "reference", steps, LONG_FLAGS)  # on the other core meanwhile
     out = tmp_path / "grid"
     limit = ["--slurm-time", "2", "--slurm-signal-delay-s", "30"]
-    cmd = [sys.executable, str(ROOT / "benchmark.py"), *ONE, "--total-timesteps", str(LONG_STEPS), "--out", str(out)]
+    cmd = [sys.executable, str(ROOT / "benchmark.py"), *ONE, "--total-timesteps", str(steps), "--out", str(out)]
     proc = subprocess.Popen(
         [*cmd, *SLURM, *limit, "--", *LONG_FLAGS], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
     )
@@ -128,7 +147,7 @@ def test_a_job_at_its_time_limit_is_requeued_and_resumes_bit_for_bit(tmp_path, c
     actions = log_actions(out / "logs" / f"{RUN}.log")
     requeues = len(actions) - 1
     with capsys.disabled():
-        print(f"\n    SLURM time limit: the job was signalled, checkpointed and requeued {requeues} times: {actions}")
+        print(f"\n    SLURM time limit: {steps} steps; signalled, checkpointed, requeued {requeues} times: {actions}")
     assert requeues >= 1 and actions == ["start"] + ["resume"] * requeues
     assert log.count("stopped by SIGUSR1") == requeues
     # the progress display saw it wait each time (polls every 15 s, the wait ~27 s); once more if a signal came as
