@@ -37,8 +37,8 @@ RUN = "InvertedPendulum-v5__spp_td3__1"
 # the time-limit test's run: long enough that its job, signalled 30 to 90 s into each start, is requeued a few times
 # (at least once: the test asserts that much). At least 100k env steps (2 to 3 minutes of training at 1.2-1.8 ms a
 # step on the machine it was first sized on), more where a probe finds this machine faster: LONG_S of training,
-# 60 s past the latest signal. 100k alone finished in 70 s on an AMD EPYC with AVX-512 (0.5 ms a step) and was
-# never signalled.
+# 60 s past the latest signal. With 100k alone the whole test call took 70 s on an AMD EPYC with AVX-512: the run
+# ended before any signal.
 LONG_STEPS = 100000
 LONG_S = 150
 PROBE_STEPS = 10000
